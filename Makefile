@@ -1,0 +1,63 @@
+# xrteach: `make run` serves the default simulated robot; `make test` runs every check.
+# Both install what they need first (a .venv, the npm packages, the built headset page).
+
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+BIN := $(VENV)/bin
+
+# Offline machines: use the shared Menagerie copy when nothing else is configured.
+# (Runtime code never assumes ../shared exists; users elsewhere get the package's own download.)
+ifeq ($(origin MENAGERIE_ROOT), undefined)
+  ifneq ($(wildcard ../shared/menagerie),)
+    export MENAGERIE_ROOT := $(abspath ../shared/menagerie)
+  endif
+endif
+export MUJOCO_GL ?= egl
+export PYOPENGL_PLATFORM ?= $(MUJOCO_GL)
+
+.PHONY: install run test lint typecheck pytest client-test browser-test bench clean
+
+install: $(VENV)/.installed node_modules/.installed static/app.js
+
+$(VENV)/.installed: pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	@touch $@
+
+node_modules/.installed: package.json $(wildcard package-lock.json)
+	@if [ -f package-lock.json ]; then npm ci --no-audit --no-fund; else npm install --no-audit --no-fund; fi
+	@touch $@
+
+static/app.js: node_modules/.installed $(shell find webxr_client -type f 2>/dev/null)
+	npm run --silent build
+
+run: install
+	$(BIN)/xrteach serve $(ARGS)
+
+lint: install
+	$(BIN)/ruff check server retarget robots tests bench
+	$(BIN)/ruff format --check server retarget robots tests bench
+
+typecheck: install
+	$(BIN)/mypy
+	npm run --silent typecheck
+
+pytest: install
+	$(BIN)/pytest -q tests
+
+client-test: install
+	npm test --silent
+
+browser-test: install
+	npm run --silent test:browser
+
+test: lint typecheck client-test pytest browser-test
+
+bench: install
+	$(PY) bench/run.py
+
+clean:
+	rm -rf $(VENV) node_modules static/app.js static/app.js.map .pytest_cache .mypy_cache .ruff_cache

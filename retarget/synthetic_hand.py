@@ -1,0 +1,73 @@
+"""A plausible 25-joint WebXR hand, for tests, benchmarks and scripted clients."""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from retarget.hand import Joint
+from retarget.transforms import quat_to_mat
+
+Array = npt.NDArray[np.float64]
+
+# Joint positions [m] of a relaxed right hand in its wrist frame (WebXR: −Z towards the fingers,
+# +Y out of the back of the hand, thumb on −X). Rows follow `Joint`.
+_RIGHT_HAND_OFFSETS = np.array(
+    [
+        [0.0, 0.0, 0.0],
+        [-0.025, -0.010, -0.020],
+        [-0.045, -0.015, -0.045],
+        [-0.055, -0.015, -0.070],
+        [-0.060, -0.015, -0.090],
+        [-0.020, 0.000, -0.030],
+        [-0.025, 0.000, -0.090],
+        [-0.027, 0.000, -0.130],
+        [-0.028, 0.000, -0.155],
+        [-0.029, 0.000, -0.175],
+        [0.000, 0.000, -0.030],
+        [0.000, 0.000, -0.095],
+        [0.000, 0.000, -0.140],
+        [0.000, 0.000, -0.167],
+        [0.000, 0.000, -0.190],
+        [0.015, 0.000, -0.030],
+        [0.020, 0.000, -0.090],
+        [0.021, 0.000, -0.130],
+        [0.022, 0.000, -0.155],
+        [0.023, 0.000, -0.175],
+        [0.025, 0.000, -0.030],
+        [0.040, 0.000, -0.080],
+        [0.042, 0.000, -0.110],
+        [0.044, 0.000, -0.130],
+        [0.045, 0.000, -0.148],
+    ]
+)
+
+
+def synthetic_hand(
+    wrist_position: npt.ArrayLike,
+    wrist_wxyz: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0),
+    *,
+    pinch: float = 0.0,
+    side: str = "right",
+) -> Array:
+    """(25, 7) joint poses `px py pz qw qx qy qz`; `pinch` 0 (open) … 1 (tips 5 mm apart)."""
+    offsets = _RIGHT_HAND_OFFSETS.copy()
+    if side == "left":
+        offsets[:, 0] *= -1.0
+    thumb, index = offsets[Joint.THUMB_TIP].copy(), offsets[Joint.INDEX_TIP].copy()
+    gap = index - thumb
+    closing = np.clip(pinch, 0.0, 1.0) * (1.0 - 0.005 / np.linalg.norm(gap)) / 2.0
+    offsets[Joint.THUMB_TIP] = thumb + closing * gap
+    offsets[Joint.INDEX_TIP] = index - closing * gap
+    q = np.asarray(wrist_wxyz, dtype=np.float64)
+    R = quat_to_mat(q)
+    positions = np.asarray(wrist_position, dtype=np.float64) + offsets @ R.T
+    return np.hstack([positions, np.tile(q / np.linalg.norm(q), (len(Joint), 1))])
+
+
+def head_pose(
+    position: npt.ArrayLike = (0.0, 1.6, 0.0), yaw_rad: float = 0.0
+) -> Array:
+    """Head pose `px py pz qw qx qy qz`, turned `yaw_rad` about +Y (0 = looking along −Z)."""
+    q = np.array([np.cos(yaw_rad / 2), 0.0, np.sin(yaw_rad / 2), 0.0])
+    return np.concatenate([np.asarray(position, dtype=np.float64), q])
