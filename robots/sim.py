@@ -1,0 +1,191 @@
+"""MuJoCo simulation backend: physics stepped in its own thread at the model's timestep."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from robots.spec import EndEffectorPose, RobotCommand, RobotSpec, RobotState
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class GripperDriver:
+    """How one gripper maps closure (0 open … 1 closed) to its actuator and back."""
+
+    actuator: str
+    to_ctrl: Callable[[float], float]
+    joint: str
+    from_q: Callable[[float], float]
+
+
+class SimulationUnstable(RuntimeError):
+    """The physics state became non-finite; the sim resets to home."""
+
+
+class MujocoSim:
+    """A `Robot` backed by a MuJoCo scene. Thread `sim-physics` owns `data`; others use copies."""
+
+    backend = "sim"
+
+    def __init__(
+        self,
+        spec: RobotSpec,
+        model: mujoco.MjModel,
+        grippers: dict[str, GripperDriver],
+        *,
+        realtime: bool = True,
+    ) -> None:
+        self.spec = spec
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self._realtime = realtime
+        self._grippers = grippers
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.resets = 0
+        self.last_error: str | None = None
+
+        def qadr(name: str) -> int:
+            return int(model.joint(name).qposadr[0])
+
+        self._joint_qadr = np.array([qadr(j) for j in spec.joint_names], dtype=int)
+        self._arm_actuators: dict[str, np.ndarray] = {}
+        for arm in spec.arms:
+            ids = [self._actuator_for_joint(j) for j in arm.joint_names]
+            self._arm_actuators[arm.name] = np.array(ids, dtype=int)
+        self._gripper_ids = {
+            name: (int(model.actuator(g.actuator).id), qadr(g.joint)) for name, g in grippers.items()
+        }
+        self._ee_site_ids = {arm.name: int(model.site(arm.ee_site).id) for arm in spec.arms}
+        self._ctrl = np.zeros(model.nu)
+        self._state: RobotState | None = None
+        self._home()
+
+    def _actuator_for_joint(self, joint: str) -> int:
+        jid = self.model.joint(joint).id
+        for i in range(self.model.nu):
+            if (
+                self.model.actuator_trntype[i] == mujoco.mjtTrn.mjTRN_JOINT
+                and self.model.actuator_trnid[i, 0] == jid
+            ):
+                return i
+        raise ValueError(f"no joint actuator drives {joint!r} in setup {self.spec.setup!r}")
+
+    # -- lifecycle ------------------------------------------------------------------------------
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="sim-physics", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+
+    def reset(self) -> None:
+        with self._lock:
+            self._home()
+
+    def _home(self) -> None:
+        """Home configuration, objects back in place, grippers open (caller holds the lock)."""
+        mujoco.mj_resetData(self.model, self.data)
+        for arm in self.spec.arms:
+            for j, q in zip(arm.joint_names, arm.home_q, strict=True):
+                self.data.qpos[self.model.joint(j).qposadr[0]] = q
+            self._ctrl[self._arm_actuators[arm.name]] = arm.home_q
+        for name, g in self._grippers.items():
+            self._ctrl[self._gripper_ids[name][0]] = g.to_ctrl(0.0)
+        self.data.ctrl[:] = self._ctrl
+        mujoco.mj_forward(self.model, self.data)
+        self._publish()
+
+    # -- the Robot API ------------------------------------------------------------------------------
+    def state(self) -> RobotState:
+        with self._lock:
+            assert self._state is not None
+            return self._state
+
+    def command(self, command: RobotCommand) -> None:
+        with self._lock:
+            for arm, q in command.arm_q.items():
+                self._ctrl[self._arm_actuators[arm]] = q
+            for name, closure in command.grippers.items():
+                actuator_id, _ = self._gripper_ids[name]
+                self._ctrl[actuator_id] = self._grippers[name].to_ctrl(closure)
+
+    # -- physics thread -----------------------------------------------------------------------------
+    def step(self, n: int = 1) -> None:
+        """Advance `n` physics steps now (the thread calls this; tests may too when not started)."""
+        with self._lock:
+            self.data.ctrl[:] = self._ctrl
+            mujoco.mj_step(self.model, self.data, nstep=n)
+            if not np.isfinite(self.data.qpos).all() or not np.isfinite(self.data.qvel).all():
+                self.resets += 1
+                self.last_error = (
+                    f"simulation became unstable at t={self.data.time:.3f} s; reset to home"
+                )
+                log.error(self.last_error)
+                self._home()
+                return
+            self._publish()
+
+    def _publish(self) -> None:
+        d = self.data
+        ees = {}
+        for arm, sid in self._ee_site_ids.items():
+            R = d.site_xmat[sid].reshape(3, 3)
+            q = np.empty(4)
+            mujoco.mju_mat2Quat(q, R.reshape(9))
+            ees[arm] = EndEffectorPose(position=d.site_xpos[sid].copy(), wxyz=q)
+        grippers = {
+            name: self._grippers[name].from_q(float(d.qpos[qadr]))
+            for name, (_, qadr) in self._gripper_ids.items()
+        }
+        self._state = RobotState(
+            t_ns=time.monotonic_ns(),
+            q=d.qpos[self._joint_qadr].copy(),
+            end_effectors=ees,
+            grippers=grippers,
+            sim_time=float(d.time),
+        )
+
+    def _run(self) -> None:
+        dt = float(self.model.opt.timestep)
+        chunk = max(1, round(0.004 / dt))  # step in ~4 ms chunks: cheap pacing, fine resolution
+        t0 = time.monotonic()
+        sim_t0 = self.data.time
+        while not self._stop.is_set():
+            if self._realtime:
+                lag = (time.monotonic() - t0) - (self.data.time - sim_t0)
+                if lag < 0:
+                    time.sleep(min(-lag, 0.01))
+                    continue
+                if lag > 0.25:  # fell far behind (machine busy): do not try to catch up
+                    t0 = time.monotonic()
+                    sim_t0 = self.data.time
+                n = max(1, min(int(lag / dt), 4 * chunk))
+            else:
+                n = chunk
+            try:
+                self.step(n)
+            except Exception:  # never let one bad step kill the thread silently
+                log.exception("physics step failed; resetting the simulation")
+                with self._lock:
+                    self.resets += 1
+                    self.last_error = "physics step raised; reset to home"
+                    self._home()
+            if self.data.time < sim_t0:  # reset happened
+                t0 = time.monotonic()
+                sim_t0 = self.data.time

@@ -1,0 +1,90 @@
+"""REST routes (PROTOCOL.md): status and session control. Errors are {"error": {code, message}}."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, Request
+from pydantic import BaseModel, Field
+
+from server.runtime import Runtime
+from server.session import MAX_SCALE, MIN_SCALE
+
+router = APIRouter(prefix="/api")
+
+
+class ScaleBody(BaseModel):
+    scale: float = Field(..., ge=MIN_SCALE, le=MAX_SCALE, description="motion scale (1.0 = 1:1)")
+
+
+class EstopBody(BaseModel):
+    reason: str = Field("e-stop from the REST API", max_length=200)
+
+
+class StateReply(BaseModel):
+    state: str
+    scale: float
+    reason: str
+
+
+def _runtime(request: Request) -> Runtime:
+    runtime: Runtime = request.app.state.runtime
+    return runtime
+
+
+def _reply(runtime: Runtime) -> StateReply:
+    snap = runtime.session.snapshot()
+    return StateReply(state=str(snap["state"]), scale=float(snap["scale"]), reason=str(snap["reason"]))  # type: ignore[arg-type]
+
+
+@router.get("/status", summary="Live state of robot, session, input, latency and recording")
+def status(request: Request) -> dict[str, Any]:
+    return _runtime(request).status()
+
+
+@router.get("/telemetry", summary="Percentiles of every pipeline stage and of the control loop")
+def telemetry(request: Request) -> dict[str, Any]:
+    return _runtime(request).telemetry.detail()
+
+
+@router.post("/teleop/engage", summary="Start following the operator's hands (re-anchors)")
+def engage(request: Request) -> StateReply:
+    runtime = _runtime(request)
+    runtime.session.engage()
+    return _reply(runtime)
+
+
+@router.post("/teleop/pause", summary="Stop following; the robot holds")
+def pause(request: Request) -> StateReply:
+    runtime = _runtime(request)
+    runtime.session.pause("paused from the REST API")
+    return _reply(runtime)
+
+
+@router.post("/teleop/scale", summary="Set the motion scale (e.g. 1.0 ↔ 0.3 for precision)")
+def scale(request: Request, body: ScaleBody) -> StateReply:
+    runtime = _runtime(request)
+    runtime.session.set_scale(body.scale)
+    return _reply(runtime)
+
+
+@router.post("/estop", summary="Emergency stop: the robot holds until /api/estop/clear")
+def estop(request: Request, body: EstopBody | None = None) -> StateReply:
+    runtime = _runtime(request)
+    runtime.session.estop((body or EstopBody()).reason)
+    return _reply(runtime)
+
+
+@router.post("/estop/clear", summary="Leave the e-stop (to idle; engage again to move)")
+def estop_clear(request: Request) -> StateReply:
+    runtime = _runtime(request)
+    runtime.session.clear_estop()
+    return _reply(runtime)
+
+
+@router.post("/sim/reset", summary="Put the simulated robot and objects back home (pauses)")
+def sim_reset(request: Request) -> StateReply:
+    runtime = _runtime(request)
+    runtime.session.pause("simulation reset")
+    runtime.robot.reset()
+    return _reply(runtime)

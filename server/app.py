@@ -1,0 +1,87 @@
+"""The FastAPI app factory: routes, the socket, static files and the runtime's lifespan."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from server.api import router
+from server.config import Settings
+from server.runtime import Runtime
+from server.session import SessionError
+from server.ws import websocket_endpoint
+
+log = logging.getLogger(__name__)
+
+STATIC_DIR = Path(__file__).resolve().parent.parent / "static"
+
+_MISSING_PAGE = """<!doctype html><meta charset="utf-8"><title>xrteach</title>
+<h1>xrteach server is running</h1>
+<p>The headset page is not built: run <code>make install</code> (or <code>npm run build</code>).</p>
+<p>API docs: <a href="/docs">/docs</a>, live status: <a href="/api/status">/api/status</a>.</p>"""
+
+
+def _error(status: int, code: str, message: str) -> JSONResponse:
+    return JSONResponse({"error": {"code": code, "message": message}}, status_code=status)
+
+
+def create_app(settings: Settings | None = None, runtime: Runtime | None = None) -> FastAPI:
+    settings = settings or Settings()
+    runtime = runtime or Runtime(settings)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        runtime.start()
+        try:
+            yield
+        finally:
+            runtime.stop()
+
+    app = FastAPI(
+        title="xrteach",
+        version="0.1.0",
+        description="WebXR hand-tracking teleoperation: REST control and live status. "
+        "The hand stream and JSON control messages use WS /ws (docs/protocol.md).",
+        lifespan=lifespan,
+    )
+    app.state.runtime = runtime
+    app.state.settings = settings
+
+    @app.exception_handler(SessionError)
+    async def session_error(_: Request, exc: SessionError) -> JSONResponse:
+        return _error(exc.status, exc.code, exc.message)
+
+    @app.exception_handler(RequestValidationError)
+    async def validation_error(_: Request, exc: RequestValidationError) -> JSONResponse:
+        parts = []
+        for err in exc.errors():
+            where = ".".join(str(p) for p in err.get("loc", ()) if p != "body") or "body"
+            parts.append(f"{where}: {err.get('msg', 'invalid')}")
+        return _error(422, "bad_request", "; ".join(parts) or "invalid request body")
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(_: Request, exc: StarletteHTTPException) -> JSONResponse:
+        code = {404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, "http_error")
+        return _error(exc.status_code, code, str(exc.detail))
+
+    app.include_router(router)
+    app.add_api_websocket_route("/ws", websocket_endpoint)
+
+    static_dir = STATIC_DIR
+    if (static_dir / "index.html").exists():
+        app.mount("/", StaticFiles(directory=static_dir, html=True), name="static")
+    else:
+
+        @app.get("/", include_in_schema=False)
+        def missing_page() -> HTMLResponse:
+            return HTMLResponse(_MISSING_PAGE)
+
+    return app

@@ -1,0 +1,194 @@
+"""`xrteach` command line: `serve` runs the server, `robots` lists the setups."""
+
+from __future__ import annotations
+
+import argparse
+import errno
+import io
+import logging
+import os
+import socket
+import sys
+import typing
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
+
+from server.config import Settings
+
+
+def _add_settings_flags(parser: argparse.ArgumentParser) -> None:
+    """One flag per Settings field (`--no-dashboard` for `no_dashboard`), defaults from env."""
+    for name, field in Settings.model_fields.items():
+        flag = "--" + name.replace("_", "-")
+        help_text = field.description or ""
+        if field.annotation is bool:
+            parser.add_argument(flag, dest=name, action="store_true", default=None, help=help_text)
+            continue
+        choices = None
+        if typing.get_origin(field.annotation) is typing.Literal:
+            choices = list(typing.get_args(field.annotation))
+        parser.add_argument(
+            flag, dest=name, default=None, choices=choices, help=f"{help_text} (default: {field.default})"
+        )
+
+
+def _settings_from_args(args: argparse.Namespace) -> Settings:
+    given = {k: v for k, v in vars(args).items() if k in Settings.model_fields and v is not None}
+    return Settings(**given)
+
+
+def _port_free(host: str, port: int) -> bool:
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError as exc:
+            if exc.errno == errno.EADDRINUSE:
+                return False
+            raise
+    return True
+
+
+def _qr(text: str) -> str:
+    try:
+        import qrcode
+    except ImportError:  # pragma: no cover - a dependency, but never fatal for the banner
+        return ""
+    qr = qrcode.QRCode(border=1)
+    qr.add_data(text)
+    out = io.StringIO()
+    qr.print_ascii(out=out, invert=True)
+    return out.getvalue()
+
+
+def banner(settings: Settings, lan: list[str]) -> str:
+    scheme = settings.scheme()
+    port = settings.port
+    bind = settings.bind_host()
+    lines = ["", f"xrteach — serving robot setup '{settings.robot}'", ""]
+    lines.append("settings: " + ", ".join(f"{k}={v}" for k, v in settings.model_dump().items()))
+    lines.append("")
+    urls: list[str] = []
+    if bind in ("0.0.0.0", "::"):
+        urls += [f"{scheme}://{ip}:{port}/" for ip in lan]
+    elif bind not in ("127.0.0.1", "localhost", "::1"):
+        urls.append(f"{scheme}://{bind}:{port}/")
+    local = f"{scheme}://localhost:{port}/"
+    if urls:
+        lines.append(f"  Headset (Quest browser, same network):  {urls[0]}")
+        for u in urls[1:]:
+            lines.append(f"                                          {u}")
+        if scheme == "https":
+            lines.append("    first visit: accept the self-signed certificate (Advanced → Proceed)")
+    lines.append(
+        f"  Headset over USB: adb reverse tcp:{port} tcp:{port}, then open {local}"
+        + ("" if settings.http else "  (plain HTTP: add --http)")
+    )
+    lines.append(f"  Desktop emulator (no headset):          {local}?emulate=1")
+    lines.append(f"  API docs:                               {local}docs")
+    lines.append(f"  Live status:                            {local}api/status")
+    if settings.http and bind not in ("127.0.0.1", "localhost", "::1"):
+        lines.append("  WARNING: plain HTTP on a network interface: anyone on it can reach the robot")
+    if urls:
+        lines.append("")
+        lines.append(f"  Scan with the headset: {urls[0]}")
+        lines.append(_qr(urls[0]))
+    return "\n".join(lines)
+
+
+def serve(args: argparse.Namespace) -> int:
+    try:
+        settings = _settings_from_args(args)
+    except ValidationError as exc:
+        for err in exc.errors():
+            flag = "--" + "-".join(str(p) for p in err["loc"]).replace("_", "-")
+            print(f"xrteach: {flag}: {err['msg']}", file=sys.stderr)
+        return 2
+    logging.basicConfig(
+        level=settings.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
+    logging.getLogger("OpenGL").setLevel(logging.WARNING)
+    from robots.registry import UnknownSetup, get_setup
+
+    try:
+        get_setup(settings.robot)
+    except UnknownSetup as exc:
+        print(f"xrteach: --robot: {exc}", file=sys.stderr)
+        return 2
+    host = settings.bind_host()
+    if not _port_free(host, settings.port):
+        print(
+            f"xrteach: port {settings.port} on {host} is already in use: "
+            "choose another with --port (or XRTEACH_PORT)",
+            file=sys.stderr,
+        )
+        return 2
+
+    import uvicorn
+
+    from robots.menagerie import ModelUnavailable
+    from server.app import create_app
+    from server.tls import config_dir, ensure_certificate, lan_addresses
+
+    lan = lan_addresses()
+    ssl: dict[str, Any] = {}
+    if not settings.http:
+        cert_dir = settings.cert_dir or config_dir()
+        cert, key = ensure_certificate(Path(cert_dir), lan)
+        ssl = {"ssl_certfile": str(cert), "ssl_keyfile": str(key)}
+    try:
+        app = create_app(settings)
+    except ModelUnavailable as exc:
+        print(f"xrteach: {exc}", file=sys.stderr)
+        return 2
+    print(banner(settings, lan), flush=True)
+    config = uvicorn.Config(
+        app,
+        host=host,
+        port=settings.port,
+        log_level=settings.log_level,
+        ws_max_size=2 * 1024 * 1024,
+        ws_ping_interval=5.0,
+        ws_ping_timeout=10.0,
+        lifespan="on",
+        access_log=settings.log_level == "debug",
+        **ssl,
+    )
+    uvicorn.Server(config).run()
+    return 0
+
+
+def robots_cmd(_: argparse.Namespace) -> int:
+    from robots.registry import get_setup, setup_names
+
+    for name in setup_names():
+        spec = get_setup(name).spec
+        dof = len(spec.joint_names)
+        grippers = len(spec.gripper_names)
+        cams = ", ".join(spec.cameras) or "none"
+        print(
+            f"{name:16s} {dof} arm DoF + {grippers} gripper(s), {spec.control_rate_hz:.0f} Hz, "
+            f"cameras: {cams} — {spec.description}"
+        )
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="xrteach", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p_serve = sub.add_parser("serve", help="run the teleoperation server")
+    _add_settings_flags(p_serve)
+    p_serve.set_defaults(func=serve)
+    p_robots = sub.add_parser("robots", help="list the robot setups")
+    p_robots.set_defaults(func=robots_cmd)
+    args = parser.parse_args(argv)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    result: int = args.func(args)
+    return result
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,154 @@
+"""A scripted operator: streams synthetic hand frames over `/ws` (tests, benchmarks, demos)."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections import deque
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import ClientConnection, connect
+
+from retarget.synthetic_hand import head_pose, synthetic_hand
+from server.protocol import encode_frame
+
+Array = npt.NDArray[np.float64]
+
+
+class HandStreamer:
+    """Sends one frame per period from its own thread; the caller moves the hands in between.
+
+    `rate_hz=None` sends as fast as the socket takes them (flood benchmark).
+    """
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        rate_hz: float | None = 90.0,
+        right_wrist: npt.ArrayLike = (0.2, 1.2, -0.35),
+        head: Array | None = None,
+    ) -> None:
+        self.url = url
+        self.rate_hz = rate_hz
+        self._lock = threading.Lock()
+        self.right_wrist = np.asarray(right_wrist, dtype=np.float64)
+        self.right_wxyz = np.array([1.0, 0.0, 0.0, 0.0])
+        self.right_pinch = 0.0
+        self.right_tracked = True
+        self.left_wrist: Array | None = None
+        self.head = head if head is not None else head_pose()
+        self.seq = 0
+        self.sent = 0
+        self.messages: deque[dict[str, Any]] = deque(maxlen=2000)
+        self.close_code: int | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._ws: ClientConnection | None = None
+
+    # -- pose control (any thread) ----------------------------------------------------------------
+    def set_right(
+        self,
+        wrist: npt.ArrayLike | None = None,
+        *,
+        wxyz: npt.ArrayLike | None = None,
+        pinch: float | None = None,
+        tracked: bool | None = None,
+    ) -> None:
+        with self._lock:
+            if wrist is not None:
+                self.right_wrist = np.asarray(wrist, dtype=np.float64)
+            if wxyz is not None:
+                self.right_wxyz = np.asarray(wxyz, dtype=np.float64)
+            if pinch is not None:
+                self.right_pinch = pinch
+            if tracked is not None:
+                self.right_tracked = tracked
+
+    def move_right(self, delta: npt.ArrayLike, duration_s: float, steps_hz: float = 90.0) -> None:
+        """Move the right wrist by `delta` [m] in a straight line over `duration_s` (blocking)."""
+        start = self.right_wrist.copy()
+        d = np.asarray(delta, dtype=np.float64)
+        n = max(1, int(duration_s * steps_hz))
+        for i in range(1, n + 1):
+            self.set_right(start + d * (i / n))
+            time.sleep(duration_s / n)
+
+    def frame(self) -> bytes:
+        with self._lock:
+            self.seq = (self.seq + 1) & 0xFFFFFFFF
+            right = (
+                synthetic_hand(self.right_wrist, self.right_wxyz, pinch=self.right_pinch)
+                if self.right_tracked
+                else None
+            )
+            left = (
+                synthetic_hand(self.left_wrist, side="left") if self.left_wrist is not None else None
+            )
+            return encode_frame(
+                seq=self.seq,
+                t_ms=time.time() * 1000.0,
+                head=self.head,
+                left_hand=left,
+                right_hand=right,
+            )
+
+    # -- socket ---------------------------------------------------------------------------------------
+    def send_json(self, message: dict[str, Any]) -> None:
+        assert self._ws is not None
+        self._ws.send(json.dumps(message))
+
+    def start(self) -> HandStreamer:
+        self._ws = connect(self.url, open_timeout=10, max_size=2**22).__enter__()
+        self._thread = threading.Thread(target=self._run, name="hand-streamer", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+        if self._ws is not None:
+            self._ws.close()
+
+    def __enter__(self) -> HandStreamer:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def _drain(self) -> None:
+        assert self._ws is not None
+        while True:
+            try:
+                raw = self._ws.recv(timeout=0)
+            except TimeoutError:
+                return
+            if isinstance(raw, str):
+                self.messages.append(json.loads(raw))
+
+    def _run(self) -> None:
+        assert self._ws is not None
+        period = 1.0 / self.rate_hz if self.rate_hz else 0.0
+        next_t = time.monotonic()
+        try:
+            while not self._stop.is_set():
+                self._ws.send(self.frame())
+                self.sent += 1
+                self._drain()
+                if period:
+                    next_t += period
+                    delay = next_t - time.monotonic()
+                    if delay > 0:
+                        time.sleep(delay)
+                    else:
+                        next_t = time.monotonic()
+        except ConnectionClosed as exc:
+            self.close_code = exc.rcvd.code if exc.rcvd is not None else None
+
+    def errors(self) -> list[dict[str, Any]]:
+        return [m for m in list(self.messages) if m.get("type") == "error"]

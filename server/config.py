@@ -1,0 +1,45 @@
+"""One typed settings object: CLI flags and XRTEACH_* environment variables map onto it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """Everything `xrteach serve` can be told. Printed at start-up."""
+
+    model_config = SettingsConfigDict(env_prefix="XRTEACH_", extra="forbid")
+
+    robot: str = Field("panda", description="robot setup to serve (see `xrteach robots`)")
+    host: str | None = Field(
+        None, description="interface to bind; default all interfaces (localhost only with --http)"
+    )
+    port: int = Field(8443, ge=1, le=65535, description="HTTPS (or HTTP) port")
+    http: bool = Field(False, description="plain HTTP (for `adb reverse` to localhost)")
+    cert_dir: Path | None = Field(None, description="where the self-signed certificate is kept")
+    dataset: Path | None = Field(None, description="dataset folder (default ./data/<setup>)")
+    no_dashboard: bool = Field(False, description="do not start the viser dashboard")
+    scale: float = Field(1.0, gt=0.0, le=2.0, description="initial motion scale")
+    precision_scale: float = Field(0.3, gt=0.0, le=2.0, description="scale of precision mode")
+    gripper_mode: Literal["continuous", "toggle"] = Field(
+        "continuous", description="pinch → gripper: width follows the pinch, or each pinch toggles"
+    )
+    facing_operator: bool = Field(False, description="the robot faces the operator (mirror map)")
+    filter: bool = Field(False, description="One Euro filter on the end-effector target")
+    stale_after_ms: float = Field(150.0, gt=0, description="auto-pause after this long w/o input")
+    log_level: Literal["debug", "info", "warning", "error"] = "info"
+
+    def bind_host(self) -> str:
+        if self.host is not None:
+            return self.host
+        return "127.0.0.1" if self.http else "0.0.0.0"
+
+    def scheme(self) -> str:
+        return "http" if self.http else "https"
+
+    def dataset_dir(self) -> Path:
+        return self.dataset if self.dataset is not None else Path("data") / self.robot

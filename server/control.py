@@ -1,0 +1,190 @@
+"""The control loop thread: newest hand frame → session → retarget → IK → robot command."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from retarget.arm import ClutchedArmMapper
+from retarget.filters import OneEuroFilter
+from retarget.gripper import PinchGripper
+from retarget.hand import pinch_distance, wrist_pose
+from retarget.ik import ArmIK, IKFailed
+from retarget.transforms import quat_to_mat, yaw_about_y
+from robots.base import Robot
+from robots.spec import RobotCommand
+from server.config import Settings
+from server.protocol import HandFrame
+from server.session import Session, TeleopState
+from server.slots import LatestSlot
+from server.telemetry import Telemetry
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ReceivedFrame:
+    """A validated frame with the server's monotonic timestamps [ns]."""
+
+    frame: HandFrame
+    t_recv_ns: int
+    t_decoded_ns: int
+
+
+class ControlLoop:
+    """Thread `control-loop`: runs at the setup's rate, woken early by each new frame.
+
+    A new frame is processed as soon as it arrives (so the pipeline latency is the work, not the
+    wait for a tick), but never more often than twice the control rate; with no new frame the loop
+    still ticks at its rate for the watchdog. The robot is commanded only while engaged.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        session: Session,
+        frames: LatestSlot[ReceivedFrame],
+        telemetry: Telemetry,
+        settings: Settings,
+    ) -> None:
+        self.robot = robot
+        self.session = session
+        self.frames = frames
+        self.telemetry = telemetry
+        spec = robot.spec
+        self.period_s = 1.0 / spec.control_rate_hz
+        self.ik = ArmIK(spec.kinematic_model(), spec.arms, dt=self.period_s)
+        self.mappers = {
+            arm.name: ClutchedArmMapper(
+                scale=session.scale,
+                facing_operator=settings.facing_operator,
+                workspace_min=spec.workspace_min,
+                workspace_max=spec.workspace_max,
+            )
+            for arm in spec.arms
+        }
+        self.grippers = {
+            arm.name: PinchGripper(settings.gripper_mode) for arm in spec.arms if arm.gripper
+        }
+        self.filters = (
+            {arm.name: OneEuroFilter() for arm in spec.arms} if settings.filter else None
+        )
+        self._closures = {arm.gripper: 0.0 for arm in spec.arms if arm.gripper}
+        self._anchored_epoch = -1
+        self._last_version = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.targets: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self.last_error: str | None = None
+
+    def start(self) -> None:
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="control-loop", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.frames.wake()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+
+    # -- one tick -----------------------------------------------------------------------------------
+    def _anchor(self, received: ReceivedFrame) -> None:
+        """Clutch in at the measured robot state and the current hand pose."""
+        state = self.robot.state()
+        spec = self.robot.spec
+        arm_q = {}
+        offset = 0
+        for arm in spec.arms:
+            n = len(arm.joint_names)
+            arm_q[arm.name] = state.q[offset : offset + n]
+            offset += n
+        self.ik.sync(arm_q)
+        frame = received.frame
+        head_yaw = yaw_about_y(quat_to_mat(frame.head[3:7])) if frame.head_valid else 0.0
+        for arm in spec.arms:
+            joints = frame.hand(arm.hand)
+            assert joints is not None
+            p_hand, R_hand = wrist_pose(joints)
+            p_ee, R_ee = self.ik.ee_pose(arm.name)
+            mapper = self.mappers[arm.name]
+            mapper.scale = self.session.scale
+            mapper.set_anchor(p_hand, R_hand, p_ee, R_ee, head_yaw)
+            if self.filters is not None:
+                self.filters[arm.name].reset()
+        self._anchored_epoch = self.session.anchor_epoch
+
+    def step(self, received: ReceivedFrame | None, is_new: bool, now_ns: int) -> bool:
+        """Run one tick; returns True when the robot was commanded."""
+        spec = self.robot.spec
+        frame = received.frame if received is not None else None
+        tracked = frame is not None and all(frame.hand(a.hand) is not None for a in spec.arms)
+        self.session.watchdog(now_ns, tracked)
+        if self.session.state is not TeleopState.ENGAGED or not is_new or not tracked:
+            return False
+        assert received is not None and frame is not None
+        if self._anchored_epoch != self.session.anchor_epoch:
+            self._anchor(received)
+        targets = {}
+        t_s = now_ns / 1e9
+        for arm in spec.arms:
+            joints = frame.hand(arm.hand)
+            assert joints is not None
+            p_hand, R_hand = wrist_pose(joints)
+            p, R = self.mappers[arm.name].target_in_base(p_hand, R_hand)
+            if self.filters is not None:
+                p = self.filters[arm.name](p, t_s)
+            targets[arm.name] = (p, R)
+            if arm.gripper is not None:
+                self._closures[arm.gripper] = self.grippers[arm.name].update(
+                    pinch_distance(joints)
+                )
+        t_retargeted = time.monotonic_ns()
+        try:
+            arm_q = self.ik.solve(targets)
+        except IKFailed as exc:
+            self.telemetry.ik_failed()
+            self.last_error = str(exc)
+            return False  # hold: the robot keeps its last command
+        t_ik = time.monotonic_ns()
+        self.targets = targets
+        self.robot.command(RobotCommand(arm_q=arm_q, grippers=dict(self._closures)))
+        t_cmd = time.monotonic_ns()
+        self.telemetry.frame_commanded(
+            received.t_recv_ns, received.t_decoded_ns, t_retargeted, t_ik, t_cmd
+        )
+        return True
+
+    def _run(self) -> None:
+        period_ns = int(self.period_s * 1e9)
+        min_gap_ns = period_ns // 2
+        last_tick = time.monotonic_ns()
+        next_deadline = last_tick + period_ns
+        while not self._stop.is_set():
+            timeout = max(0.0, (next_deadline - time.monotonic_ns()) / 1e9)
+            received, version = self.frames.wait_newer(self._last_version, timeout)
+            now = time.monotonic_ns()
+            is_new = version != self._last_version
+            if is_new and now - last_tick < min_gap_ns:
+                time.sleep((min_gap_ns - (now - last_tick)) / 1e9)
+                received, version = self.frames.get()
+                now = time.monotonic_ns()
+            if self._stop.is_set():
+                break
+            self._last_version = version
+            missed = now > next_deadline + period_ns // 2  # tick came > 1.5 periods apart
+            try:
+                self.step(received, is_new, now)
+            except Exception as exc:  # a bug must hold the robot, not kill the loop
+                log.exception("control tick failed; the robot holds")
+                self.last_error = f"control tick failed: {exc}"
+                self.session.pause("internal error in the control loop (see server log)")
+            done = time.monotonic_ns()
+            self.telemetry.tick((now - last_tick) / 1e6, (done - now) / 1e6, missed)
+            last_tick = now
+            next_deadline = now + period_ns

@@ -1,0 +1,131 @@
+"""The service layer: one object that owns the robot, session, control loop and telemetry.
+
+REST routes, the WebSocket and the dashboard all call this object, so behaviour is the same
+whichever door a request comes through.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Any
+
+from robots.base import Robot
+from robots.registry import get_setup
+from server.config import Settings
+from server.control import ControlLoop, ReceivedFrame
+from server.protocol import PROTOCOL_VERSION
+from server.session import Session
+from server.slots import LatestSlot
+from server.telemetry import Telemetry
+
+log = logging.getLogger(__name__)
+
+
+class Runtime:
+    def __init__(self, settings: Settings, robot: Robot | None = None) -> None:
+        self.settings = settings
+        self.robot: Robot = robot if robot is not None else get_setup(settings.robot).make_sim()
+        self.spec = self.robot.spec
+        self.session = Session(scale=settings.scale, stale_after_ms=settings.stale_after_ms)
+        self.telemetry = Telemetry()
+        self.frames: LatestSlot[ReceivedFrame] = LatestSlot()
+        self.control = ControlLoop(self.robot, self.session, self.frames, self.telemetry, settings)
+        self.driving_hands = tuple(sorted({arm.hand for arm in self.spec.arms}))
+        self.started_ns = time.monotonic_ns()
+        self._operator_lock = threading.Lock()
+        self._operator: int | None = None
+        self._running = False
+
+    # -- lifecycle ------------------------------------------------------------------------------
+    def start(self) -> None:
+        if self._running:
+            return
+        self.robot.start()
+        self.control.start()
+        self._running = True
+        log.info("robot %s (%s) and control loop started", self.spec.setup, self.robot.backend)
+
+    def stop(self) -> None:
+        if not self._running:
+            return
+        self.session.pause("server shutting down")
+        self.control.stop()
+        self.robot.stop()
+        self._running = False
+        log.info("control loop and robot stopped")
+
+    # -- the operator ---------------------------------------------------------------------------
+    def claim_operator(self, conn_id: int) -> bool:
+        """Claim control when nobody has it; True when `conn_id` is (now) the operator."""
+        with self._operator_lock:
+            if self._operator is None:
+                self._operator = conn_id
+                self.session.operator_changed(True)
+            return self._operator == conn_id
+
+    def release_operator(self, conn_id: int) -> None:
+        with self._operator_lock:
+            if self._operator == conn_id:
+                self._operator = None
+                self.session.operator_changed(False)
+
+    def has_operator(self) -> bool:
+        return self._operator is not None
+
+    def is_operator(self, conn_id: int) -> bool:
+        return self._operator == conn_id
+
+    # -- frames ---------------------------------------------------------------------------------
+    def submit_frame(self, received: ReceivedFrame) -> None:
+        """A validated operator frame (called on the event loop; only cheap work here)."""
+        self.telemetry.frame_accepted(received.t_recv_ns)
+        frame = received.frame
+        if any(frame.hand(h) is not None for h in self.driving_hands):
+            self.session.input_seen(received.t_recv_ns)
+        self.frames.put(received)
+
+    # -- status ---------------------------------------------------------------------------------
+    def status(self) -> dict[str, Any]:
+        state = self.robot.state()
+        robot: dict[str, Any] = {
+            "setup": self.spec.setup,
+            "backend": self.robot.backend,
+            "joint_names": list(self.spec.joint_names),
+            "q": [round(float(v), 6) for v in state.q],
+            "end_effectors": {
+                name: {
+                    "position": [round(float(v), 6) for v in ee.position],
+                    "wxyz": [round(float(v), 6) for v in ee.wxyz],
+                }
+                for name, ee in state.end_effectors.items()
+            },
+            "grippers": {k: round(v, 4) for k, v in state.grippers.items()},
+            "sim_time": round(state.sim_time, 4),
+            "workspace": {"min": self.spec.workspace_min, "max": self.spec.workspace_max},
+        }
+        targets = self.control.targets
+        if targets:
+            robot["targets"] = {
+                name: {"position": [round(float(v), 6) for v in p]}
+                for name, (p, _R) in targets.items()
+            }
+        return {
+            "protocol": PROTOCOL_VERSION,
+            "robot": robot,
+            "teleop": self.session.snapshot(),
+            "input": self.telemetry.input_summary(),
+            "latency_ms": self.telemetry.latency_summary(),
+            "recording": {"active": False, "episode_index": None, "frames": 0},
+            "control": {
+                "rate_hz": self.spec.control_rate_hz,
+                "ik_failures": self.telemetry.ik_failures,
+                "deadline_misses": self.telemetry.deadline_misses,
+                "last_error": self.control.last_error,
+            },
+            "server": {
+                "uptime_s": round((time.monotonic_ns() - self.started_ns) / 1e9, 2),
+                "scheme": self.settings.scheme(),
+            },
+        }

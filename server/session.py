@@ -1,0 +1,145 @@
+"""The teleoperation session: `idle → engaged ⇄ paused`, and `estopped`, left only by a clear.
+
+One object serves the socket, REST and the dashboard alike; every method is thread-safe.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from enum import Enum
+
+
+class TeleopState(str, Enum):
+    IDLE = "idle"
+    ENGAGED = "engaged"
+    PAUSED = "paused"
+    ESTOPPED = "estopped"
+
+
+class SessionError(Exception):
+    """A request the session refuses; `status` is the HTTP status that fits."""
+
+    def __init__(self, code: str, message: str, status: int = 409) -> None:
+        super().__init__(message)
+        self.code = code
+        self.message = message
+        self.status = status
+
+
+MIN_SCALE = 0.05
+MAX_SCALE = 2.0
+
+
+class Session:
+    def __init__(self, *, scale: float = 1.0, stale_after_ms: float = 150.0) -> None:
+        self._lock = threading.Lock()
+        self._state = TeleopState.IDLE
+        self._scale = scale
+        self.stale_after_ns = int(stale_after_ms * 1e6)
+        self._anchor_epoch = 0  # bumped at every (re-)engage and scale change: re-anchor
+        self.reason = "waiting for the operator to engage"
+        self.operator_connected = False
+        self._last_input_ns = 0  # newest valid (tracked-hand) frame
+        self.changed_at_ns = time.monotonic_ns()
+
+    # -- read ----------------------------------------------------------------------------------------
+    @property
+    def state(self) -> TeleopState:
+        return self._state
+
+    @property
+    def scale(self) -> float:
+        return self._scale
+
+    @property
+    def anchor_epoch(self) -> int:
+        return self._anchor_epoch
+
+    def snapshot(self) -> dict[str, object]:
+        with self._lock:
+            return {
+                "state": self._state.value,
+                "scale": self._scale,
+                "operator_connected": self.operator_connected,
+                "reason": self.reason,
+            }
+
+    # -- transitions -----------------------------------------------------------------------------
+    def _set(self, state: TeleopState, reason: str) -> None:
+        self._state = state
+        self.reason = reason
+        self.changed_at_ns = time.monotonic_ns()
+
+    def engage(self, now_ns: int | None = None) -> TeleopState:
+        now = time.monotonic_ns() if now_ns is None else now_ns
+        with self._lock:
+            if self._state is TeleopState.ESTOPPED:
+                raise SessionError(
+                    "estopped", "the e-stop is active: clear it first (POST /api/estop/clear)"
+                )
+            if self._state is TeleopState.ENGAGED:
+                return self._state
+            if not self.operator_connected or now - self._last_input_ns > self.stale_after_ns:
+                raise SessionError(
+                    "no_input",
+                    "no tracked hand from the operator in the last "
+                    f"{self.stale_after_ns / 1e6:.0f} ms: open the page, enter XR and show your hands",
+                )
+            self._anchor_epoch += 1
+            self._set(TeleopState.ENGAGED, "engaged")
+            return self._state
+
+    def pause(self, reason: str = "paused by request") -> TeleopState:
+        with self._lock:
+            if self._state is TeleopState.ENGAGED:
+                self._set(TeleopState.PAUSED, reason)
+            return self._state
+
+    def estop(self, reason: str = "e-stop") -> TeleopState:
+        with self._lock:
+            self._set(TeleopState.ESTOPPED, reason)
+            return self._state
+
+    def clear_estop(self) -> TeleopState:
+        with self._lock:
+            if self._state is TeleopState.ESTOPPED:
+                self._set(TeleopState.IDLE, "e-stop cleared")
+            return self._state
+
+    def set_scale(self, scale: float) -> float:
+        if not (MIN_SCALE <= scale <= MAX_SCALE):
+            raise SessionError(
+                "bad_value", f"scale must be between {MIN_SCALE} and {MAX_SCALE}; got {scale}", 422
+            )
+        with self._lock:
+            if scale != self._scale:
+                self._scale = scale
+                self._anchor_epoch += 1  # re-anchor so the target does not jump
+            return self._scale
+
+    # -- inputs from the socket and the control loop --------------------------------------------------
+    def operator_changed(self, connected: bool) -> None:
+        with self._lock:
+            self.operator_connected = connected
+            if not connected and self._state is TeleopState.ENGAGED:
+                self._set(TeleopState.PAUSED, "operator disconnected")
+
+    def input_seen(self, t_ns: int) -> None:
+        """A frame with the driving hand tracked arrived (socket thread)."""
+        self._last_input_ns = t_ns
+
+    def watchdog(self, now_ns: int, hand_tracked: bool) -> None:
+        """Pause when the engaged operator's hand is lost or input went stale (control loop)."""
+        if self._state is not TeleopState.ENGAGED:
+            return
+        with self._lock:
+            if self._state is not TeleopState.ENGAGED:
+                return
+            if now_ns - self._last_input_ns > self.stale_after_ns:
+                self._set(
+                    TeleopState.PAUSED,
+                    f"input stale: no tracked hand for {self.stale_after_ns / 1e6:.0f} ms",
+                )
+            elif not hand_tracked:
+                self._set(TeleopState.PAUSED, "hand tracking lost")

@@ -1,0 +1,157 @@
+"""Measured latency and rates: per-stage monotonic timestamps in fixed-size rings."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+STAGES = ("decode", "retarget", "ik", "command")
+
+
+class Ring:
+    """The last `size` float samples; percentiles over what is there."""
+
+    def __init__(self, size: int = 4096) -> None:
+        self._buf = np.zeros(size)
+        self._n = 0
+        self._i = 0
+
+    def add(self, value: float) -> None:
+        self._buf[self._i] = value
+        self._i = (self._i + 1) % len(self._buf)
+        self._n = min(self._n + 1, len(self._buf))
+
+    def values(self) -> np.ndarray:
+        return self._buf[: self._n].copy()
+
+    def __len__(self) -> int:
+        return self._n
+
+
+class RateMeter:
+    """Events per second over the last `window_s`."""
+
+    def __init__(self, window_s: float = 1.0, capacity: int = 8192) -> None:
+        self.window_ns = int(window_s * 1e9)
+        self._t = np.zeros(capacity, dtype=np.int64)
+        self._i = 0
+        self._n = 0
+
+    def tick(self, t_ns: int) -> None:
+        self._t[self._i] = t_ns
+        self._i = (self._i + 1) % len(self._t)
+        self._n = min(self._n + 1, len(self._t))
+
+    def rate(self, now_ns: int | None = None) -> float:
+        now = time.monotonic_ns() if now_ns is None else now_ns
+        recent = self._t[: self._n]
+        count = int(np.count_nonzero(recent > now - self.window_ns))
+        return count / (self.window_ns / 1e9)
+
+
+def _pct(values: np.ndarray, q: float) -> float:
+    return float(np.percentile(values, q)) if len(values) else 0.0
+
+
+class Telemetry:
+    """Thread-safe store of what every stage measured; read by status and the benchmarks."""
+
+    def __init__(self, size: int = 4096) -> None:
+        self._lock = threading.Lock()
+        self.pipeline_ms = Ring(size)
+        self.stage_ms = {s: Ring(size) for s in STAGES}
+        self.ik_solve_ms = Ring(size)
+        self.tick_period_ms = Ring(size)
+        self.tick_work_ms = Ring(size)
+        self.input_rate = RateMeter()
+        self.frames_accepted = 0
+        self.frames_rejected = 0
+        self.rejected_by_code: dict[str, int] = {}
+        self.control_ticks = 0
+        self.deadline_misses = 0
+        self.ik_failures = 0
+        self.frames_commanded = 0
+
+    def frame_accepted(self, t_ns: int) -> None:
+        with self._lock:
+            self.frames_accepted += 1
+            self.input_rate.tick(t_ns)
+
+    def frame_rejected(self, code: str) -> None:
+        with self._lock:
+            self.frames_rejected += 1
+            self.rejected_by_code[code] = self.rejected_by_code.get(code, 0) + 1
+
+    def frame_commanded(
+        self, t_recv: int, t_decoded: int, t_retargeted: int, t_ik: int, t_commanded: int
+    ) -> None:
+        """Record one frame's stage timestamps (time.monotonic_ns())."""
+        with self._lock:
+            self.frames_commanded += 1
+            self.pipeline_ms.add((t_commanded - t_recv) / 1e6)
+            self.stage_ms["decode"].add((t_decoded - t_recv) / 1e6)
+            self.stage_ms["retarget"].add((t_retargeted - t_decoded) / 1e6)
+            self.stage_ms["ik"].add((t_ik - t_retargeted) / 1e6)
+            self.stage_ms["command"].add((t_commanded - t_ik) / 1e6)
+            self.ik_solve_ms.add((t_ik - t_retargeted) / 1e6)
+
+    def tick(self, period_ms: float, work_ms: float, missed: bool) -> None:
+        with self._lock:
+            self.control_ticks += 1
+            self.tick_period_ms.add(period_ms)
+            self.tick_work_ms.add(work_ms)
+            if missed:
+                self.deadline_misses += 1
+
+    def ik_failed(self) -> None:
+        with self._lock:
+            self.ik_failures += 1
+
+    def input_summary(self) -> dict[str, object]:
+        with self._lock:
+            return {
+                "frames_accepted": self.frames_accepted,
+                "frames_rejected": self.frames_rejected,
+                "rejected_by_code": dict(self.rejected_by_code),
+                "rate_hz": round(self.input_rate.rate(), 2),
+            }
+
+    def latency_summary(self) -> dict[str, float]:
+        with self._lock:
+            p = self.pipeline_ms.values()
+            ik = self.ik_solve_ms.values()
+        return {
+            "pipeline_p50": round(_pct(p, 50), 4),
+            "pipeline_p99": round(_pct(p, 99), 4),
+            "ik_p50": round(_pct(ik, 50), 4),
+            "ik_p99": round(_pct(ik, 99), 4),
+        }
+
+    def detail(self) -> dict[str, object]:
+        """Percentiles of every stage over the last samples (GET /api/telemetry)."""
+
+        def summary(ring: Ring) -> dict[str, float | int]:
+            v = ring.values()
+            return {
+                "n": len(v),
+                "p50": round(_pct(v, 50), 4),
+                "p90": round(_pct(v, 90), 4),
+                "p99": round(_pct(v, 99), 4),
+                "max": round(float(v.max()) if len(v) else 0.0, 4),
+            }
+
+        with self._lock:
+            return {
+                "pipeline_ms": summary(self.pipeline_ms),
+                "stages_ms": {s: summary(r) for s, r in self.stage_ms.items()},
+                "control": {
+                    "ticks": self.control_ticks,
+                    "deadline_misses": self.deadline_misses,
+                    "ik_failures": self.ik_failures,
+                    "frames_commanded": self.frames_commanded,
+                    "period_ms": summary(self.tick_period_ms),
+                    "work_ms": summary(self.tick_work_ms),
+                },
+            }

@@ -1,0 +1,182 @@
+"""`WS /ws`: binary hand frames in, JSON control messages both ways (docs/protocol.md)."""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import json
+import logging
+import time
+from typing import Any
+
+from fastapi import WebSocket, WebSocketDisconnect
+from starlette.websockets import WebSocketState
+
+from server.control import ReceivedFrame
+from server.protocol import PROTOCOL_VERSION, FrameError, decode_frame
+from server.runtime import Runtime
+from server.session import SessionError
+
+log = logging.getLogger(__name__)
+
+MAX_TEXT_BYTES = 64 * 1024
+GARBAGE_CLOSE_AFTER_NS = 1_000_000_000
+ERROR_INTERVAL_NS = 1_000_000_000  # at most one error message per code per second
+STATUS_INTERVAL_S = 0.1
+
+_conn_ids = itertools.count(1)
+
+
+class Connection:
+    """One client socket: its seq tracking, garbage timer and rate-limited errors."""
+
+    def __init__(self, ws: WebSocket, runtime: Runtime) -> None:
+        self.ws = ws
+        self.runtime = runtime
+        self.id = next(_conn_ids)
+        self.newest_seq: int | None = None
+        self.bad_since_ns: int | None = None
+        self._last_error_ns: dict[str, int] = {}
+        self.closed = False
+
+    async def send_json(self, message: dict[str, Any]) -> None:
+        if self.closed or self.ws.application_state is not WebSocketState.CONNECTED:
+            return
+        try:
+            await self.ws.send_text(json.dumps(message, separators=(",", ":")))
+        except (WebSocketDisconnect, RuntimeError):
+            self.closed = True
+
+    async def error(self, code: str, message: str, *, rate_limited: bool = True) -> None:
+        now = time.monotonic_ns()
+        if rate_limited:
+            if now - self._last_error_ns.get(code, -ERROR_INTERVAL_NS) < ERROR_INTERVAL_NS:
+                return
+            self._last_error_ns[code] = now
+        await self.send_json({"type": "error", "code": code, "message": message})
+
+    async def rejected(self, code: str, message: str, now_ns: int) -> None:
+        """Count a rejected input; close the socket after a second of nothing else."""
+        self.runtime.telemetry.frame_rejected(code)
+        if self.bad_since_ns is None:
+            self.bad_since_ns = now_ns
+        await self.error(code, message)
+        if now_ns - self.bad_since_ns >= GARBAGE_CLOSE_AFTER_NS:
+            log.warning("closing connection %d: only rejected input for 1 s", self.id)
+            self.closed = True
+            await self.ws.close(code=1008, reason="only invalid input for 1 s")
+
+    # -- binary ------------------------------------------------------------------------------------
+    async def on_bytes(self, data: bytes) -> None:
+        t_recv = time.monotonic_ns()
+        if not self.runtime.claim_operator(self.id):
+            self.runtime.telemetry.frame_rejected("not_operator")
+            await self.error(
+                "not_operator", "another client is the operator; frames from this one are ignored"
+            )
+            return
+        try:
+            frame = decode_frame(data, self.newest_seq)
+        except FrameError as exc:
+            await self.rejected(exc.code, exc.message, t_recv)
+            return
+        self.newest_seq = frame.seq
+        self.bad_since_ns = None
+        self.runtime.submit_frame(ReceivedFrame(frame, t_recv, time.monotonic_ns()))
+
+    # -- text ----------------------------------------------------------------------------------------
+    async def on_text(self, text: str) -> None:
+        now = time.monotonic_ns()
+        if len(text) > MAX_TEXT_BYTES:
+            await self.rejected("too_large", f"text messages are at most {MAX_TEXT_BYTES} bytes", now)
+            return
+        try:
+            message = json.loads(text)
+        except (ValueError, RecursionError):
+            await self.rejected("bad_json", "text messages must be JSON objects", now)
+            return
+        if not isinstance(message, dict) or not isinstance(message.get("type"), str):
+            await self.rejected("bad_json", 'a message is a JSON object with a "type" string', now)
+            return
+        self.bad_since_ns = None
+        await self.handle(message)
+
+    async def handle(self, message: dict[str, Any]) -> None:
+        kind = message["type"]
+        session = self.runtime.session
+        if kind == "ping":
+            await self.send_json(
+                {"type": "pong", "t_ms": message.get("t_ms"), "server_ns": time.monotonic_ns()}
+            )
+            return
+        if kind == "estop":  # anyone connected may stop the robot
+            session.estop("e-stop from a headset")
+            await self.ack(kind)
+            return
+        if kind not in ("engage", "pause", "scale", "estop_clear"):
+            await self.error(
+                "unknown_type", f"unknown message type {kind!r}; see docs/protocol.md", rate_limited=False
+            )
+            return
+        if not self.runtime.claim_operator(self.id):
+            await self.error("not_operator", "only the operator can do that", rate_limited=False)
+            return
+        try:
+            if kind == "engage":
+                session.engage()
+            elif kind == "pause":
+                session.pause("paused by the operator")
+            elif kind == "estop_clear":
+                session.clear_estop()
+            else:
+                scale = message.get("scale")
+                if isinstance(scale, bool) or not isinstance(scale, (int, float)):
+                    raise SessionError("bad_value", '"scale" must be a number', 422)
+                session.set_scale(float(scale))
+        except SessionError as exc:
+            await self.error(exc.code, exc.message, rate_limited=False)
+            return
+        await self.ack(kind)
+
+    async def ack(self, kind: str) -> None:
+        await self.send_json({"type": "ack", "request": kind, "state": self.runtime.session.state.value})
+
+    async def status_loop(self) -> None:
+        while not self.closed:
+            await asyncio.sleep(STATUS_INTERVAL_S)
+            status = self.runtime.status()
+            status["type"] = "status"
+            status["role"] = "operator" if self.runtime.is_operator(self.id) else "viewer"
+            await self.send_json(status)
+
+
+async def websocket_endpoint(ws: WebSocket) -> None:
+    runtime: Runtime = ws.app.state.runtime
+    await ws.accept()
+    conn = Connection(ws, runtime)
+    # The first client to stream frames (or send a control request) while nobody does becomes
+    # the operator until it disconnects; the others are viewers.
+    await conn.send_json(
+        {
+            "type": "hello",
+            "protocol": PROTOCOL_VERSION,
+            "role": "viewer" if runtime.has_operator() else "operator",
+            "setup": runtime.spec.setup,
+        }
+    )
+    status_task = asyncio.create_task(conn.status_loop())
+    try:
+        while not conn.closed:
+            message = await ws.receive()
+            if message["type"] == "websocket.disconnect":
+                break
+            if message.get("bytes") is not None:
+                await conn.on_bytes(message["bytes"])
+            elif message.get("text") is not None:
+                await conn.on_text(message["text"])
+    except WebSocketDisconnect:
+        pass
+    finally:
+        conn.closed = True
+        status_task.cancel()
+        runtime.release_operator(conn.id)

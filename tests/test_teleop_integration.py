@@ -1,0 +1,151 @@
+"""End to end: a real server on a free port, a scripted operator streaming at 90 Hz over /ws."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from server.client import HandStreamer
+from tests.conftest import RunningServer
+
+FORWARD = np.array([0.0, 0.0, -0.10])  # WebXR −Z: the operator's forward (head yaw 0)
+LEFT = np.array([-0.10, 0.0, 0.0])
+UP = np.array([0.0, 0.10, 0.0])
+
+
+def ee(server: RunningServer) -> np.ndarray:
+    return np.array(server.status()["robot"]["end_effectors"]["right"]["position"])
+
+
+def gripper(server: RunningServer) -> float:
+    return float(server.status()["robot"]["grippers"]["right"])
+
+
+def wait_for(predicate, timeout: float = 3.0, interval: float = 0.05) -> bool:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(interval)
+    return False
+
+
+def settle() -> None:
+    time.sleep(0.8)
+
+
+@pytest.fixture
+def operator(server: RunningServer) -> Iterator[HandStreamer]:
+    server.post("/api/estop/clear")
+    server.post("/api/sim/reset")
+    server.post("/api/teleop/scale", {"scale": 1.0})
+    streamer = HandStreamer(server.ws_url).start()
+    assert wait_for(lambda: server.status()["teleop"]["operator_connected"])
+    yield streamer
+    streamer.stop()
+    server.post("/api/teleop/pause")
+
+
+def engage(server: RunningServer) -> None:
+    r = server.post("/api/teleop/engage")
+    assert r.status_code == 200, r.text
+    assert r.json()["state"] == "engaged"
+
+
+@pytest.mark.parametrize(
+    ("hand_delta", "robot_axis"), [(FORWARD, 0), (LEFT, 1), (UP, 2)], ids=["forward", "left", "up"]
+)
+def test_hand_motion_moves_end_effector_along_robot_axis(
+    server: RunningServer, operator: HandStreamer, hand_delta: np.ndarray, robot_axis: int
+) -> None:
+    engage(server)
+    time.sleep(0.3)
+    p0 = ee(server)
+    operator.move_right(operator.right_wrist + hand_delta - operator.right_wrist, 1.0)
+    settle()
+    moved = ee(server) - p0
+    expected = np.zeros(3)
+    expected[robot_axis] = 0.10
+    assert np.allclose(moved, expected, atol=0.01), f"moved {moved}, expected {expected}"
+
+
+def test_pause_holds_end_effector_still_and_resume_continues(
+    server: RunningServer, operator: HandStreamer
+) -> None:
+    engage(server)
+    time.sleep(0.3)
+    operator.move_right(FORWARD * 0.5, 0.6)
+    settle()
+    p_paused = ee(server)
+    assert server.post("/api/teleop/pause").json()["state"] == "paused"
+    operator.move_right(FORWARD, 1.0)  # moves while paused: ignored
+    operator.move_right(UP, 0.5)
+    settle()
+    assert np.linalg.norm(ee(server) - p_paused) < 0.002
+    engage(server)  # re-anchors here: the robot continues from where it is, no jump
+    time.sleep(0.3)
+    assert np.linalg.norm(ee(server) - p_paused) < 0.002
+    operator.move_right(FORWARD * 0.5, 0.6)
+    settle()
+    moved = ee(server) - p_paused
+    assert np.allclose(moved, [0.05, 0.0, 0.0], atol=0.01), moved
+
+
+def test_precision_scale_shrinks_motion(server: RunningServer, operator: HandStreamer) -> None:
+    assert server.post("/api/teleop/scale", {"scale": 0.3}).status_code == 200
+    engage(server)
+    time.sleep(0.3)
+    p0 = ee(server)
+    operator.move_right(FORWARD, 1.0)
+    settle()
+    moved = ee(server) - p0
+    assert abs(moved[0] - 0.03) < 0.005, moved
+    assert np.linalg.norm(moved[1:]) < 0.005, moved
+
+
+def test_pinch_closes_gripper_and_release_opens_it(
+    server: RunningServer, operator: HandStreamer
+) -> None:
+    engage(server)
+    time.sleep(0.3)
+    assert gripper(server) < 0.1
+    operator.set_right(pinch=1.0)
+    assert wait_for(lambda: gripper(server) > 0.8), gripper(server)
+    operator.set_right(pinch=0.0)
+    assert wait_for(lambda: gripper(server) < 0.2), gripper(server)
+
+
+def test_lost_hand_pauses_and_robot_holds(server: RunningServer, operator: HandStreamer) -> None:
+    engage(server)
+    time.sleep(0.3)
+    operator.set_right(tracked=False)
+    assert wait_for(lambda: server.status()["teleop"]["state"] == "paused", timeout=1.0)
+    assert "tracking lost" in server.status()["teleop"]["reason"]
+    p = ee(server)
+    operator.set_right(tracked=True)
+    operator.move_right(FORWARD, 0.5)
+    settle()
+    assert np.linalg.norm(ee(server) - p) < 0.002
+
+
+def test_disconnect_pauses(server: RunningServer, operator: HandStreamer) -> None:
+    engage(server)
+    time.sleep(0.2)
+    operator.stop()
+    assert wait_for(lambda: server.status()["teleop"]["state"] == "paused", timeout=2.0)
+    status = server.status()
+    assert status["teleop"]["operator_connected"] is False
+
+
+def test_status_reports_input_rate_and_pipeline_latency(
+    server: RunningServer, operator: HandStreamer
+) -> None:
+    engage(server)
+    time.sleep(1.5)
+    status = server.status()
+    assert 70.0 <= status["input"]["rate_hz"] <= 100.0, status["input"]
+    lat = status["latency_ms"]
+    assert 0.0 < lat["pipeline_p50"] <= lat["pipeline_p99"] < 50.0, lat
