@@ -1,0 +1,138 @@
+"""Bad input over /ws and REST: clear errors, counted, never motion, garbage closes with 1008."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import httpx
+import numpy as np
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
+
+from retarget.synthetic_hand import head_pose, synthetic_hand
+from server.client import HandStreamer
+from server.protocol import encode_frame
+from tests.conftest import RunningServer
+
+
+def recv_json(ws, timeout: float = 2.0, want: str | None = None) -> dict:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        msg = json.loads(ws.recv(timeout=deadline - time.monotonic()))
+        if want is None or msg.get("type") == want:
+            return msg
+    raise TimeoutError(want)
+
+
+def test_rejected_frames_get_error_messages_and_counters_and_no_motion(
+    server: RunningServer,
+) -> None:
+    server.post("/api/estop/clear")
+    with HandStreamer(server.ws_url) as op:
+        time.sleep(0.3)
+        assert server.post("/api/teleop/engage").status_code == 200
+        time.sleep(0.3)
+        before = server.status()
+        p0 = np.array(before["robot"]["end_effectors"]["right"]["position"])
+        # A second socket claims nothing (the streamer is the operator); frames there are refused.
+        with connect(server.ws_url) as ws:
+            assert recv_json(ws, want="hello")["role"] == "viewer"
+            ws.send(encode_frame(seq=1, t_ms=0, right_hand=synthetic_hand((0.5, 1.0, -0.9))))
+            assert recv_json(ws, want="error")["code"] == "not_operator"
+        time.sleep(0.5)
+        after = server.status()
+        p1 = np.array(after["robot"]["end_effectors"]["right"]["position"])
+        assert np.linalg.norm(p1 - p0) < 0.002
+        assert after["input"]["rejected_by_code"].get("not_operator", 0) >= 1
+    server.post("/api/teleop/pause")
+
+
+def test_garbage_only_connection_is_closed_with_1008(server: RunningServer) -> None:
+    before = server.status()["input"]["frames_rejected"]
+    codes = set()
+    t0 = time.monotonic()
+    with connect(server.ws_url) as ws:
+        recv_json(ws, want="hello")
+        bad = [
+            b"junk",
+            b"XRH2" + bytes(1568),
+            encode_frame(seq=1, t_ms=0, right_hand=np.full((25, 7), np.nan)),
+        ]
+        try:
+            for i in range(400):
+                ws.send(bad[i % len(bad)])
+                time.sleep(0.005)
+                while True:
+                    try:
+                        msg = json.loads(ws.recv(timeout=0))
+                    except TimeoutError:
+                        break
+                    if msg.get("type") == "error":
+                        codes.add(msg["code"])
+            ws.recv(timeout=2)
+            raise AssertionError("the server kept a garbage-only connection open")
+        except ConnectionClosed as exc:
+            assert exc.rcvd is not None and exc.rcvd.code == 1008
+    elapsed = time.monotonic() - t0
+    assert 0.9 < elapsed < 3.0
+    assert {"bad_size", "bad_magic", "non_finite"} <= codes
+    status = server.status()
+    assert status["input"]["frames_rejected"] >= before + 100
+    assert status["teleop"]["state"] != "engaged"
+
+
+def test_json_control_messages_engage_pause_and_refuse_bad_values(server: RunningServer) -> None:
+    server.post("/api/estop/clear")
+    with connect(server.ws_url) as ws:
+        recv_json(ws, want="hello")
+        frame = encode_frame(seq=1, t_ms=0, head=head_pose(), right_hand=synthetic_hand((0.2, 1.2, -0.3)))
+        ws.send(frame)
+        ws.send(json.dumps({"type": "engage"}))
+        assert recv_json(ws, want="ack") == {"type": "ack", "request": "engage", "state": "engaged"}
+        ws.send(json.dumps({"type": "scale", "scale": "big"}))
+        assert recv_json(ws, want="error")["code"] == "bad_value"
+        ws.send(json.dumps({"type": "fly"}))
+        assert recv_json(ws, want="error")["code"] == "unknown_type"
+        ws.send("{not json")
+        assert recv_json(ws, want="error")["code"] == "bad_json"
+        ws.send(json.dumps({"type": "pause"}))
+        assert recv_json(ws, want="ack")["state"] == "paused"
+        status = recv_json(ws, want="status")
+        assert status["teleop"]["state"] == "paused" and status["role"] == "operator"
+
+
+def test_rest_errors_are_json_with_code_and_message(server: RunningServer) -> None:
+    r = server.post("/api/teleop/scale", {"scale": "fast"})
+    assert r.status_code == 422
+    assert r.json()["error"]["code"] == "bad_request" and "scale" in r.json()["error"]["message"]
+    r = server.post("/api/teleop/scale", {})
+    assert r.status_code == 422
+    r = httpx.post(server.base_url + "/api/teleop/scale", content=b"\xff\x00", timeout=5)
+    assert r.status_code == 422
+    r = server.get("/api/nothing-here")
+    assert r.status_code == 404 and r.json()["error"]["code"] == "not_found"
+    r = server.post("/api/teleop/engage")  # no operator streaming now
+    assert r.status_code == 409 and "show your hands" in r.json()["error"]["message"]
+
+
+def test_estop_from_rest_holds_until_cleared(server: RunningServer) -> None:
+    with HandStreamer(server.ws_url) as op:
+        time.sleep(0.3)
+        server.post("/api/estop/clear")
+        assert server.post("/api/teleop/engage").status_code == 200
+        assert server.post("/api/estop").json()["state"] == "estopped"
+        p0 = np.array(server.status()["robot"]["end_effectors"]["right"]["position"])
+        op.move_right([0, 0, -0.1], 0.5)
+        time.sleep(0.5)
+        p1 = np.array(server.status()["robot"]["end_effectors"]["right"]["position"])
+        assert np.linalg.norm(p1 - p0) < 0.002
+        assert server.post("/api/teleop/engage").status_code == 409
+        assert server.post("/api/estop/clear").json()["state"] == "idle"
+
+
+def test_openapi_docs_are_served(server: RunningServer) -> None:
+    assert server.get("/docs").status_code == 200
+    paths = server.get("/openapi.json").json()["paths"]
+    for path in ("/api/status", "/api/teleop/engage", "/api/teleop/scale", "/api/estop"):
+        assert path in paths
