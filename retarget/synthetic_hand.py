@@ -65,9 +65,7 @@ def synthetic_hand(
     return np.hstack([positions, np.tile(q / np.linalg.norm(q), (len(Joint), 1))])
 
 
-def head_pose(
-    position: npt.ArrayLike = (0.0, 1.6, 0.0), yaw_rad: float = 0.0
-) -> Array:
+def head_pose(position: npt.ArrayLike = (0.0, 1.6, 0.0), yaw_rad: float = 0.0) -> Array:
     """Head pose `px py pz qw qx qy qz`, turned `yaw_rad` about +Y (0 = looking along −Z)."""
     q = np.array([np.cos(yaw_rad / 2), 0.0, np.sin(yaw_rad / 2), 0.0])
     return np.concatenate([np.asarray(position, dtype=np.float64), q])

@@ -63,7 +63,8 @@ class MujocoSim:
             ids = [self._actuator_for_joint(j) for j in arm.joint_names]
             self._arm_actuators[arm.name] = np.array(ids, dtype=int)
         self._gripper_ids = {
-            name: (int(model.actuator(g.actuator).id), qadr(g.joint)) for name, g in grippers.items()
+            name: (int(model.actuator(g.actuator).id), qadr(g.joint))
+            for name, g in grippers.items()
         }
         self._ee_site_ids = {arm.name: int(model.site(arm.ee_site).id) for arm in spec.arms}
         self._ctrl = np.zeros(model.nu)

@@ -51,7 +51,9 @@ class RobotSpec:
         for arm in self.arms:
             if arm.name == name:
                 return arm
-        raise KeyError(f"setup {self.setup!r} has no arm {name!r}; arms: {[a.name for a in self.arms]}")
+        raise KeyError(
+            f"setup {self.setup!r} has no arm {name!r}; arms: {[a.name for a in self.arms]}"
+        )
 
 
 @dataclass(frozen=True)

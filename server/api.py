@@ -33,8 +33,8 @@ def _runtime(request: Request) -> Runtime:
 
 
 def _reply(runtime: Runtime) -> StateReply:
-    snap = runtime.session.snapshot()
-    return StateReply(state=str(snap["state"]), scale=float(snap["scale"]), reason=str(snap["reason"]))  # type: ignore[arg-type]
+    session = runtime.session
+    return StateReply(state=session.state.value, scale=session.scale, reason=session.reason)
 
 
 @router.get("/status", summary="Live state of robot, session, input, latency and recording")

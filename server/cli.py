@@ -31,7 +31,11 @@ def _add_settings_flags(parser: argparse.ArgumentParser) -> None:
         if typing.get_origin(field.annotation) is typing.Literal:
             choices = list(typing.get_args(field.annotation))
         parser.add_argument(
-            flag, dest=name, default=None, choices=choices, help=f"{help_text} (default: {field.default})"
+            flag,
+            dest=name,
+            default=None,
+            choices=choices,
+            help=f"{help_text} (default: {field.default})",
         )
 
 
@@ -91,7 +95,9 @@ def banner(settings: Settings, lan: list[str]) -> str:
     lines.append(f"  API docs:                               {local}docs")
     lines.append(f"  Live status:                            {local}api/status")
     if settings.http and bind not in ("127.0.0.1", "localhost", "::1"):
-        lines.append("  WARNING: plain HTTP on a network interface: anyone on it can reach the robot")
+        lines.append(
+            "  WARNING: plain HTTP on a network interface: anyone on it can reach the robot"
+        )
     if urls:
         lines.append("")
         lines.append(f"  Scan with the headset: {urls[0]}")

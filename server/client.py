@@ -87,7 +87,9 @@ class HandStreamer:
                 else None
             )
             left = (
-                synthetic_hand(self.left_wrist, side="left") if self.left_wrist is not None else None
+                synthetic_hand(self.left_wrist, side="left")
+                if self.left_wrist is not None
+                else None
             )
             return encode_frame(
                 seq=self.seq,

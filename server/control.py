@@ -70,9 +70,7 @@ class ControlLoop:
         self.grippers = {
             arm.name: PinchGripper(settings.gripper_mode) for arm in spec.arms if arm.gripper
         }
-        self.filters = (
-            {arm.name: OneEuroFilter() for arm in spec.arms} if settings.filter else None
-        )
+        self.filters = {arm.name: OneEuroFilter() for arm in spec.arms} if settings.filter else None
         self._closures = {arm.gripper: 0.0 for arm in spec.arms if arm.gripper}
         self._anchored_epoch = -1
         self._last_version = 0
@@ -141,9 +139,7 @@ class ControlLoop:
                 p = self.filters[arm.name](p, t_s)
             targets[arm.name] = (p, R)
             if arm.gripper is not None:
-                self._closures[arm.gripper] = self.grippers[arm.name].update(
-                    pinch_distance(joints)
-                )
+                self._closures[arm.gripper] = self.grippers[arm.name].update(pinch_distance(joints))
         t_retargeted = time.monotonic_ns()
         try:
             arm_q = self.ik.solve(targets)

@@ -118,7 +118,8 @@ def _check_poses(name: str, poses: npt.NDArray[np.float32]) -> None:
     norms = np.sqrt(np.einsum("ij,ij->i", quat, quat))
     if (np.abs(norms - 1.0) > QUAT_NORM_TOLERANCE).any():
         raise FrameError(
-            "bad_quaternion", f"{name}: a quaternion is not unit (norm off by > {QUAT_NORM_TOLERANCE})"
+            "bad_quaternion",
+            f"{name}: a quaternion is not unit (norm off by > {QUAT_NORM_TOLERANCE})",
         )
 
 
@@ -135,7 +136,9 @@ def decode_frame(data: bytes, newest_seq: int | None = None) -> HandFrame:
     if magic != MAGIC:
         raise FrameError("bad_magic", f"a hand frame starts with {MAGIC!r}; got {magic!r}")
     if flags & ~KNOWN_FLAGS:
-        raise FrameError("bad_flags", f"flags 0x{flags:x} set bits that protocol v1 does not define")
+        raise FrameError(
+            "bad_flags", f"flags 0x{flags:x} set bits that protocol v1 does not define"
+        )
     if not np.isfinite(t_ms):
         raise FrameError("non_finite", "t_ms is NaN or infinite")
     if newest_seq is not None and seq_is_older(seq, newest_seq):

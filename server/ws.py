@@ -88,7 +88,9 @@ class Connection:
     async def on_text(self, text: str) -> None:
         now = time.monotonic_ns()
         if len(text) > MAX_TEXT_BYTES:
-            await self.rejected("too_large", f"text messages are at most {MAX_TEXT_BYTES} bytes", now)
+            await self.rejected(
+                "too_large", f"text messages are at most {MAX_TEXT_BYTES} bytes", now
+            )
             return
         try:
             message = json.loads(text)
@@ -115,7 +117,9 @@ class Connection:
             return
         if kind not in ("engage", "pause", "scale", "estop_clear"):
             await self.error(
-                "unknown_type", f"unknown message type {kind!r}; see docs/protocol.md", rate_limited=False
+                "unknown_type",
+                f"unknown message type {kind!r}; see docs/protocol.md",
+                rate_limited=False,
             )
             return
         if not self.runtime.claim_operator(self.id):
@@ -139,7 +143,9 @@ class Connection:
         await self.ack(kind)
 
     async def ack(self, kind: str) -> None:
-        await self.send_json({"type": "ack", "request": kind, "state": self.runtime.session.state.value})
+        await self.send_json(
+            {"type": "ack", "request": kind, "state": self.runtime.session.state.value}
+        )
 
     async def status_loop(self) -> None:
         while not self.closed:

@@ -71,7 +71,10 @@ def start_server(tmp: Path, *extra: str, https: bool = False) -> RunningServer:
         if proc.poll() is not None:
             raise RuntimeError(f"server exited with {proc.returncode}:\n{server.log()}")
         try:
-            if httpx.get(server.base_url + "/api/status", timeout=1.0, verify=False).status_code == 200:
+            if (
+                httpx.get(server.base_url + "/api/status", timeout=1.0, verify=False).status_code
+                == 200
+            ):
                 return server
         except httpx.HTTPError:
             pass

@@ -51,7 +51,9 @@ def test_wrist_yaw_turns_end_effector_about_robot_up() -> None:
     _, R = anchored().target_in_base(P_HAND, R_hand)
     R_rel = R @ R_EE.T
     assert rotation_angle(R_rel) == pytest.approx(np.radians(30))
-    axis = np.array([R_rel[2, 1] - R_rel[1, 2], R_rel[0, 2] - R_rel[2, 0], R_rel[1, 0] - R_rel[0, 1]])
+    axis = np.array(
+        [R_rel[2, 1] - R_rel[1, 2], R_rel[0, 2] - R_rel[2, 0], R_rel[1, 0] - R_rel[0, 1]]
+    )
     np.testing.assert_allclose(axis / np.linalg.norm(axis), [0, 0, 1], atol=1e-12)
 
 
@@ -59,7 +61,9 @@ def test_wrist_roll_about_forward_rolls_about_robot_x() -> None:
     R_hand = quat_to_mat(quat_from_axis_angle([0, 0, -1], np.radians(20)))
     _, R = anchored().target_in_base(P_HAND, R_hand)
     R_rel = R @ R_EE.T
-    axis = np.array([R_rel[2, 1] - R_rel[1, 2], R_rel[0, 2] - R_rel[2, 0], R_rel[1, 0] - R_rel[0, 1]])
+    axis = np.array(
+        [R_rel[2, 1] - R_rel[1, 2], R_rel[0, 2] - R_rel[2, 0], R_rel[1, 0] - R_rel[0, 1]]
+    )
     np.testing.assert_allclose(axis / np.linalg.norm(axis), [1, 0, 0], atol=1e-12)
 
 

@@ -29,7 +29,7 @@ def test_rejected_frames_get_error_messages_and_counters_and_no_motion(
     server: RunningServer,
 ) -> None:
     server.post("/api/estop/clear")
-    with HandStreamer(server.ws_url) as op:
+    with HandStreamer(server.ws_url):
         time.sleep(0.3)
         assert server.post("/api/teleop/engage").status_code == 200
         time.sleep(0.3)
@@ -86,7 +86,9 @@ def test_json_control_messages_engage_pause_and_refuse_bad_values(server: Runnin
     server.post("/api/estop/clear")
     with connect(server.ws_url) as ws:
         recv_json(ws, want="hello")
-        frame = encode_frame(seq=1, t_ms=0, head=head_pose(), right_hand=synthetic_hand((0.2, 1.2, -0.3)))
+        frame = encode_frame(
+            seq=1, t_ms=0, head=head_pose(), right_hand=synthetic_hand((0.2, 1.2, -0.3))
+        )
         ws.send(frame)
         ws.send(json.dumps({"type": "engage"}))
         assert recv_json(ws, want="ack") == {"type": "ack", "request": "engage", "state": "engaged"}

@@ -1,0 +1,161 @@
+// End to end: the headset page under the emulated Quest 3 (IWER) drives the real server's sim robot.
+import { after, before, test } from "node:test";
+import assert from "node:assert/strict";
+
+import {
+  artifactPath,
+  getStatus,
+  launchBrowser,
+  missingPrerequisite,
+  sleep,
+  startServer,
+  waitFor,
+} from "./harness.mjs";
+
+const skip = missingPrerequisite();
+let server;
+let browser;
+let page;
+const consoleLines = [];
+
+before(async () => {
+  if (skip) return;
+  server = await startServer();
+  browser = await launchBrowser();
+  page = await browser.context.newPage();
+  page.on("console", (m) => consoleLines.push(`${m.type()}: ${m.text()}`));
+  page.on("pageerror", (e) => consoleLines.push(`pageerror: ${e.message}`));
+});
+
+after(async () => {
+  await browser?.close();
+  await server?.stop();
+});
+
+function rightHand(position) {
+  return page.evaluate(([x, y, z]) => {
+    window.xrteachEmulator.device.hands.right.position.set(x, y, z);
+  }, position);
+}
+
+/** Move the emulated left hand so its index fingertip pokes a HUD button, then take it back. */
+async function pokeHudButton(id) {
+  await page.evaluate(async (id) => {
+    const api = window.xrteach.debug;
+    const hand = window.xrteachEmulator.device.hands.left;
+    const b = api.buttons.find((x) => x.id === id);
+    const u = (b.u0 + b.u1) / 2;
+    const v = (b.v0 + b.v1) / 2;
+    const home = [hand.position.x, hand.position.y, hand.position.z];
+    const tip = api.indexTip("left");
+    const wait = (ms) => new Promise((r) => setTimeout(r, ms));
+    const putTipAt = (p) => hand.position.set(home[0] + p[0] - tip[0], home[1] + p[1] - tip[1], home[2] + p[2] - tip[2]);
+    putTipAt(api.hudPoint(u, v, 0.06));
+    await wait(300);
+    for (let z = 0.05; z >= -0.01; z -= 0.01) {
+      putTipAt(api.hudPoint(u, v, z));
+      await wait(60);
+    }
+    await wait(200);
+    putTipAt(api.hudPoint(u, v, 0.06));
+    await wait(200);
+    hand.position.set(...home);
+  }, id);
+}
+
+test("emulated hands stream, engage, move the end effector 10 cm and pinch the gripper", { skip: skip ?? false, timeout: 90000 }, async (t) => {
+  try {
+    await page.goto(`${server.base}/?emulate=1&devui=0`);
+    await waitFor("the socket to open", () => page.evaluate(() => window.xrteach?.hud.connected));
+    await waitFor("Enter XR to be enabled", () => page.locator("#enter-xr").isEnabled());
+    await page.click("#enter-xr");
+    await waitFor("the XR session", () => page.evaluate(() => window.xrteach.state.xr.active));
+    const space = await page.evaluate(() => window.xrteach.state.xr);
+    assert.equal(space.referenceSpace, "local-floor");
+    assert.equal(space.handTracking, true);
+
+    // Put the right hand somewhere comfortable, then let frames flow.
+    const start = [0.2, 1.3, -0.35];
+    await rightHand(start);
+    const s0 = await getStatus(server.base);
+    const s1 = await waitFor(
+      "frames to be accepted",
+      async () => {
+        const s = await getStatus(server.base);
+        return s.input.frames_accepted >= s0.input.frames_accepted + 20 ? s : null;
+      },
+      15000,
+    );
+    assert.equal(s1.input.frames_rejected, 0, "the server rejects none of our frames");
+
+    // Engage by poking the in-XR HUD's Engage button with the left index finger: the whole client
+    // path (HUD hit-testing, JSON on the socket, server session) is under test, not REST.
+    await pokeHudButton("engage");
+    assert.deepEqual(await page.evaluate(() => window.xrteach.hud.lastPress), { id: "engage", by: "poke-left" });
+    await waitFor("engaged", async () => (await getStatus(server.base)).teleop.state === "engaged", 5000);
+    await waitFor("#hud-state = engaged", async () => (await page.textContent("#hud-state")) === "engaged", 3000);
+    assert.equal(await page.evaluate(() => window.xrteach.hud.state), "engaged");
+    assert.equal(await page.evaluate(() => window.xrteach.hud.handLook), "engaged");
+    await sleep(300);
+    const before = (await getStatus(server.base)).robot.end_effectors.right.position;
+
+    // 10 cm forward (−Z in local-floor), smoothly over about 1 s.
+    await page.evaluate(async ([x, y, z]) => {
+      const hand = window.xrteachEmulator.device.hands.right;
+      const t0 = performance.now();
+      for (;;) {
+        const a = Math.min(1, (performance.now() - t0) / 1000);
+        const s = a * a * (3 - 2 * a);
+        hand.position.set(x, y, z - 0.1 * s);
+        if (a >= 1) break;
+        await new Promise((r) => setTimeout(r, 16));
+      }
+    }, start);
+    const moved = await waitFor(
+      "the end effector to settle",
+      async () => {
+        const a = (await getStatus(server.base)).robot.end_effectors.right.position;
+        await sleep(250);
+        const b = (await getStatus(server.base)).robot.end_effectors.right.position;
+        return Math.hypot(b[0] - a[0], b[1] - a[1], b[2] - a[2]) < 0.002 && b[0] - before[0] > 0.05 ? b : null;
+      },
+      8000,
+    );
+    const dx = moved[0] - before[0];
+    const dy = moved[1] - before[1];
+    const dz = moved[2] - before[2];
+    t.diagnostic(`end effector moved dx=${dx.toFixed(4)} dy=${dy.toFixed(4)} dz=${dz.toFixed(4)} m`);
+    assert.ok(Math.abs(dx - 0.1) < 0.015, `EE x moved ${dx.toFixed(4)} m, want 0.100 ± 0.015`);
+    assert.ok(Math.abs(dy) < 0.015 && Math.abs(dz) < 0.015, `EE y/z drifted ${dy.toFixed(4)}/${dz.toFixed(4)} m`);
+
+    // Pinch closes the gripper, release opens it.
+    await page.evaluate(() => window.xrteachEmulator.device.hands.right.updatePinchValue(1));
+    const tPinch = Date.now();
+    await waitFor("gripper > 0.8", async () => (await getStatus(server.base)).robot.grippers.right > 0.8, 2500);
+    t.diagnostic(`gripper closed in ${Date.now() - tPinch} ms`);
+    await page.evaluate(() => window.xrteachEmulator.device.hands.right.updatePinchValue(0));
+    const tRelease = Date.now();
+    await waitFor("gripper < 0.2", async () => (await getStatus(server.base)).robot.grippers.right < 0.2, 2500);
+    t.diagnostic(`gripper opened in ${Date.now() - tRelease} ms`);
+
+    const final = await getStatus(server.base);
+    const hud = await page.evaluate(() => window.xrteach.hud);
+    t.diagnostic(
+      `server input ${final.input.rate_hz.toFixed(1)} Hz, page sent ${hud.sendHz.toFixed(1)} Hz, ` +
+        `pipeline p50 ${final.latency_ms.pipeline_p50} ms p99 ${final.latency_ms.pipeline_p99} ms, ` +
+        `accepted ${final.input.frames_accepted} rejected ${final.input.frames_rejected}`,
+    );
+    assert.equal(final.input.frames_rejected, 0);
+    assert.ok(hud.placed, "the in-XR HUD was placed");
+    assert.equal(hud.state, "engaged");
+    await page.screenshot({ path: artifactPath("teleop.png") });
+  } catch (err) {
+    console.log(consoleLines.slice(-30).join("\n"));
+    if (page) console.log("page state:", JSON.stringify(await page.evaluate(() => window.xrteach?.state).catch(() => null)));
+    if (page) console.log("presses:", JSON.stringify(await page.evaluate(() => window.xrteach?.hud.presses).catch(() => null)));
+    if (server) console.log("status:", JSON.stringify((await getStatus(server.base).catch(() => null))?.teleop));
+    if (server) console.log("server log:", server.log().slice(-3000));
+    if (page) await page.screenshot({ path: artifactPath("teleop-failure.png") }).catch(() => {});
+    throw err;
+  }
+});
