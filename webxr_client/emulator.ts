@@ -1,0 +1,23 @@
+/**
+ * `?emulate=1`: an emulated Meta Quest 3 (IWER) with tracked hands, for desktop browsers and tests.
+ * `&devui=0` leaves out the on-screen controls of @iwer/devui (e.g. for headless tests).
+ */
+
+import { DevUI } from "@iwer/devui";
+import { metaQuest3, XRDevice } from "iwer";
+
+declare global {
+  interface Window {
+    xrteachEmulator?: { device: XRDevice };
+  }
+}
+
+export function installEmulator(params: URLSearchParams): XRDevice {
+  const device = new XRDevice(metaQuest3);
+  // Chromium already exposes a native navigator.xr (with no hardware behind it): override it.
+  device.installRuntime({ forceInstall: true });
+  device.primaryInputMode = params.get("input") === "controller" ? "controller" : "hand";
+  if (params.get("devui") !== "0") device.installDevUI(DevUI);
+  window.xrteachEmulator = { device };
+  return device;
+}

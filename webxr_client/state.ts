@@ -1,0 +1,138 @@
+/**
+ * What the page knows about the session: connection, the server's status, errors, local rates.
+ * Pure data + reducers, shared by the DOM overlay, the in-XR HUD and `window.xrteach`.
+ */
+
+import { FRAME_REJECTION_CODES, type ServerMessage, type ServerStatus, type TeleopState } from "./protocol";
+
+export type ConnectionState = "connecting" | "open" | "closed";
+export type HandLook = "engaged" | "idle" | "rejected" | "estopped";
+
+/** How long after a frame-rejection error the hands stay red [ms]. */
+export const REJECTION_SHOW_MS = 1500;
+/** A status older than this means the server stopped talking [ms]. */
+export const STATUS_STALE_MS = 1500;
+
+export interface ClientState {
+  connection: ConnectionState;
+  /** Reconnect attempts since the last successful open. */
+  reconnects: number;
+  role: "operator" | "viewer" | null;
+  setup: string | null;
+  teleop: TeleopState | "unknown";
+  scale: number;
+  serverRateHz: number;
+  framesAccepted: number;
+  framesRejected: number;
+  latencyP50: number;
+  latencyP99: number;
+  recording: boolean;
+  recordingFrames: number;
+  episodeIndex: number | null;
+  lastError: { code: string; message: string; atMs: number } | null;
+  lastRejectionMs: number;
+  lastStatusMs: number;
+  /** Frames sent / dropped (socket busy) by this page. */
+  framesSent: number;
+  framesDropped: number;
+  sendRateHz: number;
+  /** XR session facts. */
+  xr: { active: boolean; mode: string | null; handTracking: boolean | null; referenceSpace: string | null };
+  message: string | null;
+}
+
+export function initialState(): ClientState {
+  return {
+    connection: "connecting",
+    reconnects: 0,
+    role: null,
+    setup: null,
+    teleop: "unknown",
+    scale: 1.0,
+    serverRateHz: 0,
+    framesAccepted: 0,
+    framesRejected: 0,
+    latencyP50: 0,
+    latencyP99: 0,
+    recording: false,
+    recordingFrames: 0,
+    episodeIndex: null,
+    lastError: null,
+    lastRejectionMs: -Infinity,
+    lastStatusMs: -Infinity,
+    framesSent: 0,
+    framesDropped: 0,
+    sendRateHz: 0,
+    xr: { active: false, mode: null, handTracking: null, referenceSpace: null },
+    message: null,
+  };
+}
+
+function applyStatus(s: ClientState, st: ServerStatus, nowMs: number): void {
+  s.teleop = st.teleop?.state ?? s.teleop;
+  s.scale = st.teleop?.scale ?? s.scale;
+  s.serverRateHz = st.input?.rate_hz ?? 0;
+  s.framesAccepted = st.input?.frames_accepted ?? 0;
+  s.framesRejected = st.input?.frames_rejected ?? 0;
+  s.latencyP50 = st.latency_ms?.pipeline_p50 ?? 0;
+  s.latencyP99 = st.latency_ms?.pipeline_p99 ?? 0;
+  s.recording = st.recording?.active ?? false;
+  s.recordingFrames = st.recording?.frames ?? 0;
+  s.episodeIndex = st.recording?.episode_index ?? null;
+  s.setup = st.robot?.setup ?? s.setup;
+  s.lastStatusMs = nowMs;
+}
+
+/** Fold one server message into the state. */
+export function applyMessage(s: ClientState, msg: ServerMessage, nowMs: number): void {
+  switch (msg.type) {
+    case "hello":
+      s.role = msg.role;
+      s.setup = msg.setup;
+      break;
+    case "status":
+      applyStatus(s, msg, nowMs);
+      break;
+    case "ack":
+      if (msg.state) s.teleop = msg.state;
+      break;
+    case "error":
+      s.lastError = { code: msg.code, message: msg.message, atMs: nowMs };
+      if (FRAME_REJECTION_CODES.has(msg.code)) s.lastRejectionMs = nowMs;
+      break;
+    default:
+      break;
+  }
+}
+
+export function connectionChanged(s: ClientState, connection: ConnectionState): void {
+  if (connection === "open") {
+    s.reconnects = 0;
+  } else if (connection === "closed" && s.connection !== "closed") {
+    s.role = null;
+    s.teleop = "unknown";
+  }
+  if (connection === "connecting" && s.connection === "closed") s.reconnects += 1;
+  s.connection = connection;
+}
+
+/** Hand sphere colour: red while the server rejects frames, then by teleop state. */
+export function handLook(s: ClientState, nowMs: number): HandLook {
+  if (nowMs - s.lastRejectionMs < REJECTION_SHOW_MS) return "rejected";
+  if (s.teleop === "engaged") return "engaged";
+  if (s.teleop === "estopped") return "estopped";
+  return "idle";
+}
+
+/** One line for humans: what the connection is doing. */
+export function connectionText(s: ClientState, nowMs: number): string {
+  switch (s.connection) {
+    case "open":
+      if (nowMs - s.lastStatusMs > STATUS_STALE_MS && s.lastStatusMs > -Infinity) return "connected, server silent";
+      return s.role === "viewer" ? "connected (viewer: another operator is active)" : "connected";
+    case "connecting":
+      return s.reconnects > 0 ? `server unreachable, reconnecting (try ${s.reconnects})` : "connecting…";
+    case "closed":
+      return "server unreachable, retrying";
+  }
+}
