@@ -7,6 +7,7 @@ whichever door a request comes through.
 from __future__ import annotations
 
 import logging
+import sys
 import threading
 import time
 from typing import Any
@@ -21,6 +22,8 @@ from server.slots import LatestSlot
 from server.telemetry import Telemetry
 
 log = logging.getLogger(__name__)
+
+SWITCH_INTERVAL_S = 0.0005
 
 
 class Runtime:
@@ -42,6 +45,9 @@ class Runtime:
     def start(self) -> None:
         if self._running:
             return
+        # The control thread must get the GIL soon after a frame wakes it; CPython's default
+        # 5 ms switch interval alone would put up to 5 ms on the pipeline latency.
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
         self.robot.start()
         self.control.start()
         self._running = True

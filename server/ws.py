@@ -180,6 +180,9 @@ async def websocket_endpoint(ws: WebSocket) -> None:
                 await conn.on_bytes(message["bytes"])
             elif message.get("text") is not None:
                 await conn.on_text(message["text"])
+            # A queued message is returned without yielding to the event loop: yield here, or a
+            # flooding client would starve REST requests and the other sockets.
+            await asyncio.sleep(0)
     except WebSocketDisconnect:
         pass
     finally:

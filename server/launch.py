@@ -1,0 +1,90 @@
+"""Start `xrteach serve` as a child process on a free loopback port (tests, benchmarks, demos)."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class RunningServer:
+    base_url: str
+    ws_url: str
+    process: subprocess.Popen[bytes]
+    log_path: Path
+
+    def get(self, path: str) -> httpx.Response:
+        return httpx.get(self.base_url + path, timeout=5.0, verify=False)
+
+    def post(self, path: str, json: object | None = None) -> httpx.Response:
+        return httpx.post(self.base_url + path, json=json, timeout=5.0, verify=False)
+
+    def status(self) -> dict[str, Any]:
+        r = self.get("/api/status")
+        r.raise_for_status()
+        result: dict[str, Any] = r.json()
+        return result
+
+    def log(self) -> str:
+        return self.log_path.read_text(errors="replace")
+
+    def stop(self) -> None:
+        self.process.terminate()
+        try:
+            self.process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+
+
+def start_server(
+    workdir: Path, *extra: str, https: bool = False, timeout_s: float = 60.0
+) -> RunningServer:
+    """Launch on 127.0.0.1 with `--no-dashboard` (plus `extra`), wait until /api/status answers.
+
+    The certificate (for https) goes under `workdir/config`, so a user's own is never touched.
+    """
+    port = free_port()
+    log_path = workdir / f"server-{port}.log"
+    args = [sys.executable, "-m", "server.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
+    args += ["--no-dashboard", *extra]
+    if not https:
+        args.append("--http")
+    env = dict(os.environ, XDG_CONFIG_HOME=str(workdir / "config"))
+    with log_path.open("wb") as log:
+        proc = subprocess.Popen(args, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, env=env)
+    scheme = "https" if https else "http"
+    server = RunningServer(
+        base_url=f"{scheme}://127.0.0.1:{port}",
+        ws_url=f"{'wss' if https else 'ws'}://127.0.0.1:{port}/ws",
+        process=proc,
+        log_path=log_path,
+    )
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"server exited with {proc.returncode}:\n{server.log()}")
+        try:
+            if server.get("/api/status").status_code == 200:
+                return server
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    proc.kill()
+    raise RuntimeError(f"server did not answer within {timeout_s:.0f} s:\n{server.log()}")
