@@ -22,7 +22,7 @@ import { connectionText, type ClientState } from "./state";
 const CANVAS_W = 1024;
 const CANVAS_H = Math.round((CANVAS_W * PANEL_HEIGHT_M) / PANEL_WIDTH_M);
 /** Redraw the canvas at most this often [ms]; a texture upload is not free on a headset. */
-const REDRAW_MIN_MS = 100;
+const REDRAW_MIN_MS = 250;
 
 export interface HudView {
   labels: Record<ButtonId, string>;
@@ -201,7 +201,7 @@ export class Hud {
     this.onPress(id, by);
   }
 
-  /** Redraw when what it shows changed (at most 10 times a second). */
+  /** Redraw when what it shows changed (at most 4 times a second). */
   draw(view: HudView, nowMs: number): void {
     const key = JSON.stringify(view);
     if (key === this.lastKey || nowMs - this.lastDrawMs < REDRAW_MIN_MS) return;

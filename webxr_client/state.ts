@@ -36,6 +36,10 @@ export interface ClientState {
   framesSent: number;
   framesDropped: number;
   sendRateHz: number;
+  /** Longest gap between two XR frames in the last full second [ms]. */
+  frameGapMaxMs: number;
+  /** Longest time spent in our own frame callback in the last full second [ms]. */
+  frameWorkMaxMs: number;
   /** XR session facts. */
   xr: { active: boolean; mode: string | null; handTracking: boolean | null; referenceSpace: string | null };
   message: string | null;
@@ -63,6 +67,8 @@ export function initialState(): ClientState {
     framesSent: 0,
     framesDropped: 0,
     sendRateHz: 0,
+    frameGapMaxMs: 0,
+    frameWorkMaxMs: 0,
     xr: { active: false, mode: null, handTracking: null, referenceSpace: null },
     message: null,
   };

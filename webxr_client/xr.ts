@@ -64,6 +64,8 @@ export class XrApp {
   private rateWindowStart = 0;
   private rateWindowFrames = 0;
   private lastFrameMs = 0;
+  private windowGapMaxMs = 0;
+  private windowWorkMaxMs = 0;
 
   constructor(
     private readonly state: ClientState,
@@ -253,8 +255,13 @@ export class XrApp {
     } else if (this.transport.isOpen) {
       this.state.framesDropped++;
     }
+    if (this.lastFrameMs > 0) this.windowGapMaxMs = Math.max(this.windowGapMaxMs, now - this.lastFrameMs);
     if (now - this.rateWindowStart >= 1000) {
       this.state.sendRateHz = (this.rateWindowFrames * 1000) / (now - this.rateWindowStart);
+      this.state.frameGapMaxMs = this.windowGapMaxMs;
+      this.state.frameWorkMaxMs = this.windowWorkMaxMs;
+      this.windowGapMaxMs = 0;
+      this.windowWorkMaxMs = 0;
       this.rateWindowStart = now;
       this.rateWindowFrames = 0;
     }
@@ -279,6 +286,7 @@ export class XrApp {
     const progress = Math.max(this.gestures.progress("toggle_engage", now), this.gestures.progress("toggle_precision", now));
     this.hud.draw(hudView(this.state, now, progress), now);
     this.renderer.render(this.scene, this.camera);
+    this.windowWorkMaxMs = Math.max(this.windowWorkMaxMs, performance.now() - now);
   }
 
   /** xr-standard gamepad → trigger, squeeze, thumbstick x, y, A/X, B/Y, thumbstick press, 0. */

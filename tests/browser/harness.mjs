@@ -47,9 +47,13 @@ const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 export async function startServer() {
   const port = await freePort();
   const base = `http://127.0.0.1:${port}`;
+  // Headless SwiftShader on a small machine renders 20–40 XR frames a second with occasional gaps
+  // past 100 ms (a Quest renders at 72–90 Hz); the server's tracking-loss watchdog (150 ms) would
+  // pause mid-test. Give it 400 ms here unless the caller chose a value.
+  const env = { XRTEACH_STALE_AFTER_MS: "400", ...process.env };
   const child = spawn(SERVER_BIN, ["serve", "--http", "--host", "127.0.0.1", "--port", String(port), "--no-dashboard"], {
     cwd: ROOT,
-    env: process.env,
+    env,
     stdio: ["ignore", "pipe", "pipe"],
   });
   let log = "";
@@ -95,7 +99,7 @@ export async function launchBrowser() {
   const context = await chromium.launchPersistentContext(userDataDir, {
     executablePath: CHROMIUM,
     headless: true,
-    viewport: { width: 1100, height: 800 },
+    viewport: { width: 640, height: 480 },
     args: [
       "--no-sandbox",
       "--use-angle=swiftshader",

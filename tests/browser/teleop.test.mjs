@@ -143,7 +143,9 @@ test("emulated hands stream, engage, move the end effector 10 cm and pinch the g
     t.diagnostic(
       `server input ${final.input.rate_hz.toFixed(1)} Hz, page sent ${hud.sendHz.toFixed(1)} Hz, ` +
         `pipeline p50 ${final.latency_ms.pipeline_p50} ms p99 ${final.latency_ms.pipeline_p99} ms, ` +
-        `accepted ${final.input.frames_accepted} rejected ${final.input.frames_rejected}`,
+        `accepted ${final.input.frames_accepted} rejected ${final.input.frames_rejected}, ` +
+        `longest XR frame gap / frame work in the last second ` +
+        `${await page.evaluate(() => window.xrteach.state.frameGapMaxMs.toFixed(0) + " / " + window.xrteach.state.frameWorkMaxMs.toFixed(0))} ms`,
     );
     assert.equal(final.input.frames_rejected, 0);
     assert.ok(hud.placed, "the in-XR HUD was placed");
