@@ -4,11 +4,12 @@
  */
 
 import { DevUI } from "@iwer/devui";
-import { metaQuest3, XRDevice } from "iwer";
+import { metaQuest3, P_HAND_INPUT, XRDevice } from "iwer";
 
 declare global {
   interface Window {
-    xrteachEmulator?: { device: XRDevice };
+    /** For tests: the emulated device, and the symbol that reaches a hand's pose table (custom poses). */
+    xrteachEmulator?: { device: XRDevice; P_HAND_INPUT: typeof P_HAND_INPUT };
   }
 }
 
@@ -18,6 +19,6 @@ export function installEmulator(params: URLSearchParams): XRDevice {
   device.installRuntime({ forceInstall: true });
   device.primaryInputMode = params.get("input") === "controller" ? "controller" : "hand";
   if (params.get("devui") !== "0") device.installDevUI(DevUI);
-  window.xrteachEmulator = { device };
+  window.xrteachEmulator = { device, P_HAND_INPUT };
   return device;
 }

@@ -44,13 +44,16 @@ export async function freePort() {
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 
 /** Start `xrteach serve --http` and wait until GET /api/status answers 200 (up to 30 s). */
-export async function startServer() {
-  const port = await freePort();
+export async function startServer(port) {
+  port ??= await freePort();
   const base = `http://127.0.0.1:${port}`;
   // Headless SwiftShader on a small machine renders 20–40 XR frames a second with occasional gaps
   // past 100 ms (a Quest renders at 72–90 Hz); the server's tracking-loss watchdog (150 ms) would
   // pause mid-test. Give it 400 ms here unless the caller chose a value.
-  const env = { XRTEACH_STALE_AFTER_MS: "400", ...process.env };
+  const env = { XRTEACH_STALE_AFTER_MS: "400", MUJOCO_GL: "egl", ...process.env };
+  // Same offline default as the Makefile: the shared Menagerie copy beside the checkout, if any.
+  const sharedMenagerie = resolve(ROOT, "../shared/menagerie");
+  if (!env.MENAGERIE_ROOT && existsSync(sharedMenagerie)) env.MENAGERIE_ROOT = sharedMenagerie;
   const child = spawn(SERVER_BIN, ["serve", "--http", "--host", "127.0.0.1", "--port", String(port), "--no-dashboard"], {
     cwd: ROOT,
     env,
@@ -79,6 +82,7 @@ export async function startServer() {
   }
   return {
     base,
+    port,
     child,
     log: () => log,
     async stop() {

@@ -161,3 +161,91 @@ test("emulated hands stream, engage, move the end effector 10 cm and pinch the g
     throw err;
   }
 });
+
+/**
+ * Hold a left-hand pose for `ms`, then relax. `finger` is "middle" or "ring": a custom IWER pose (a
+ * copy of the relaxed one) with that fingertip moved onto the thumb tip; the index stays away.
+ */
+async function holdLeftPinch(finger, ms) {
+  await page.evaluate(
+    async ([finger, ms]) => {
+      const { device, P_HAND_INPUT } = window.xrteachEmulator;
+      const hand = device.hands.left;
+      const poses = hand[P_HAND_INPUT].poses;
+      const name = `xrteach-${finger}`;
+      if (!poses[name]) {
+        const base = poses.default;
+        const jointTransforms = {};
+        for (const [joint, t] of Object.entries(base.jointTransforms)) {
+          jointTransforms[joint] = { offsetMatrix: new Float32Array(t.offsetMatrix), radius: t.radius };
+        }
+        const thumb = jointTransforms["thumb-tip"].offsetMatrix;
+        const tip = jointTransforms[`${finger}-finger-tip`].offsetMatrix;
+        tip[12] = thumb[12] + 0.004;
+        tip[13] = thumb[13];
+        tip[14] = thumb[14];
+        poses[name] = { jointTransforms, gripOffsetMatrix: base.gripOffsetMatrix };
+      }
+      hand.poseId = name;
+      await new Promise((r) => setTimeout(r, ms));
+      hand.poseId = "default";
+      await new Promise((r) => setTimeout(r, 300));
+    },
+    [finger, ms],
+  );
+}
+
+const teleop = async () => (await getStatus(server.base)).teleop;
+
+test("left-hand gestures pause, re-engage and toggle precision; the HUD E-stop holds the robot", { skip: skip ?? false, timeout: 60000 }, async () => {
+  assert.equal((await teleop()).state, "engaged");
+  await holdLeftPinch("middle", 900);
+  await waitFor("paused by the thumb–middle gesture", async () => (await teleop()).state === "paused", 3000);
+  assert.equal(await page.evaluate(() => window.xrteach.hud.handLook), "idle");
+  await holdLeftPinch("middle", 900);
+  await waitFor("engaged again", async () => (await teleop()).state === "engaged", 3000);
+  // A short touch (under the 0.5 s hold) must not toggle anything.
+  await holdLeftPinch("middle", 150);
+  await sleep(500);
+  assert.equal((await teleop()).state, "engaged", "a 150 ms pinch is not a gesture");
+
+  await holdLeftPinch("ring", 900);
+  await waitFor("precision scale 0.3", async () => Math.abs((await teleop()).scale - 0.3) < 1e-6, 3000);
+  await holdLeftPinch("ring", 900);
+  await waitFor("scale back to 1.0", async () => Math.abs((await teleop()).scale - 1.0) < 1e-6, 3000);
+
+  await pokeHudButton("estop");
+  await waitFor("estopped", async () => (await teleop()).state === "estopped", 3000);
+  await waitFor("#hud-state = estopped", async () => (await page.textContent("#hud-state")) === "estopped", 3000);
+  assert.equal(await page.evaluate(() => window.xrteach.hud.handLook), "estopped");
+  await sleep(1100); // the clear lockout
+  await pokeHudButton("estop");
+  await waitFor("idle after clearing the e-stop", async () => (await teleop()).state === "idle", 3000);
+});
+
+test("the page reconnects by itself when the server restarts (no reload)", { skip: skip ?? false, timeout: 60000 }, async () => {
+  await page.evaluate(() => {
+    window.__sameDocument = true;
+  });
+  const port = server.port;
+  await server.stop();
+  await waitFor(
+    "the page to notice",
+    async () => /unreachable/.test((await page.textContent("#hud-connection")) ?? ""),
+    5000,
+  );
+  assert.equal(await page.evaluate(() => window.xrteach.hud.connected), false);
+  server = await startServer(port);
+  await waitFor("reconnected", () => page.evaluate(() => window.xrteach.hud.connected), 10000);
+  const s = await waitFor(
+    "frames on the new server",
+    async () => {
+      const st = await getStatus(server.base);
+      return st.input.frames_accepted > 10 ? st : null;
+    },
+    10000,
+  );
+  assert.equal(s.input.frames_rejected, 0);
+  assert.equal(await page.evaluate(() => window.__sameDocument === true && window.xrteach.state.xr.active), true);
+  await page.screenshot({ path: artifactPath("reconnected.png") });
+});
