@@ -78,6 +78,8 @@ class ControlLoop:
         self._thread: threading.Thread | None = None
         self.targets: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self.last_error: str | None = None
+        # The newest command handed to the robot (None before the first one, or after a reset).
+        self.last_command: RobotCommand | None = None
 
     def start(self) -> None:
         self._stop.clear()
@@ -149,7 +151,9 @@ class ControlLoop:
             return False  # hold: the robot keeps its last command
         t_ik = time.monotonic_ns()
         self.targets = targets
-        self.robot.command(RobotCommand(arm_q=arm_q, grippers=dict(self._closures)))
+        command = RobotCommand(arm_q=arm_q, grippers=dict(self._closures))
+        self.last_command = command  # read by the recorder (latest value, never blocks)
+        self.robot.command(command)
         t_cmd = time.monotonic_ns()
         self.telemetry.frame_commanded(
             received.t_recv_ns, received.t_decoded_ns, t_retargeted, t_ik, t_cmd
