@@ -87,4 +87,5 @@ def sim_reset(request: Request) -> StateReply:
     runtime = _runtime(request)
     runtime.session.pause("simulation reset")
     runtime.robot.reset()
+    runtime.control.last_command = None  # the robot holds home now, not the old command
     return _reply(runtime)

@@ -15,6 +15,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from server.api import router
 from server.config import Settings
+from server.recording.routes import router as recording_router
 from server.runtime import Runtime
 from server.session import SessionError
 from server.ws import websocket_endpoint
@@ -73,6 +74,7 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
         return _error(exc.status_code, code, str(exc.detail))
 
     app.include_router(router)
+    app.include_router(recording_router)
     app.add_api_websocket_route("/ws", websocket_endpoint)
 
     static_dir = STATIC_DIR

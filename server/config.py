@@ -30,6 +30,10 @@ class Settings(BaseSettings):
     )
     facing_operator: bool = Field(False, description="the robot faces the operator (mirror map)")
     filter: bool = Field(False, description="One Euro filter on the end-effector target")
+    max_ee_speed: float = Field(1.0, gt=0, le=5.0, description="end-effector speed limit [m/s]")
+    max_ee_angular_speed: float = Field(
+        4.0, gt=0, le=20.0, description="end-effector rotation speed limit [rad/s]"
+    )
     stale_after_ms: float = Field(150.0, gt=0, description="auto-pause after this long w/o input")
     log_level: Literal["debug", "info", "warning", "error"] = "info"
 

@@ -14,6 +14,7 @@ from retarget.filters import OneEuroFilter
 from retarget.gripper import PinchGripper
 from retarget.hand import pinch_distance, wrist_pose
 from retarget.ik import ArmIK, IKFailed
+from retarget.safety import JumpGuard, limit_pose_step
 from retarget.transforms import quat_to_mat, yaw_about_y
 from robots.base import Robot
 from robots.spec import RobotCommand
@@ -71,6 +72,11 @@ class ControlLoop:
             arm.name: PinchGripper(settings.gripper_mode) for arm in spec.arms if arm.gripper
         }
         self.filters = {arm.name: OneEuroFilter() for arm in spec.arms} if settings.filter else None
+        self.jump_guards = {arm.name: JumpGuard() for arm in spec.arms}
+        self.max_ee_speed = settings.max_ee_speed
+        self.max_ee_angular_speed = settings.max_ee_angular_speed
+        self._last_command_ns = 0
+        self._robot_resets = self._resets()
         self._closures = {arm.gripper: 0.0 for arm in spec.arms if arm.gripper}
         self._anchored_epoch = -1
         self._last_version = 0
@@ -92,6 +98,9 @@ class ControlLoop:
         if self._thread is not None:
             self._thread.join(timeout=2.0)
             self._thread = None
+
+    def _resets(self) -> int:
+        return int(getattr(self.robot, "resets", 0))
 
     # -- one tick -----------------------------------------------------------------------------------
     def _anchor(self, received: ReceivedFrame) -> None:
@@ -117,21 +126,44 @@ class ControlLoop:
             mapper.set_anchor(p_hand, R_hand, p_ee, R_ee, head_yaw)
             if self.filters is not None:
                 self.filters[arm.name].reset()
+            self.targets[arm.name] = (p_ee, R_ee)
         self._anchored_epoch = self.session.anchor_epoch
+        self._last_command_ns = 0
 
     def step(self, received: ReceivedFrame | None, is_new: bool, now_ns: int) -> bool:
         """Run one tick; returns True when the robot was commanded."""
         spec = self.robot.spec
         frame = received.frame if received is not None else None
         tracked = frame is not None and all(frame.hand(a.hand) is not None for a in spec.arms)
+        resets = self._resets()
+        if resets != self._robot_resets:  # the sim went unstable and reset itself to home
+            self._robot_resets = resets
+            self.session.pause("the simulation became unstable and was reset to home")
+            self.last_error = str(getattr(self.robot, "last_error", "robot reset"))
         self.session.watchdog(now_ns, tracked)
         if self.session.state is not TeleopState.ENGAGED or not is_new or not tracked:
             return False
         assert received is not None and frame is not None
+        t_s = received.t_recv_ns / 1e9
+        if self._anchored_epoch != self.session.anchor_epoch:
+            for guard in self.jump_guards.values():
+                guard.reset()  # a new clutch-in: where the hand was while paused is no jump
+        usable = True
+        for arm in spec.arms:
+            joints = frame.hand(arm.hand)
+            assert joints is not None
+            ok, settled = self.jump_guards[arm.name].check(joints[0, :3], t_s)
+            usable &= ok
+            if settled:  # the wrist jumped and has settled somewhere else: clutch in there
+                self._anchored_epoch = -1
+        if not usable:
+            return False  # hold while a jumped wrist settles
         if self._anchored_epoch != self.session.anchor_epoch:
             self._anchor(received)
+        dt = self.period_s
+        if self._last_command_ns:
+            dt = min(2 * self.period_s, max(0.0, (now_ns - self._last_command_ns) / 1e9))
         targets = {}
-        t_s = now_ns / 1e9
         for arm in spec.arms:
             joints = frame.hand(arm.hand)
             assert joints is not None
@@ -139,6 +171,16 @@ class ControlLoop:
             p, R = self.mappers[arm.name].target_in_base(p_hand, R_hand)
             if self.filters is not None:
                 p = self.filters[arm.name](p, t_s)
+            p_prev, R_prev = self.targets[arm.name]
+            p, R = limit_pose_step(
+                p_prev,
+                R_prev,
+                p,
+                R,
+                max_speed=self.max_ee_speed,
+                max_angular_speed=self.max_ee_angular_speed,
+                dt=dt,
+            )
             targets[arm.name] = (p, R)
             if arm.gripper is not None:
                 self._closures[arm.gripper] = self.grippers[arm.name].update(pinch_distance(joints))
@@ -151,6 +193,7 @@ class ControlLoop:
             return False  # hold: the robot keeps its last command
         t_ik = time.monotonic_ns()
         self.targets = targets
+        self._last_command_ns = now_ns
         command = RobotCommand(arm_q=arm_q, grippers=dict(self._closures))
         self.last_command = command  # read by the recorder (latest value, never blocks)
         self.robot.command(command)

@@ -17,6 +17,7 @@ from robots.registry import get_setup
 from server.config import Settings
 from server.control import ControlLoop, ReceivedFrame
 from server.protocol import PROTOCOL_VERSION
+from server.recording import CameraSource, Recorder, SyntheticCamera, VideoOptions
 from server.session import Session
 from server.slots import LatestSlot
 from server.telemetry import Telemetry
@@ -35,6 +36,23 @@ class Runtime:
         self.telemetry = Telemetry()
         self.frames: LatestSlot[ReceivedFrame] = LatestSlot()
         self.control = ControlLoop(self.robot, self.session, self.frames, self.telemetry, settings)
+        # Cameras the recorder records (and, later, video streams to the headset); register
+        # them before start(): the dataset's features are fixed when it opens.
+        self.cameras: dict[str, CameraSource] = {}
+        width, height = (int(v) for v in settings.synthetic_camera_size.split("x"))
+        for i in range(settings.synthetic_cameras):
+            name = f"synthetic{i}"
+            self.cameras[name] = SyntheticCamera(name, width=width, height=height, fps=settings.fps)
+        self.recorder = Recorder(
+            root=settings.dataset_dir(),
+            robot=self.robot,
+            control=self.control,
+            session=self.session,
+            frames=self.frames,
+            cameras=self.cameras,
+            fps=settings.fps,
+            video=VideoOptions(codec=settings.video_codec),
+        )
         self.driving_hands = tuple(sorted({arm.hand for arm in self.spec.arms}))
         self.started_ns = time.monotonic_ns()
         self._operator_lock = threading.Lock()
@@ -50,6 +68,11 @@ class Runtime:
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         self.robot.start()
         self.control.start()
+        for camera in self.cameras.values():
+            start = getattr(camera, "start", None)
+            if start is not None:
+                start()
+        self.recorder.open()
         self._running = True
         log.info("robot %s (%s) and control loop started", self.spec.setup, self.robot.backend)
 
@@ -57,6 +80,11 @@ class Runtime:
         if not self._running:
             return
         self.session.pause("server shutting down")
+        self.recorder.close()  # an episode being recorded is kept
+        for camera in self.cameras.values():
+            stop = getattr(camera, "stop", None)
+            if stop is not None:
+                stop()
         self.control.stop()
         self.robot.stop()
         self._running = False
@@ -123,7 +151,7 @@ class Runtime:
             "teleop": self.session.snapshot(),
             "input": self.telemetry.input_summary(),
             "latency_ms": self.telemetry.latency_summary(),
-            "recording": {"active": False, "episode_index": None, "frames": 0},
+            "recording": self.recorder.summary(),
             "control": {
                 "rate_hz": self.spec.control_rate_hz,
                 "ik_failures": self.telemetry.ik_failures,
