@@ -150,7 +150,11 @@ def serve(args: argparse.Namespace) -> int:
     except ModelUnavailable as exc:
         print(f"xrteach: {exc}", file=sys.stderr)
         return 2
+    from server.terminal import HELP, watch_terminal
+
     print(banner(settings, lan), flush=True)
+    if watch_terminal(app.state.runtime.session) is not None:
+        print(HELP, flush=True)
     config = uvicorn.Config(
         app,
         host=host,

@@ -82,3 +82,14 @@ def test_disconnect_pauses() -> None:
     s.operator_changed(False)
     assert s.state is TeleopState.PAUSED
     assert s.snapshot()["operator_connected"] is False
+
+
+def test_terminal_enter_estops_and_clear_clears() -> None:
+    from server.terminal import handle_line
+
+    s = live_session()
+    s.engage(1_000 * MS)
+    assert "E-STOP" in handle_line("\n", s)
+    assert s.state is TeleopState.ESTOPPED
+    assert "cleared" in handle_line("clear\n", s)
+    assert s.state is TeleopState.IDLE

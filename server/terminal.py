@@ -1,0 +1,36 @@
+"""E-stop from the server's terminal: Enter stops the robot, `clear` + Enter clears the stop."""
+
+from __future__ import annotations
+
+import sys
+import threading
+from typing import TextIO
+
+from server.session import Session
+
+HELP = "Terminal: press Enter for an E-STOP; type 'clear' and Enter to clear it."
+
+
+def handle_line(line: str, session: Session) -> str:
+    """Act on one typed line; returns what to print."""
+    word = line.strip().lower()
+    if word in ("clear", "c"):
+        state = session.clear_estop()
+        return f"e-stop cleared: teleop {state.value} (engage again to move)"
+    session.estop("e-stop from the server terminal")
+    return "E-STOP: the robot holds. Type 'clear' and Enter to clear it."
+
+
+def watch_terminal(session: Session, stream: TextIO | None = None) -> threading.Thread | None:
+    """Start thread `terminal-estop` when the server runs in an interactive terminal."""
+    stream = stream or sys.stdin
+    if not stream.isatty():
+        return None
+
+    def run() -> None:
+        for line in stream:
+            print(handle_line(line, session), flush=True)
+
+    thread = threading.Thread(target=run, name="terminal-estop", daemon=True)
+    thread.start()
+    return thread
