@@ -115,6 +115,9 @@ class Connection:
             session.estop("e-stop from a headset")
             await self.ack(kind)
             return
+        if kind in ("record_start", "record_stop"):
+            await self.record(kind, message)
+            return
         if kind not in ("engage", "pause", "scale", "estop_clear"):
             await self.error(
                 "unknown_type",
@@ -141,6 +144,35 @@ class Connection:
             await self.error(exc.code, exc.message, rate_limited=False)
             return
         await self.ack(kind)
+
+    async def record(self, kind: str, message: dict[str, Any]) -> None:
+        """Recording from the headset HUD: the same service as REST (commit runs off the loop)."""
+        if not self.runtime.claim_operator(self.id):
+            await self.error("not_operator", "only the operator can do that", rate_limited=False)
+            return
+        recorder = self.runtime.recorder
+        try:
+            if kind == "record_start":
+                task = message.get("task")
+                if not isinstance(task, str):
+                    raise SessionError("bad_task", '"task" must be a non-empty string', 422)
+                result = await asyncio.to_thread(recorder.start, task)
+            else:
+                keep = message.get("keep", True)
+                if not isinstance(keep, bool):
+                    raise SessionError("bad_value", '"keep" must be true or false', 422)
+                result = await asyncio.to_thread(recorder.stop, keep)
+        except SessionError as exc:
+            await self.error(exc.code, exc.message, rate_limited=False)
+            return
+        await self.send_json(
+            {
+                "type": "ack",
+                "request": kind,
+                "state": self.runtime.session.state.value,
+                "recording": result,
+            }
+        )
 
     async def ack(self, kind: str) -> None:
         await self.send_json(

@@ -1,0 +1,88 @@
+"""What the recorder needs from a camera, and a synthetic test-pattern camera.
+
+Any camera (sim renderer, OpenCV device, the WebRTC tracks' source) plugs in by offering
+`name`, `height`, `width` and `latest()`: the newest RGB frame with its capture time. The
+recorder takes whatever is newest at each tick; it never waits for a camera.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from server.slots import LatestSlot
+
+
+@dataclass(frozen=True)
+class CameraFrame:
+    rgb: npt.NDArray[np.uint8]  # (height, width, 3), not written to after it is published
+    t_capture_ns: int  # time.monotonic_ns() when captured
+
+
+class CameraSource(Protocol):
+    name: str
+    height: int
+    width: int
+
+    def latest(self) -> CameraFrame | None:
+        """The newest frame, or None before the first one."""
+        ...
+
+
+class SyntheticCamera:
+    """Thread `camera-<name>`: a moving colour pattern at `fps` (tests and benchmarks)."""
+
+    def __init__(self, name: str, *, width: int = 320, height: int = 240, fps: float = 30.0):
+        self.name = name
+        self.width = width
+        self.height = height
+        self.fps = fps
+        self._slot: LatestSlot[CameraFrame] = LatestSlot()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        y, x = np.mgrid[0:height, 0:width]
+        self._base = np.stack(
+            [x * 255 // max(1, width - 1), y * 255 // max(1, height - 1), (x + y) % 256], axis=-1
+        ).astype(np.uint8)
+        self.frames = 0
+
+    def render(self, k: int) -> npt.NDArray[np.uint8]:
+        rgb = np.roll(self._base, 4 * k, axis=1)
+        bar = (2 * k) % self.height
+        rgb[bar : bar + 8] = 255
+        return rgb
+
+    def latest(self) -> CameraFrame | None:
+        return self._slot.get()[0]
+
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name=f"camera-{self.name}", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+
+    def _run(self) -> None:
+        period = 1.0 / self.fps
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            t = time.monotonic_ns()
+            self._slot.put(CameraFrame(self.render(self.frames), t))
+            self.frames += 1
+            next_t += period
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                self._stop.wait(delay)
+            else:
+                next_t = time.monotonic()

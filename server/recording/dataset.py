@@ -1,0 +1,399 @@
+"""A LeRobot v3 dataset folder: open or create it, commit episodes, recover after a crash.
+
+Commit order (each step atomic; a crash at any point leaves earlier episodes intact and the
+staging folder behind, so the next open finishes or redoes the commit):
+  1. data parquet and one MP4 per camera renamed into place,
+  2. meta/tasks.parquet (when the task is new), meta/episodes parquet (the source of truth),
+  3. meta/stats.json, then meta/info.json last,
+  4. the staging folder removed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import shutil
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from server.recording import stats as st
+from server.recording.episode import (
+    EpisodeWriter,
+    read_histogram,
+    read_journal,
+    read_manifest,
+    video_staging_path,
+)
+from server.recording.features import VideoOptions, describe_mismatch, video_keys
+from server.recording.layout import (
+    CHUNKS_SIZE,
+    CODEBASE_VERSION,
+    DATA_PATH,
+    EPISODES_PATH,
+    INFO_PATH,
+    STAGING_DIR,
+    STATS_PATH,
+    TASKS_PATH,
+    VIDEO_PATH,
+    chunk_file,
+    data_path,
+    move_into_place,
+    staging_dir,
+    tmp_name,
+    video_path,
+    write_json_atomic,
+)
+from server.recording.video import copy_first_frames, count_decodable_frames
+
+log = logging.getLogger(__name__)
+
+
+class DatasetMismatch(ValueError):
+    """The folder holds a dataset of another setup, fps or camera set."""
+
+
+@dataclass(frozen=True)
+class CommittedEpisode:
+    index: int
+    task: str
+    length: int
+    fps: int
+    cameras: list[str]
+
+    @property
+    def duration_s(self) -> float:
+        return self.length / self.fps
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "index": self.index,
+            "task": self.task,
+            "length": self.length,
+            "duration_s": round(self.duration_s, 4),
+            "cameras": self.cameras,
+        }
+
+
+def column_numpy(table: pa.Table, key: str, shape: tuple[int, ...]) -> np.ndarray:
+    """A (possibly nested fixed-size list) column as an (n, *shape) array."""
+    col = table.column(key).combine_chunks()
+    while pa.types.is_fixed_size_list(col.type):
+        col = col.flatten()
+    arr = col.to_numpy(zero_copy_only=False)
+    if list(shape) == [1]:
+        return arr
+    return arr.reshape(len(table), *shape)
+
+
+class Dataset:
+    """Thread-safe; one episode at a time is recorded through `begin`."""
+
+    def __init__(
+        self,
+        root: Path,
+        *,
+        features: dict[str, dict[str, Any]],
+        fps: int,
+        robot_type: str,
+        video: VideoOptions | None = None,
+    ) -> None:
+        self.root = root
+        self.features = features
+        self.fps = fps
+        self.robot_type = robot_type
+        self.video = video or VideoOptions()
+        self._lock = threading.Lock()
+        self._episodes: list[dict[str, Any]] = []  # rows of the episodes parquet
+        self._tasks: dict[str, int] = {}
+        self.mismatch: str | None = None
+
+    # -- open ---------------------------------------------------------------------------------------
+    def open(self) -> list[str]:
+        """Load what is on disk and recover staged episodes; returns one log line per recovery."""
+        info_file = self.root / INFO_PATH
+        if info_file.exists():
+            info = json.loads(info_file.read_text())
+            problems = []
+            if str(info.get("codebase_version", "")).split(".")[0] != "v3":
+                problems.append(f"codebase_version {info.get('codebase_version')!r} is not v3")
+            if info.get("robot_type") != self.robot_type:
+                problems.append(
+                    f"it was recorded with robot {info.get('robot_type')!r}, "
+                    f"the server runs {self.robot_type!r}"
+                )
+            if int(info.get("fps", 0)) != self.fps:
+                problems.append(f"its fps is {info.get('fps')}, the server records at {self.fps}")
+            diff = describe_mismatch(info.get("features", {}), self.features)
+            if diff:
+                problems.append(diff)
+            if problems:
+                self.mismatch = (
+                    f"dataset {self.root} does not match the running setup: "
+                    + "; ".join(problems)
+                    + ". Record into another folder (--dataset DIR) or run the matching setup."
+                )
+                return []
+        episodes_file = self.root / EPISODES_PATH
+        if episodes_file.exists():
+            self._episodes = pq.read_table(episodes_file).to_pylist()
+        tasks_file = self.root / TASKS_PATH
+        if tasks_file.exists():
+            df = pd.read_parquet(tasks_file)
+            self._tasks = {str(t): int(i) for t, i in zip(df.index, df["task_index"], strict=True)}
+        lines = self._recover()
+        if self._episodes and (lines or not info_file.exists()):
+            self._write_summary()
+        return lines
+
+    # -- reading ------------------------------------------------------------------------------------
+    @property
+    def total_episodes(self) -> int:
+        return len(self._episodes)
+
+    @property
+    def total_frames(self) -> int:
+        return int(self._episodes[-1]["dataset_to_index"]) if self._episodes else 0
+
+    def episodes(self) -> list[CommittedEpisode]:
+        with self._lock:
+            rows = list(self._episodes)
+        cams = [k.removeprefix("observation.images.") for k in video_keys(self.features)]
+        return [
+            CommittedEpisode(
+                index=int(r["episode_index"]),
+                task=str(r["tasks"][0]),
+                length=int(r["length"]),
+                fps=self.fps,
+                cameras=cams,
+            )
+            for r in rows
+        ]
+
+    def episode_row(self, index: int) -> dict[str, Any] | None:
+        with self._lock:
+            if 0 <= index < len(self._episodes):
+                return dict(self._episodes[index])
+        return None
+
+    # -- recording ----------------------------------------------------------------------------------
+    def begin(self, task: str) -> EpisodeWriter:
+        if self.mismatch:
+            raise DatasetMismatch(self.mismatch)
+        with self._lock:
+            index = len(self._episodes)
+            task_index = self._tasks.get(task, len(self._tasks))
+            folder = staging_dir(self.root, index)
+            if folder.exists():  # left by a failed commit in this process: start clean
+                shutil.rmtree(folder)
+            return EpisodeWriter(
+                folder,
+                features=self.features,
+                episode_index=index,
+                task=task,
+                task_index=task_index,
+                from_index=self.total_frames,
+                fps=self.fps,
+                video=self.video,
+            )
+
+    def commit(self, writer: EpisodeWriter) -> CommittedEpisode | None:
+        """Close the writer and add its episode; None when it holds no frame (then discarded)."""
+        writer.close()
+        return self._commit_staged(writer.folder, limit=None)
+
+    # -- internals ----------------------------------------------------------------------------------
+    def _commit_staged(self, folder: Path, *, limit: int | None) -> CommittedEpisode | None:
+        manifest = read_manifest(folder)
+        table = read_journal(folder)
+        if manifest is None or table is None:
+            shutil.rmtree(folder, ignore_errors=True)
+            return None
+        n = len(table) if limit is None else min(limit, len(table))
+        vkeys = video_keys(self.features)
+        if n == 0:
+            shutil.rmtree(folder, ignore_errors=True)
+            return None
+        index = int(manifest["episode_index"])
+        task = str(manifest["task"])
+        table = table.slice(0, n)
+        with self._lock:
+            if index != len(self._episodes):
+                raise RuntimeError(
+                    f"staged episode {index} does not follow the {len(self._episodes)} committed"
+                )
+            task_index = int(manifest["task_index"])
+            if task in self._tasks:
+                task_index = self._tasks[task]
+            from_index = self.total_frames
+        # 1. data and videos
+        final_data = data_path(self.root, index)
+        staged_data = folder / "data.parquet"
+        pq.write_table(table, staged_data, row_group_size=max(n, 1))
+        for key in vkeys:
+            out = folder / f"{key}.final.mp4"
+            copied = copy_first_frames(video_staging_path(folder, key), out, n)
+            if copied != n:
+                raise RuntimeError(f"{key}: staged video has {copied} frames, data has {n}")
+        move_into_place(staged_data, final_data)
+        for key in vkeys:
+            move_into_place(folder / f"{key}.final.mp4", video_path(self.root, key, index))
+        # 2. metadata
+        ep_stats = self._episode_stats(table, folder, n)
+        c, f = chunk_file(index)
+        row: dict[str, Any] = {
+            "episode_index": index,
+            "tasks": [task],
+            "length": n,
+            "data/chunk_index": c,
+            "data/file_index": f,
+            "dataset_from_index": from_index,
+            "dataset_to_index": from_index + n,
+        }
+        for key in vkeys:
+            row[f"videos/{key}/chunk_index"] = c
+            row[f"videos/{key}/file_index"] = f
+            row[f"videos/{key}/from_timestamp"] = 0.0
+            row[f"videos/{key}/to_timestamp"] = n / self.fps
+        row["meta/episodes/chunk_index"] = 0
+        row["meta/episodes/file_index"] = 0
+        for key, s in ep_stats.items():
+            for name, value in s.items():
+                row[f"stats/{key}/{name}"] = np.asarray(value).tolist()
+        with self._lock:
+            if task not in self._tasks:
+                self._tasks[task] = task_index
+                self._write_tasks()
+            self._episodes.append(row)
+            try:
+                self._write_episodes()
+                self._write_summary()
+            except Exception:
+                self._episodes.pop()
+                raise
+        shutil.rmtree(folder, ignore_errors=True)
+        with contextlib.suppress(OSError):
+            folder.parent.rmdir()  # .staging, when empty
+        return CommittedEpisode(
+            index=index,
+            task=task,
+            length=n,
+            fps=self.fps,
+            cameras=[k.removeprefix("observation.images.") for k in vkeys],
+        )
+
+    def _episode_stats(self, table: pa.Table, folder: Path, n: int) -> dict[str, st.Stats]:
+        out: dict[str, st.Stats] = {}
+        for key, feat in self.features.items():
+            if feat["dtype"] == "video":
+                s = read_histogram(folder, key).stats()
+                s["count"] = np.array([float(n)])
+                out[key] = s
+            else:
+                out[key] = st.array_stats(column_numpy(table, key, tuple(feat["shape"])))
+        return out
+
+    def _write_tasks(self) -> None:
+        df = pd.DataFrame(
+            {"task_index": list(self._tasks.values())},
+            index=pd.Index(list(self._tasks), name="task"),
+        )
+        path = self.root / TASKS_PATH
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = tmp_name(path)
+        df.to_parquet(tmp)
+        move_into_place(tmp, path)
+
+    def _write_episodes(self) -> None:
+        path = self.root / EPISODES_PATH
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = tmp_name(path)
+        pq.write_table(pa.Table.from_pylist(self._episodes), tmp)
+        move_into_place(tmp, path)
+
+    def _write_summary(self) -> None:
+        """stats.json then info.json (last: a reader sees a complete dataset or the old one)."""
+        per_feature: dict[str, list[st.Stats]] = {k: [] for k in self.features}
+        for row in self._episodes:
+            for key in self.features:
+                s = {
+                    name: np.asarray(row[f"stats/{key}/{name}"], dtype=np.float64)
+                    for name in st.STAT_NAMES
+                    if f"stats/{key}/{name}" in row
+                }
+                if len(s) == len(st.STAT_NAMES):
+                    per_feature[key].append(s)
+        dataset_stats = {k: st.aggregate(v) for k, v in per_feature.items() if v}
+        write_json_atomic(self.root / STATS_PATH, st.to_json(dataset_stats))
+        n_eps = len(self._episodes)
+        has_video = bool(video_keys(self.features))
+        info = {
+            "codebase_version": CODEBASE_VERSION,
+            "robot_type": self.robot_type,
+            "total_episodes": n_eps,
+            "total_frames": self.total_frames,
+            "total_tasks": len(self._tasks),
+            "chunks_size": CHUNKS_SIZE,
+            "data_files_size_in_mb": 100,
+            "video_files_size_in_mb": 200,
+            "fps": self.fps,
+            "splits": {"train": f"0:{n_eps}"},
+            "data_path": DATA_PATH,
+            "video_path": VIDEO_PATH if has_video else None,
+            "features": self.features,
+        }
+        write_json_atomic(self.root / INFO_PATH, info)
+
+    def _recover(self) -> list[str]:
+        """Finish or redo commits cut by a crash; recover partial episodes or remove them."""
+        staging = self.root / STAGING_DIR
+        if not staging.is_dir():
+            return []
+        lines = []
+        for folder in sorted(p for p in staging.iterdir() if p.is_dir()):
+            manifest = read_manifest(folder)
+            index = int(manifest["episode_index"]) if manifest else -1
+            if manifest is None or index > len(self._episodes):
+                shutil.rmtree(folder, ignore_errors=True)
+                lines.append(f"removed unusable staging folder {folder.name}")
+                continue
+            if index < len(self._episodes):  # the crash came after the episodes table was written
+                shutil.rmtree(folder, ignore_errors=True)
+                lines.append(f"episode {index}: finished an interrupted commit")
+                continue
+            table = read_journal(folder)
+            n = len(table) if table is not None else 0
+            for key in video_keys(self.features):
+                n = min(n, count_decodable_frames(video_staging_path(folder, key)))
+            if n < self.fps:
+                shutil.rmtree(folder, ignore_errors=True)
+                lines.append(
+                    f"episode {index} was cut by a crash with {n / self.fps:.2f} s flushed "
+                    "(less than 1 s): removed"
+                )
+                continue
+            try:
+                committed = self._commit_staged(folder, limit=n)
+            except Exception as exc:  # never let one damaged episode stop the server
+                log.exception("recovering episode %d failed", index)
+                shutil.rmtree(folder, ignore_errors=True)
+                lines.append(
+                    f"episode {index} was cut by a crash and could not be recovered "
+                    f"({exc}): removed"
+                )
+                continue
+            assert committed is not None
+            lines.append(
+                f"episode {index} was cut by a crash: recovered {committed.length} frames "
+                f"({committed.duration_s:.2f} s, up to its last flushed second)"
+            )
+        with contextlib.suppress(OSError):
+            staging.rmdir()
+        return lines

@@ -1,0 +1,180 @@
+"""The dataset's features (LeRobot v3 `info.json` entries) for a robot setup and its cameras."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import pyarrow as pa
+
+from robots.spec import RobotSpec
+from server.protocol import NUM_HAND_JOINTS
+
+POSE_NAMES = ["px", "py", "pz", "qw", "qx", "qy", "qz"]  # position [m], then wxyz
+TELEOP_STATES = ["idle", "engaged", "paused", "estopped"]
+INDEX_FEATURES = ("frame_index", "episode_index", "index", "task_index")
+VIDEO_PREFIX = "observation.images."
+
+
+@dataclass(frozen=True)
+class VideoOptions:
+    """How camera streams are encoded. `h264` plays everywhere; `av1` is LeRobot's default."""
+
+    codec: str = "h264"  # "h264" | "av1"
+    g: int = 2  # keyframe every 2 frames: cheap random access for training loaders
+    crf: int = 23
+
+    @property
+    def encoder(self) -> str:
+        return "libx264" if self.codec == "h264" else "libsvtav1"
+
+    def encoder_options(self) -> dict[str, str]:
+        if self.codec == "h264":
+            # zerolatency: no B-frames and no look-ahead, so packet order is frame order and a
+            # crashed episode can be cut at any frame without re-encoding.
+            return {
+                "g": str(self.g),
+                "crf": str(self.crf),
+                "preset": "veryfast",
+                "tune": "zerolatency",
+                "bf": "0",
+            }
+        return {"g": str(self.g), "crf": str(self.crf + 7), "preset": "12"}
+
+
+def _vector(names: list[str], dtype: str = "float32") -> dict[str, Any]:
+    return {"dtype": dtype, "shape": [len(names)], "names": names}
+
+
+def _scalar(dtype: str, name: str) -> dict[str, Any]:
+    return {"dtype": dtype, "shape": [1], "names": [name]}
+
+
+def state_names(spec: RobotSpec) -> list[str]:
+    """Joint positions, then one closure (0 open … 1 closed) per gripper."""
+    return list(spec.joint_names) + [f"{g}_gripper" for g in spec.gripper_names]
+
+
+def ee_names(spec: RobotSpec) -> list[str]:
+    return [f"{arm.name}.{n}" for arm in spec.arms for n in POSE_NAMES]
+
+
+def camera_key(camera: str) -> str:
+    return VIDEO_PREFIX + camera
+
+
+def build_features(
+    spec: RobotSpec, cameras: dict[str, tuple[int, int]], fps: int, video: VideoOptions
+) -> dict[str, dict[str, Any]]:
+    """Every feature of a sample, in column order. `cameras` maps name → (height, width)."""
+    hand = {
+        "dtype": "float32",
+        "shape": [NUM_HAND_JOINTS, len(POSE_NAMES)],
+        "names": ["joints", "pose"],
+        "info": {"frame": "WebXR local-floor", "pose": POSE_NAMES},
+    }
+    features: dict[str, dict[str, Any]] = {
+        "observation.state": _vector(state_names(spec)),
+        "action": _vector(state_names(spec)),
+        "observation.ee_pose": _vector(ee_names(spec)),
+        "observation.ee_target": _vector(ee_names(spec)),
+        "observation.hand.left": hand,
+        "observation.hand.right": dict(hand),
+        "observation.head": {
+            **_vector(list(POSE_NAMES)),
+            "info": {"frame": "WebXR local-floor"},
+        },
+        "observation.input_valid": _vector(["left_hand", "right_hand", "head"]),
+        "observation.teleop.state": {
+            **_scalar("int64", "state"),
+            "info": {"values": TELEOP_STATES},
+        },
+        "observation.teleop.scale": _scalar("float32", "scale"),
+        "observation.capture_time": _scalar("float64", "unix_time_s"),
+        "observation.hand.capture_time": _scalar("float64", "unix_time_s"),
+    }
+    for name in cameras:
+        features[f"observation.camera_time.{name}"] = _scalar("float64", "unix_time_s")
+    for name, (height, width) in cameras.items():
+        features[camera_key(name)] = {
+            "dtype": "video",
+            "shape": [height, width, 3],
+            "names": ["height", "width", "channels"],
+            "info": {
+                "video.height": height,
+                "video.width": width,
+                "video.codec": video.codec,
+                "video.pix_fmt": "yuv420p",
+                "video.fps": fps,
+                "video.channels": 3,
+                "has_audio": False,
+                "video.g": video.g,
+                "video.crf": video.crf,
+                "video.video_backend": "pyav",
+                "is_depth_map": False,
+            },
+        }
+    features["timestamp"] = _scalar("float32", "timestamp")
+    for name in INDEX_FEATURES:
+        features[name] = _scalar("int64", name)
+    return features
+
+
+def video_keys(features: dict[str, dict[str, Any]]) -> list[str]:
+    return [k for k, f in features.items() if f["dtype"] == "video"]
+
+
+def data_keys(features: dict[str, dict[str, Any]]) -> list[str]:
+    """Features stored in the data parquet (everything but videos)."""
+    return [k for k, f in features.items() if f["dtype"] != "video"]
+
+
+def arrow_type(feature: dict[str, Any]) -> pa.DataType:
+    """The Arrow column type LeRobot expects: scalar for [1], fixed-size lists otherwise."""
+    base = pa.from_numpy_dtype(feature["dtype"])
+    shape = list(feature["shape"])
+    if shape == [1]:
+        return base
+    t = base
+    for n in reversed(shape):
+        t = pa.list_(t, n)
+    return t
+
+
+def arrow_schema(features: dict[str, dict[str, Any]]) -> pa.Schema:
+    return pa.schema([pa.field(k, arrow_type(features[k])) for k in data_keys(features)])
+
+
+def comparable(features: dict[str, dict[str, Any]]) -> dict[str, tuple[str, tuple[int, ...]]]:
+    """What must match between a dataset and the running setup: keys, dtypes and shapes."""
+    out = {}
+    for k, f in features.items():
+        out[k] = (str(f["dtype"]), tuple(int(v) for v in f["shape"]))
+    return out
+
+
+def describe_mismatch(
+    existing: dict[str, dict[str, Any]], wanted: dict[str, dict[str, Any]]
+) -> str | None:
+    """None when the features agree; otherwise a message that says what differs."""
+    a, b = comparable(existing), comparable(wanted)
+    if a == b:
+        names_differ = [
+            k for k in a if existing[k].get("names") != wanted[k].get("names") and k in wanted
+        ]
+        if not names_differ:
+            return None
+        return f"feature names differ for {', '.join(names_differ)}"
+    parts = []
+    missing = sorted(set(b) - set(a))
+    extra = sorted(set(a) - set(b))
+    if missing:
+        parts.append(f"the running setup adds {', '.join(missing)}")
+    if extra:
+        parts.append(f"the dataset has {', '.join(extra)} which the running setup lacks")
+    changed = sorted(k for k in set(a) & set(b) if a[k] != b[k])
+    for k in changed:
+        parts.append(
+            f"{k} is {a[k][0]}{list(a[k][1])} in the dataset, {b[k][0]}{list(b[k][1])} now"
+        )
+    return "; ".join(parts)

@@ -1,0 +1,371 @@
+"""The recorder service: start/stop episodes (REST, socket, dashboard) and thread `recorder`.
+
+The thread samples the newest robot state, command, hand frame and camera frames on a fixed
+1/fps grid and streams them to disk. It only reads latest-value slots, so it can never slow the
+control loop; when it falls behind, the grid slots it missed are filled with the next sample
+and counted as dropped (so `timestamp = frame_index / fps` stays true to time).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from robots.base import Robot
+from robots.spec import RobotSpec
+from server.control import ControlLoop, ReceivedFrame
+from server.recording.cameras import CameraSource
+from server.recording.dataset import CommittedEpisode, Dataset, DatasetMismatch
+from server.recording.episode import EpisodeWriter
+from server.recording.features import (
+    TELEOP_STATES,
+    VideoOptions,
+    build_features,
+    camera_key,
+)
+from server.session import Session, SessionError
+from server.slots import LatestSlot
+
+log = logging.getLogger(__name__)
+
+MAX_TASK_CHARS = 500
+
+
+class RecordingError(SessionError):
+    """A recording request that cannot be done (handled like every SessionError: JSON error)."""
+
+
+def _wxyz_from_matrix(R: np.ndarray) -> np.ndarray:
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).reshape(9))
+    return q
+
+
+class Recorder:
+    """One per server. Public methods are thread-safe; the sampling runs in thread `recorder`."""
+
+    def __init__(
+        self,
+        *,
+        root: Path,
+        robot: Robot,
+        control: ControlLoop,
+        session: Session,
+        frames: LatestSlot[ReceivedFrame],
+        cameras: dict[str, CameraSource],
+        fps: int = 30,
+        video: VideoOptions | None = None,
+    ) -> None:
+        self.root = root
+        self.robot = robot
+        self.spec: RobotSpec = robot.spec
+        self.control = control
+        self.session = session
+        self.frames = frames
+        self.cameras = cameras
+        self.fps = fps
+        self.video = video or VideoOptions()
+        self.dataset: Dataset | None = None
+        self._lock = threading.Lock()  # start/stop transitions
+        self._writer: EpisodeWriter | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._started_ns = 0
+        self.dropped = 0
+        self.error: str | None = None
+        self.last_episode: CommittedEpisode | None = None
+        self.tick_cost_ns: list[int] = []  # per-tick work [ns], bounded (benchmarks read it)
+
+    # -- lifecycle ------------------------------------------------------------------------------
+    def open(self) -> None:
+        """Open the dataset folder (if it exists) and recover any episode cut by a crash."""
+        shapes = {name: (cam.height, cam.width) for name, cam in self.cameras.items()}
+        features = build_features(self.spec, shapes, self.fps, self.video)
+        self.dataset = Dataset(
+            self.root, features=features, fps=self.fps, robot_type=self.spec.setup, video=self.video
+        )
+        if not self.root.exists():
+            return
+        for line in self.dataset.open():
+            log.warning("dataset %s: %s", self.root, line)
+        if self.dataset.mismatch:
+            log.error("%s", self.dataset.mismatch)
+
+    def close(self) -> None:
+        """Server shutdown: an episode being recorded is kept."""
+        if self.active:
+            try:
+                self.stop(keep=True)
+            except RecordingError as exc:
+                log.error("could not commit the episode at shutdown: %s", exc.message)
+
+    # -- the service ------------------------------------------------------------------------------
+    @property
+    def active(self) -> bool:
+        return self._writer is not None
+
+    def start(self, task: str) -> dict[str, Any]:
+        task = task.strip() if isinstance(task, str) else ""
+        if not task:
+            raise RecordingError("bad_task", "the task must be a non-empty string", 422)
+        if len(task) > MAX_TASK_CHARS:
+            raise RecordingError(
+                "bad_task", f"the task is at most {MAX_TASK_CHARS} characters", 422
+            )
+        with self._lock:
+            if self._writer is not None:
+                raise RecordingError(
+                    "already_recording",
+                    f"episode {self._writer.episode_index} is being recorded; stop it first",
+                )
+            assert self.dataset is not None, "Recorder.open() was not called"
+            if self.dataset.mismatch:
+                raise RecordingError("dataset_mismatch", self.dataset.mismatch)
+            try:
+                self.root.mkdir(parents=True, exist_ok=True)
+                writer = self.dataset.begin(task)
+            except DatasetMismatch as exc:
+                raise RecordingError("dataset_mismatch", str(exc)) from exc
+            except OSError as exc:
+                raise RecordingError(
+                    "dataset_unwritable",
+                    f"cannot write the dataset folder {self.root}: {exc.strerror or exc}; "
+                    "choose a writable folder with --dataset",
+                    507 if getattr(exc, "errno", None) == 28 else 409,
+                ) from exc
+            self.error = None
+            self.dropped = 0
+            self._writer = writer
+            self._stop.clear()
+            self._started_ns = time.monotonic_ns()
+            self._thread = threading.Thread(
+                target=self._run, args=(writer,), name="recorder", daemon=True
+            )
+            self._thread.start()
+            log.info("recording episode %d: %r", writer.episode_index, task)
+            return self.summary()
+
+    def stop(self, keep: bool = True) -> dict[str, Any]:
+        with self._lock:
+            writer = self._writer
+            if writer is None:
+                self._thread = None
+                raise RecordingError(
+                    "not_recording",
+                    "nothing is being recorded"
+                    + (f" (last error: {self.error})" if self.error else ""),
+                )
+            self._stop.set()
+            if self._thread is not None:
+                self._thread.join(timeout=10.0)
+                self._thread = None
+            self._writer = None
+            frames = writer.frames
+            if not writer.folder.exists():  # the thread hit an error and discarded it
+                raise RecordingError("recording_failed", self.error or "the recording failed", 500)
+            if not keep:
+                writer.discard()
+                log.info("episode %d discarded (%d frames)", writer.episode_index, frames)
+                return {"kept": False, "episode": None, "frames": frames, "dropped": self.dropped}
+            assert self.dataset is not None
+            t0 = time.perf_counter()
+            try:
+                committed = self.dataset.commit(writer)
+            except Exception as exc:
+                self.error = f"could not save episode {writer.episode_index}: {exc}"
+                log.exception("committing episode %d failed", writer.episode_index)
+                writer.discard()
+                raise RecordingError("commit_failed", self.error, 500) from exc
+            commit_s = time.perf_counter() - t0
+            if committed is None:
+                return {"kept": False, "episode": None, "frames": 0, "dropped": self.dropped}
+            self.last_episode = committed
+            log.info(
+                "episode %d saved: %d frames (%.2f s), %d dropped, commit %.3f s",
+                committed.index,
+                committed.length,
+                committed.duration_s,
+                self.dropped,
+                commit_s,
+            )
+            return {
+                "kept": True,
+                "episode": committed.as_dict(),
+                "frames": committed.length,
+                "dropped": self.dropped,
+                "commit_s": round(commit_s, 4),
+            }
+
+    def summary(self) -> dict[str, Any]:
+        """Cheap: safe to call from the event loop at any rate."""
+        writer = self._writer
+        out: dict[str, Any] = {
+            "active": writer is not None,
+            "episode_index": writer.episode_index if writer is not None else None,
+            "frames": writer.frames if writer is not None else 0,
+        }
+        if writer is not None:
+            out["task"] = writer.task
+            out["duration_s"] = round(writer.frames / self.fps, 3)
+        else:
+            out["task"] = None
+            out["duration_s"] = 0.0
+        out["dropped"] = self.dropped
+        out["error"] = self.error
+        return out
+
+    def detail(self) -> dict[str, Any]:
+        out = self.summary()
+        ds = self.dataset
+        out.update(
+            {
+                "dataset": str(self.root),
+                "fps": self.fps,
+                "cameras": list(self.cameras),
+                "episodes": ds.total_episodes if ds is not None else 0,
+                "total_frames": ds.total_frames if ds is not None else 0,
+                "dataset_error": ds.mismatch if ds is not None else None,
+            }
+        )
+        return out
+
+    def episodes(self) -> list[dict[str, Any]]:
+        return [e.as_dict() for e in self.dataset.episodes()] if self.dataset else []
+
+    def episode(self, index: int) -> dict[str, Any]:
+        row = self.dataset.episode_row(index) if self.dataset else None
+        if row is None:
+            n = self.dataset.total_episodes if self.dataset else 0
+            have = f"episodes 0..{n - 1}" if n else "no episodes yet"
+            raise RecordingError("not_found", f"no episode {index}; the dataset has {have}", 404)
+        assert self.dataset is not None
+        ep = next(e for e in self.dataset.episodes() if e.index == index)
+        out = ep.as_dict()
+        out["dataset_from_index"] = int(row["dataset_from_index"])
+        out["dataset_to_index"] = int(row["dataset_to_index"])
+        out["files"] = {
+            "data": f"data/chunk-{row['data/chunk_index']:03d}/file-{row['data/file_index']:03d}.parquet",
+            **{
+                key: f"videos/{key}/chunk-{row[f'videos/{key}/chunk_index']:03d}/"
+                f"file-{row[f'videos/{key}/file_index']:03d}.mp4"
+                for key in (camera_key(c) for c in ep.cameras)
+            },
+        }
+        return out
+
+    # -- thread `recorder` ----------------------------------------------------------------------
+    def _sample(self, now_ns: int, to_unix: float) -> tuple[dict[str, Any], dict[str, Any]]:
+        spec = self.spec
+        state = self.robot.state()
+        grippers = [state.grippers.get(g, 0.0) for g in spec.gripper_names]
+        obs_state = np.concatenate([state.q, grippers])
+        cmd = self.control.last_command
+        if cmd is None:
+            action = obs_state  # never commanded: the robot holds where it is
+        else:
+            parts: list[Any] = []
+            for arm in spec.arms:
+                q = cmd.arm_q.get(arm.name)
+                offset = spec.joint_names.index(arm.joint_names[0])
+                parts.append(
+                    q if q is not None else state.q[offset : offset + len(arm.joint_names)]
+                )
+            hand_q = getattr(cmd, "hand_q", {})
+            for hand in getattr(spec, "hands", ()):  # dexterous hands, after the arms
+                offset = spec.joint_names.index(hand.joint_names[0])
+                q = hand_q.get(hand.name)
+                parts.append(
+                    q if q is not None else state.q[offset : offset + len(hand.joint_names)]
+                )
+            parts.append(
+                [cmd.grippers.get(g, state.grippers.get(g, 0.0)) for g in spec.gripper_names]
+            )
+            action = np.concatenate(parts)
+        ee_pose = []
+        ee_target = []
+        targets = self.control.targets
+        for arm in spec.arms:
+            ee = state.end_effectors[arm.name]
+            pose = np.concatenate([ee.position, ee.wxyz])
+            ee_pose.append(pose)
+            target = targets.get(arm.name)
+            if target is None:
+                ee_target.append(pose)
+            else:
+                p, R = target
+                ee_target.append(np.concatenate([p, _wxyz_from_matrix(R)]))
+        received, _ = self.frames.get()
+        values: dict[str, Any] = {
+            "observation.state": obs_state,
+            "action": action,
+            "observation.ee_pose": np.concatenate(ee_pose),
+            "observation.ee_target": np.concatenate(ee_target),
+            "observation.teleop.state": TELEOP_STATES.index(self.session.state.value),
+            "observation.teleop.scale": self.session.scale,
+            "observation.capture_time": to_unix + state.t_ns / 1e9,
+        }
+        fresh = received is not None and now_ns - received.t_recv_ns <= self.session.stale_after_ns
+        if received is not None and fresh:
+            frame = received.frame
+            values["observation.hand.left"] = frame.left_hand if frame.left_valid else 0.0
+            values["observation.hand.right"] = frame.right_hand if frame.right_valid else 0.0
+            values["observation.head"] = frame.head if frame.head_valid else 0.0
+            values["observation.input_valid"] = (
+                float(frame.left_valid),
+                float(frame.right_valid),
+                float(frame.head_valid),
+            )
+            values["observation.hand.capture_time"] = to_unix + received.t_recv_ns / 1e9
+        else:
+            values["observation.hand.left"] = 0.0
+            values["observation.hand.right"] = 0.0
+            values["observation.head"] = 0.0
+            values["observation.input_valid"] = 0.0
+            values["observation.hand.capture_time"] = 0.0
+        images = {}
+        for name, cam in self.cameras.items():
+            frame_c = cam.latest()
+            if frame_c is None:
+                images[camera_key(name)] = np.zeros((cam.height, cam.width, 3), np.uint8)
+                values[f"observation.camera_time.{name}"] = 0.0
+            else:
+                images[camera_key(name)] = frame_c.rgb
+                values[f"observation.camera_time.{name}"] = to_unix + frame_c.t_capture_ns / 1e9
+        return values, images
+
+    def _run(self, writer: EpisodeWriter) -> None:
+        period_ns = 1_000_000_000 // self.fps
+        to_unix = time.time() - time.monotonic_ns() / 1e9  # monotonic → Unix seconds
+        t0 = time.monotonic_ns()
+        k = 0
+        try:
+            while True:
+                target = t0 + k * period_ns
+                delay = (target - time.monotonic_ns()) / 1e9
+                if delay > 0 and self._stop.wait(delay):
+                    break
+                if self._stop.is_set():
+                    break
+                now = time.monotonic_ns()
+                values, images = self._sample(now, to_unix)
+                due = (now - t0) // period_ns + 1  # grid slots up to now
+                n = max(1, due - k)
+                for _ in range(n):
+                    writer.add(values, images)
+                k += n
+                self.dropped += n - 1
+                cost = time.monotonic_ns() - now
+                if len(self.tick_cost_ns) < 100_000:
+                    self.tick_cost_ns.append(cost)
+        except Exception as exc:  # disk full, unwritable folder, encoder failure …
+            self.error = f"recording stopped: {exc}"
+            log.exception("recording of episode %d stopped by an error", writer.episode_index)
+            writer.discard()
+            if self._writer is writer:  # no lock: stop() may hold it while joining this thread
+                self._writer = None
