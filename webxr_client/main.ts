@@ -46,7 +46,10 @@ declare global {
 }
 
 const params = new URLSearchParams(location.search);
-if (params.get("emulate") === "1") installEmulator(params);
+if (params.get("emulate") === "1") {
+  installEmulator(params);
+  document.body.classList.add("emulate");
+}
 
 const state = initialState();
 const transport = new Transport(socketUrl(location), {

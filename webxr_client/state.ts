@@ -38,6 +38,8 @@ export interface ClientState {
   sendRateHz: number;
   /** Longest gap between two XR frames in the last full second [ms]. */
   frameGapMaxMs: number;
+  /** Valid-section flags of the last frame sent (bit0 left hand … bit4 right controller). */
+  lastFlags: number;
   /** Longest time spent in our own frame callback in the last full second [ms]. */
   frameWorkMaxMs: number;
   /** XR session facts. */
@@ -68,6 +70,7 @@ export function initialState(): ClientState {
     framesDropped: 0,
     sendRateHz: 0,
     frameGapMaxMs: 0,
+    lastFlags: 0,
     frameWorkMaxMs: 0,
     xr: { active: false, mode: null, handTracking: null, referenceSpace: null },
     message: null,

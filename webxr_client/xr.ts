@@ -77,6 +77,9 @@ export class XrApp {
     this.renderer.setPixelRatio(1);
     this.renderer.xr.enabled = true;
     this.renderer.domElement.id = "xr-canvas";
+    // Under the emulator the canvas itself is the "headset display"; on a headset the XR layer's own
+    // framebuffer is used and the canvas size does not matter.
+    if (document.body.classList.contains("emulate")) this.renderer.setSize(480, 300, false);
     document.body.appendChild(this.renderer.domElement);
     this.hud = new Hud((id) => this.actions.press(id));
     this.scene.add(this.hands.group, this.hud.mesh);
@@ -249,6 +252,7 @@ export class XrApp {
       }
     }
 
+    this.state.lastFlags = enc.currentFlags;
     if (this.transport.sendFrame(enc.buffer)) {
       this.state.framesSent++;
       this.rateWindowFrames++;

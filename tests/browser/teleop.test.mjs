@@ -223,6 +223,28 @@ test("left-hand gestures pause, re-engage and toggle precision; the HUD E-stop h
   await waitFor("idle after clearing the e-stop", async () => (await teleop()).state === "idle", 3000);
 });
 
+test("HUD Record starts an episode and Discard drops it (or the server says recording is not there yet)", { skip: skip ?? false, timeout: 30000 }, async (t) => {
+  await pokeHudButton("record");
+  const outcome = await waitFor(
+    "recording to start or an unknown_type error",
+    async () => {
+      const s = await getStatus(server.base);
+      if (s.recording.active) return "recording";
+      const err = await page.evaluate(() => window.xrteach.state.lastError);
+      return err?.code === "unknown_type" ? "unknown_type" : null;
+    },
+    5000,
+  );
+  t.diagnostic(`record: ${outcome}`);
+  if (outcome === "recording") {
+    await waitFor("the HUD to show recording", () => page.evaluate(() => window.xrteach.hud.recording), 3000);
+    await pokeHudButton("discard");
+    await waitFor("recording to stop", async () => !(await getStatus(server.base)).recording.active, 5000);
+  } else {
+    assert.match(await page.textContent("#hud-error"), /unknown_type/);
+  }
+});
+
 test("the page reconnects by itself when the server restarts (no reload)", { skip: skip ?? false, timeout: 60000 }, async () => {
   await page.evaluate(() => {
     window.__sameDocument = true;
@@ -248,4 +270,19 @@ test("the page reconnects by itself when the server restarts (no reload)", { ski
   assert.equal(s.input.frames_rejected, 0);
   assert.equal(await page.evaluate(() => window.__sameDocument === true && window.xrteach.state.xr.active), true);
   await page.screenshot({ path: artifactPath("reconnected.png") });
+});
+
+test("with controllers instead of hands, frames carry the controller sections", { skip: skip ?? false, timeout: 30000 }, async () => {
+  await page.close();
+  page = await browser.context.newPage();
+  await page.goto(`${server.base}/?emulate=1&devui=0&input=controller`);
+  await waitFor("the socket to open", () => page.evaluate(() => window.xrteach?.hud.connected), 10000);
+  await page.evaluate(() => window.xrteach.enter());
+  await waitFor("controller frames", () => page.evaluate(() => window.xrteach.state.framesSent > 10), 10000);
+  const flags = await page.evaluate(() => window.xrteach.state.lastFlags);
+  assert.equal(flags, 0b11100, `flags ${flags.toString(2)}: head + both controllers, no hands`);
+  await waitFor("the controller notice", () => page.evaluate(() => /controllers in use/.test(window.xrteach.state.message ?? "")), 3000);
+  const s0 = (await getStatus(server.base)).input.frames_accepted;
+  await sleep(500);
+  assert.ok((await getStatus(server.base)).input.frames_accepted > s0, "the server accepts controller frames");
 });
