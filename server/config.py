@@ -23,6 +23,9 @@ class Settings(BaseSettings):
     cert_dir: Path | None = Field(None, description="where the self-signed certificate is kept")
     dataset: Path | None = Field(None, description="dataset folder (default ./data/<setup>)")
     no_dashboard: bool = Field(False, description="do not start the viser dashboard")
+    dashboard_port: int = Field(
+        8080, ge=0, le=65535, description="dashboard port (busy: the next free one; 0: any)"
+    )
     scale: float = Field(1.0, gt=0.0, le=2.0, description="initial motion scale")
     precision_scale: float = Field(0.3, gt=0.0, le=2.0, description="scale of precision mode")
     gripper_mode: Literal["continuous", "toggle"] = Field(

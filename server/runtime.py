@@ -58,6 +58,7 @@ class Runtime:
         self._operator_lock = threading.Lock()
         self._operator: int | None = None
         self._running = False
+        self.dashboard: Any = None  # server.dashboard.Dashboard while it runs (app lifespan)
 
     # -- lifecycle ------------------------------------------------------------------------------
     def start(self) -> None:
@@ -162,4 +163,5 @@ class Runtime:
                 "uptime_s": round((time.monotonic_ns() - self.started_ns) / 1e9, 2),
                 "scheme": self.settings.scheme(),
             },
+            "dashboard": self.dashboard.info() if self.dashboard is not None else None,
         }

@@ -50,7 +50,14 @@ export async function startServer(port) {
   // Headless SwiftShader on a small machine renders 20–40 XR frames a second with occasional gaps
   // past 100 ms (a Quest renders at 72–90 Hz); the server's tracking-loss watchdog (150 ms) would
   // pause mid-test. Give it 400 ms here unless the caller chose a value.
-  const env = { XRTEACH_STALE_AFTER_MS: "400", MUJOCO_GL: "egl", ...process.env };
+  const datasetDir = mkdtempSync(join(tmpdir(), "xrteach-dataset-"));
+  // Episodes recorded by the tests go to a throwaway folder, not the user's ./data.
+  const env = {
+    XRTEACH_STALE_AFTER_MS: "400",
+    XRTEACH_DATASET: datasetDir,
+    MUJOCO_GL: "egl",
+    ...process.env,
+  };
   // Same offline default as the Makefile: the shared Menagerie copy beside the checkout, if any.
   const sharedMenagerie = resolve(ROOT, "../shared/menagerie");
   if (!env.MENAGERIE_ROOT && existsSync(sharedMenagerie)) env.MENAGERIE_ROOT = sharedMenagerie;
@@ -86,7 +93,10 @@ export async function startServer(port) {
     child,
     log: () => log,
     async stop() {
-      if (child.exitCode !== null) return;
+      if (child.exitCode !== null) {
+        rmSync(datasetDir, { recursive: true, force: true });
+        return;
+      }
       const exited = new Promise((r) => child.once("exit", r));
       child.kill("SIGTERM");
       const timeout = sleep(5000).then(() => "timeout");
@@ -94,6 +104,7 @@ export async function startServer(port) {
         child.kill("SIGKILL");
         await exited;
       }
+      rmSync(datasetDir, { recursive: true, force: true });
     },
   };
 }
