@@ -23,6 +23,8 @@ class VideoOptions:
     codec: str = "h264"  # "h264" | "av1"
     g: int = 2  # keyframe every 2 frames: cheap random access for training loaders
     crf: int = 23
+    # Live encoding favours CPU over size (every second frame is a keyframe anyway, g=2).
+    preset: str = "ultrafast"
 
     @property
     def encoder(self) -> str:
@@ -35,7 +37,7 @@ class VideoOptions:
             return {
                 "g": str(self.g),
                 "crf": str(self.crf),
-                "preset": "veryfast",
+                "preset": self.preset,
                 "tune": "zerolatency",
                 "bf": "0",
             }

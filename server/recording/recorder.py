@@ -9,6 +9,7 @@ and counted as dropped (so `timestamp = frame_index / fps` stays true to time).
 from __future__ import annotations
 
 import logging
+import queue
 import threading
 import time
 from pathlib import Path
@@ -80,7 +81,11 @@ class Recorder:
         self.dropped = 0
         self.error: str | None = None
         self.last_episode: CommittedEpisode | None = None
-        self.tick_cost_ns: list[int] = []  # per-tick work [ns], bounded (benchmarks read it)
+        # Measurements of the current/last episode's thread (benchmarks and logs read them).
+        self.tick_cost_ns: list[int] = []  # work per tick [ns], bounded
+        self.tick_late_ns: list[int] = []  # wake-up lateness per tick [ns], bounded
+        self.thread_cpu_s = 0.0
+        self.thread_wall_s = 0.0
 
     # -- lifecycle ------------------------------------------------------------------------------
     def open(self) -> None:
@@ -141,6 +146,9 @@ class Recorder:
                 ) from exc
             self.error = None
             self.dropped = 0
+            self.tick_cost_ns = []
+            self.tick_late_ns = []
+            self.thread_cpu_s = 0.0
             self._writer = writer
             self._stop.clear()
             self._started_ns = time.monotonic_ns()
@@ -340,12 +348,27 @@ class Recorder:
         return values, images
 
     def _run(self, writer: EpisodeWriter) -> None:
+        """Thread `recorder`: sample on the grid and hand the samples to `recorder-writer`.
+
+        Sampling only takes references to the newest values (< 1 ms), so GIL contention or a
+        slow disk never moves a sample off its grid slot; encoding and disk writes happen
+        behind a bounded queue (1 s of samples).
+        """
         period_ns = 1_000_000_000 // self.fps
         to_unix = time.time() - time.monotonic_ns() / 1e9  # monotonic → Unix seconds
+        samples: queue.Queue[tuple[int, dict[str, Any], dict[str, Any]] | None] = queue.Queue(
+            maxsize=self.fps
+        )
+        failure: list[BaseException] = []
+        writer_thread = threading.Thread(
+            target=self._write, args=(writer, samples, failure), name="recorder-writer", daemon=True
+        )
+        cpu0 = time.thread_time()
+        writer_thread.start()
         t0 = time.monotonic_ns()
         k = 0
         try:
-            while True:
+            while not failure:
                 target = t0 + k * period_ns
                 delay = (target - time.monotonic_ns()) / 1e9
                 if delay > 0 and self._stop.wait(delay):
@@ -356,16 +379,58 @@ class Recorder:
                 values, images = self._sample(now, to_unix)
                 due = (now - t0) // period_ns + 1  # grid slots up to now
                 n = max(1, due - k)
-                for _ in range(n):
-                    writer.add(values, images)
+                while not failure:
+                    try:
+                        samples.put((n, values, images), timeout=0.5)
+                        break
+                    except queue.Full:  # the writer is behind by a second: wait for it
+                        continue
                 k += n
                 self.dropped += n - 1
-                cost = time.monotonic_ns() - now
-                if len(self.tick_cost_ns) < 100_000:
-                    self.tick_cost_ns.append(cost)
-        except Exception as exc:  # disk full, unwritable folder, encoder failure …
+                if len(self.tick_late_ns) < 100_000:
+                    self.tick_late_ns.append(now - target)
+        except Exception as exc:  # a bug in sampling must not leave the writer waiting
+            failure.append(exc)
+        finally:
+            samples.put(None)
+            writer_thread.join()
+            self.thread_cpu_s += time.thread_time() - cpu0
+            self.thread_wall_s = (time.monotonic_ns() - t0) / 1e9
+        if failure:  # disk full, unwritable folder, encoder failure …
+            exc = failure[0]
             self.error = f"recording stopped: {exc}"
-            log.exception("recording of episode %d stopped by an error", writer.episode_index)
+            log.error(
+                "recording of episode %d stopped by an error: %s",
+                writer.episode_index,
+                exc,
+                exc_info=exc,
+            )
             writer.discard()
             if self._writer is writer:  # no lock: stop() may hold it while joining this thread
                 self._writer = None
+
+    def _write(
+        self,
+        writer: EpisodeWriter,
+        samples: queue.Queue[tuple[int, dict[str, Any], dict[str, Any]] | None],
+        failure: list[BaseException],
+    ) -> None:
+        """Thread `recorder-writer`: encode and stream samples to the staging folder."""
+        cpu0 = time.thread_time()
+        while True:
+            item = samples.get()
+            if item is None:
+                break
+            if failure:
+                continue  # keep draining so the sampler never blocks
+            n, values, images = item
+            t = time.monotonic_ns()
+            try:
+                for _ in range(n):
+                    writer.add(values, images)
+            except Exception as exc:
+                failure.append(exc)
+                continue
+            if len(self.tick_cost_ns) < 100_000:
+                self.tick_cost_ns.append(time.monotonic_ns() - t)
+        self.thread_cpu_s += time.thread_time() - cpu0

@@ -1,0 +1,232 @@
+"""`xrteach episodes list|check DIR`: read a dataset back and check it without lerobot.
+
+The check follows what LeRobot's loader relies on: info.json v3.0, tasks indexed by task string,
+contiguous episode and frame indices, `timestamp = frame_index / fps`, and every video holding
+exactly `length` frames with pts on the 1/fps grid (LeRobot's tolerance: 1e-4 s).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+import pandas as pd
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from server.recording.features import arrow_schema, data_keys, video_keys
+from server.recording.layout import EPISODES_PATH, INFO_PATH, STAGING_DIR, STATS_PATH, TASKS_PATH
+from server.recording.video import frame_times
+
+PTS_TOLERANCE_S = 1e-4
+
+
+class Progress:
+    """A one-line progress bar on stderr (only drawn on a terminal)."""
+
+    def __init__(self, total: int, label: str, stream: TextIO | None = None) -> None:
+        self.total = max(1, total)
+        self.label = label
+        self.stream = stream or sys.stderr
+        self.done = 0
+        self.enabled = self.stream.isatty()
+
+    def step(self, n: int = 1) -> None:
+        self.done += n
+        if self.enabled:
+            filled = int(30 * self.done / self.total)
+            self.stream.write(
+                f"\r{self.label} [{'#' * filled}{'.' * (30 - filled)}] {self.done}/{self.total}"
+            )
+            self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+    def __iter__(self) -> Iterator[int]:
+        for i in range(self.total):
+            yield i
+            self.step()
+        self.close()
+
+
+def load_info(root: Path) -> dict[str, Any]:
+    info: dict[str, Any] = json.loads((root / INFO_PATH).read_text())
+    return info
+
+
+def load_episodes(root: Path) -> list[dict[str, Any]]:
+    path = root / EPISODES_PATH
+    return pq.read_table(path).to_pylist() if path.exists() else []
+
+
+def data_file(root: Path, info: dict[str, Any], row: dict[str, Any]) -> Path:
+    return root / info["data_path"].format(
+        chunk_index=row["data/chunk_index"], file_index=row["data/file_index"]
+    )
+
+
+def video_file(root: Path, info: dict[str, Any], row: dict[str, Any], key: str) -> Path:
+    return root / info["video_path"].format(
+        video_key=key,
+        chunk_index=row[f"videos/{key}/chunk_index"],
+        file_index=row[f"videos/{key}/file_index"],
+    )
+
+
+def list_episodes(root: Path) -> list[dict[str, Any]]:
+    info = load_info(root)
+    fps = int(info["fps"])
+    cams = [k.removeprefix("observation.images.") for k in video_keys(info["features"])]
+    return [
+        {
+            "index": int(r["episode_index"]),
+            "task": r["tasks"][0] if r["tasks"] else "",
+            "length": int(r["length"]),
+            "duration_s": round(int(r["length"]) / fps, 3),
+            "cameras": cams,
+        }
+        for r in load_episodes(root)
+    ]
+
+
+def check_dataset(root: Path, *, progress: bool = False) -> list[str]:
+    """Every problem found (empty list: the dataset is sound)."""
+    problems: list[str] = []
+    if not (root / INFO_PATH).exists():
+        return [f"{root / INFO_PATH} is missing: not a LeRobot v3 dataset (or nothing recorded)"]
+    info = load_info(root)
+    if info.get("codebase_version") != "v3.0":
+        problems.append(f"codebase_version is {info.get('codebase_version')!r}, expected 'v3.0'")
+    fps = info.get("fps")
+    if not isinstance(fps, int) or fps <= 0:
+        return problems + [f"fps must be a positive integer, is {fps!r}"]
+    features: dict[str, dict[str, Any]] = info.get("features", {})
+    for name in features:
+        if "/" in name:
+            problems.append(f"feature name {name!r} contains '/'")
+    for required in ("timestamp", "frame_index", "episode_index", "index", "task_index"):
+        if required not in features:
+            problems.append(f"feature {required!r} is missing")
+    if problems:
+        return problems
+
+    tasks_path = root / TASKS_PATH
+    tasks: dict[int, str] = {}
+    if tasks_path.exists():
+        df = pd.read_parquet(tasks_path)
+        if df.index.name != "task" or "task_index" not in df.columns:
+            problems.append("tasks.parquet must be indexed by 'task' with a 'task_index' column")
+        else:
+            tasks = {int(i): str(t) for t, i in zip(df.index, df["task_index"], strict=True)}
+            if sorted(tasks) != list(range(len(tasks))):
+                problems.append(f"task indices are not 0..{len(tasks) - 1}: {sorted(tasks)}")
+    if info.get("total_tasks") != len(tasks):
+        problems.append(f"info.total_tasks={info.get('total_tasks')} but {len(tasks)} tasks")
+
+    episodes = load_episodes(root)
+    if info.get("total_episodes") != len(episodes):
+        problems.append(f"info.total_episodes={info.get('total_episodes')}, {len(episodes)} rows")
+    expected_from = 0
+    for pos, row in enumerate(episodes):
+        if row["episode_index"] != pos:
+            problems.append(f"episode row {pos} has episode_index {row['episode_index']}")
+        if row["dataset_from_index"] != expected_from:
+            problems.append(
+                f"episode {pos} starts at index {row['dataset_from_index']}, "
+                f"expected {expected_from}"
+            )
+        if row["dataset_to_index"] - row["dataset_from_index"] != row["length"]:
+            problems.append(f"episode {pos}: index range does not match length {row['length']}")
+        expected_from = row["dataset_to_index"]
+    if info.get("total_frames") != expected_from:
+        problems.append(
+            f"info.total_frames={info.get('total_frames')}, episodes sum {expected_from}"
+        )
+    stats_path = root / STATS_PATH
+    if episodes:
+        if not stats_path.exists():
+            problems.append("meta/stats.json is missing")
+        else:
+            stats = json.loads(stats_path.read_text())
+            missing = [k for k in features if k not in stats]
+            if missing:
+                problems.append(f"stats.json lacks {', '.join(missing)}")
+
+    schema = arrow_schema(features)
+    vkeys = video_keys(features)
+    bar = Progress(len(episodes), "checking") if progress else None
+    for row in episodes:
+        problems += _check_episode(root, info, row, schema, vkeys, tasks, fps)
+        if bar:
+            bar.step()
+    if bar:
+        bar.close()
+    if (root / STAGING_DIR).exists() and any((root / STAGING_DIR).iterdir()):
+        problems.append(f"{STAGING_DIR}/ holds an episode being recorded or cut by a crash")
+    return problems
+
+
+def _check_episode(
+    root: Path,
+    info: dict[str, Any],
+    row: dict[str, Any],
+    schema: Any,
+    vkeys: list[str],
+    tasks: dict[int, str],
+    fps: int,
+) -> list[str]:
+    ep = int(row["episode_index"])
+    n = int(row["length"])
+    problems: list[str] = []
+    path = data_file(root, info, row)
+    if not path.exists():
+        return [f"episode {ep}: {path.relative_to(root)} is missing"]
+    table = pq.read_table(path)
+    for key in data_keys(info["features"]):
+        if key not in table.column_names:
+            problems.append(f"episode {ep}: column {key!r} missing from {path.name}")
+        elif table.schema.field(key).type != schema.field(key).type:
+            problems.append(
+                f"episode {ep}: {key} is {table.schema.field(key).type}, "
+                f"expected {schema.field(key).type}"
+            )
+    if problems:
+        return problems
+    ep_rows = table.filter(pc.equal(table["episode_index"], ep))
+    if len(ep_rows) != n:
+        problems.append(f"episode {ep}: {len(ep_rows)} data rows, length says {n}")
+        return problems
+    frame_index = ep_rows["frame_index"].to_numpy()
+    index = ep_rows["index"].to_numpy()
+    timestamp = ep_rows["timestamp"].to_numpy()
+    if not np.array_equal(frame_index, np.arange(n)):
+        problems.append(f"episode {ep}: frame_index is not 0..{n - 1}")
+    if not np.array_equal(index, np.arange(row["dataset_from_index"], row["dataset_to_index"])):
+        problems.append(f"episode {ep}: index is not contiguous over its range")
+    if np.max(np.abs(timestamp - np.arange(n) / fps)) > 1e-5:
+        problems.append(f"episode {ep}: timestamp is not frame_index / fps")
+    task_index = set(ep_rows["task_index"].to_numpy().tolist())
+    task = row["tasks"][0] if row["tasks"] else None
+    if len(task_index) != 1 or tasks.get(task_index.pop()) != task:
+        problems.append(f"episode {ep}: task_index does not match its task {task!r}")
+    for key in vkeys:
+        vpath = video_file(root, info, row, key)
+        if not vpath.exists():
+            problems.append(f"episode {ep}: {vpath.relative_to(root)} is missing")
+            continue
+        times = frame_times(vpath)
+        if len(times) != n:
+            problems.append(f"episode {ep}: {key} has {len(times)} frames, length is {n}")
+            continue
+        start = float(row[f"videos/{key}/from_timestamp"])
+        err = np.max(np.abs(np.asarray(times) - (start + np.arange(n) / fps))) if n else 0.0
+        if err > PTS_TOLERANCE_S:
+            problems.append(f"episode {ep}: {key} pts off the 1/fps grid by {err:.2e} s")
+    return problems

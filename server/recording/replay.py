@@ -1,0 +1,138 @@
+"""`xrteach replay DIR --episode N`: play an episode's recorded actions in the simulation.
+
+The sim starts at the episode's first recorded joint positions; between two samples the command
+is interpolated linearly (the live control loop commanded at its own, higher rate). At every
+sample the replayed joints and end-effector are compared with the recorded observation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import pyarrow.parquet as pq
+
+from robots.registry import get_setup
+from robots.spec import RobotCommand, RobotSpec
+from server.recording.check import Progress, data_file, load_episodes, load_info
+from server.recording.dataset import column_numpy
+from server.recording.features import state_names
+
+SUBSTEPS = 4  # command updates per sample period
+
+
+class ReplayError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class ReplayReport:
+    episode: int
+    setup: str
+    frames: int
+    joint_error_max_rad: float
+    joint_error_rms_rad: float
+    ee_error_max_m: float
+    ee_error_mean_m: float
+    ee_path_replayed: np.ndarray  # (frames, arms, 3)
+    ee_path_recorded: np.ndarray
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "episode": self.episode,
+            "setup": self.setup,
+            "frames": self.frames,
+            "joint_error_max_rad": round(self.joint_error_max_rad, 6),
+            "joint_error_rms_rad": round(self.joint_error_rms_rad, 6),
+            "ee_error_max_mm": round(self.ee_error_max_m * 1e3, 3),
+            "ee_error_mean_mm": round(self.ee_error_mean_m * 1e3, 3),
+        }
+
+
+def _command(spec: RobotSpec, action: np.ndarray) -> RobotCommand:
+    arm_q, hand_q, offset = {}, {}, 0
+    for arm in spec.arms:
+        n = len(arm.joint_names)
+        arm_q[arm.name] = action[offset : offset + n].astype(np.float64)
+        offset += n
+    for hand in getattr(spec, "hands", ()):
+        n = len(hand.joint_names)
+        hand_q[hand.name] = action[offset : offset + n].astype(np.float64)
+        offset += n
+    grippers = {g: float(action[offset + i]) for i, g in enumerate(spec.gripper_names)}
+    if hand_q:
+        return RobotCommand(arm_q=arm_q, grippers=grippers, hand_q=hand_q)  # type: ignore[call-arg]
+    return RobotCommand(arm_q=arm_q, grippers=grippers)
+
+
+def replay_episode(
+    root: Path, episode: int, *, setup: str | None = None, progress: bool = False
+) -> ReplayReport:
+    info = load_info(root)
+    episodes = load_episodes(root)
+    if not 0 <= episode < len(episodes):
+        raise ReplayError(f"no episode {episode}; {root} has {len(episodes)} episodes")
+    setup_name = setup or str(info.get("robot_type"))
+    spec = get_setup(setup_name).spec
+    features = info["features"]
+    if features["action"]["names"] != state_names(spec):
+        raise ReplayError(
+            f"the episode's actions are for {features['action']['names']}, setup "
+            f"{setup_name!r} has {state_names(spec)}: replay with --robot {info.get('robot_type')}"
+        )
+    row = episodes[episode]
+    table = pq.read_table(data_file(root, info, row))
+    table = table.filter(table["episode_index"].to_numpy() == episode)
+    dim = features["action"]["shape"][0]
+    actions = column_numpy(table, "action", (dim,)).astype(np.float64)
+    states = column_numpy(table, "observation.state", (dim,)).astype(np.float64)
+    ee_dim = features["observation.ee_pose"]["shape"][0]
+    ee_rec = column_numpy(table, "observation.ee_pose", (ee_dim,)).reshape(len(table), -1, 7)
+    fps = int(info["fps"])
+
+    sim: Any = get_setup(setup_name).make_sim()
+    model, data = sim.model, sim.data
+    n_joints = len(spec.joint_names)
+    for name, q in zip(spec.joint_names, states[0, :n_joints], strict=True):
+        data.qpos[model.joint(name).qposadr[0]] = q
+    mujoco.mj_forward(model, data)
+    sim.command(_command(spec, actions[0]))
+    steps = max(1, round(1.0 / fps / float(model.opt.timestep)))
+    chunks = np.diff(np.linspace(0, steps, SUBSTEPS + 1).round().astype(int))
+    sim.step(1)
+
+    n = len(table)
+    q_rep = np.zeros((n, n_joints))
+    ee_rep = np.zeros((n, len(spec.arms), 3))
+    bar = Progress(n, f"replaying episode {episode}") if progress else None
+    for k in range(n):
+        state = sim.state()
+        q_rep[k] = state.q
+        for i, arm in enumerate(spec.arms):
+            ee_rep[k, i] = state.end_effectors[arm.name].position
+        a0 = actions[k]
+        a1 = actions[k + 1] if k + 1 < n else a0
+        for j, chunk in enumerate(chunks):
+            if chunk:
+                sim.command(_command(spec, a0 + (a1 - a0) * (j / SUBSTEPS)))
+                sim.step(int(chunk))
+        if bar:
+            bar.step()
+    if bar:
+        bar.close()
+    joint_err = np.abs(q_rep - states[:, :n_joints])
+    ee_err = np.linalg.norm(ee_rep - ee_rec[:, :, :3], axis=-1)
+    return ReplayReport(
+        episode=episode,
+        setup=setup_name,
+        frames=n,
+        joint_error_max_rad=float(joint_err.max()),
+        joint_error_rms_rad=float(np.sqrt(np.mean(joint_err**2))),
+        ee_error_max_m=float(ee_err.max()),
+        ee_error_mean_m=float(ee_err.mean()),
+        ee_path_replayed=ee_rep,
+        ee_path_recorded=ee_rec[:, :, :3],
+    )
