@@ -34,6 +34,7 @@ interface XrteachWindowApi {
   /** Geometry for tests: the index fingertips and points on the HUD, in local-floor metres. */
   debug: {
     indexTip(side: "left" | "right"): [number, number, number] | null;
+    targetRay(side: "left" | "right"): { origin: number[]; direction: number[] } | null;
     hudPoint(u: number, v: number, z: number): [number, number, number];
     buttons: typeof BUTTONS;
   };
@@ -131,6 +132,7 @@ window.xrteach = {
   enter,
   debug: {
     indexTip: (side) => app.indexTip(side),
+    targetRay: (side) => app.targetRay(side),
     hudPoint: (u, v, z) => app.hud.worldPoint(u, v, z),
     buttons: BUTTONS,
   },

@@ -64,6 +64,10 @@ export class XrApp {
   private rateWindowStart = 0;
   private rateWindowFrames = 0;
   private lastFrameMs = 0;
+  private readonly lastRays: Record<Side, { valid: boolean; origin: Float64Array; direction: Float64Array }> = {
+    left: { valid: false, origin: new Float64Array(3), direction: new Float64Array(3) },
+    right: { valid: false, origin: new Float64Array(3), direction: new Float64Array(3) },
+  };
   private windowGapMaxMs = 0;
   private windowWorkMaxMs = 0;
 
@@ -231,9 +235,17 @@ export class XrApp {
     }
 
     this.tracked.left = this.tracked.right = false;
+    this.lastRays.left.valid = this.lastRays.right.valid = false;
     for (const source of frame.session.inputSources) {
       const side = source.handedness;
       if (side !== "left" && side !== "right") continue;
+      const ray = this.rayOf(source, frame);
+      if (ray) {
+        const r = this.lastRays[side];
+        r.valid = true;
+        ray.origin.toArray(r.origin);
+        ray.direction.toArray(r.direction);
+      }
       if (source.hand) {
         const spaces = this.spacesOf(source.hand);
         if (frame.fillPoses && frame.fillPoses(spaces, ref, this.matrices[side])) {
@@ -306,6 +318,12 @@ export class XrApp {
     b[4] = value(4);
     b[5] = value(5);
     b[6] = value(3);
+  }
+
+  /** The target ray of one side's input source at the last frame (origin, direction), for tests. */
+  targetRay(side: Side): { origin: number[]; direction: number[] } | null {
+    const r = this.lastRays[side];
+    return r.valid ? { origin: [...r.origin], direction: [...r.direction] } : null;
   }
 
   /** The index fingertip of a tracked hand, world (local-floor) metres, or null. */

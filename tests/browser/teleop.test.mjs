@@ -223,6 +223,79 @@ test("left-hand gestures pause, re-engage and toggle precision; the HUD E-stop h
   await waitFor("idle after clearing the e-stop", async () => (await teleop()).state === "idle", 3000);
 });
 
+/** Turn the emulated left hand so its target ray points at HUD point (u, v). */
+async function aimLeftRayAt(u, v) {
+  await page.evaluate(
+    async ([u, v]) => {
+      const api = window.xrteach.debug;
+      const hand = window.xrteachEmulator.device.hands.left;
+      const wait = (ms) => new Promise((r) => setTimeout(r, ms));
+      for (let i = 0; i < 3; i++) {
+        const ray = api.targetRay("left");
+        const target = api.hudPoint(u, v, 0);
+        const d = ray.direction;
+        let e = [target[0] - ray.origin[0], target[1] - ray.origin[1], target[2] - ray.origin[2]];
+        const n = Math.hypot(...e);
+        e = e.map((x) => x / n);
+        // Shortest-arc rotation d → e, applied in the world frame: q' = r * q.
+        let r = [d[1] * e[2] - d[2] * e[1], d[2] * e[0] - d[0] * e[2], d[0] * e[1] - d[1] * e[0], 1 + d[0] * e[0] + d[1] * e[1] + d[2] * e[2]];
+        const rn = Math.hypot(...r);
+        r = r.map((x) => x / rn);
+        const q = [hand.quaternion.x, hand.quaternion.y, hand.quaternion.z, hand.quaternion.w];
+        const out = [
+          r[3] * q[0] + r[0] * q[3] + r[1] * q[2] - r[2] * q[1],
+          r[3] * q[1] - r[0] * q[2] + r[1] * q[3] + r[2] * q[0],
+          r[3] * q[2] + r[0] * q[1] - r[1] * q[0] + r[2] * q[3],
+          r[3] * q[3] - r[0] * q[0] - r[1] * q[1] - r[2] * q[2],
+        ];
+        hand.quaternion.set(...out);
+        await wait(250);
+      }
+    },
+    [u, v],
+  );
+}
+
+async function leftPinch(value) {
+  await page.evaluate((v) => window.xrteachEmulator.device.hands.left.updatePinchValue(v), value);
+  await sleep(400);
+}
+
+test("pinch-ray presses HUD buttons and pinch-dragging the top bar moves the panel", { skip: skip ?? false, timeout: 30000 }, async () => {
+  const scale0 = (await teleop()).scale;
+  await aimLeftRayAt(0.315, 0.845); // Precision
+  await leftPinch(1);
+  await leftPinch(0);
+  await waitFor("precision toggled by the ray", async () => Math.abs((await teleop()).scale - scale0) > 0.5, 3000);
+  const presses = await page.evaluate(() => window.xrteach.hud.presses);
+  assert.deepEqual(presses.at(-1), { id: "precision", by: "ray-left" });
+  await aimLeftRayAt(0.315, 0.845);
+  await leftPinch(1);
+  await leftPinch(0);
+  await waitFor("precision back", async () => Math.abs((await teleop()).scale - scale0) < 1e-6, 3000);
+
+  const centre0 = await page.evaluate(() => window.xrteach.debug.hudPoint(0.5, 0.5, 0));
+  await aimLeftRayAt(0.5, 0.07); // the drag bar
+  await leftPinch(1);
+  await page.evaluate(async () => {
+    const hand = window.xrteachEmulator.device.hands.left;
+    const x0 = hand.position.x;
+    const t0 = performance.now();
+    for (;;) {
+      const a = Math.min(1, (performance.now() - t0) / 600);
+      hand.position.set(x0 + 0.1 * a, hand.position.y, hand.position.z);
+      if (a >= 1) break;
+      await new Promise((r) => setTimeout(r, 16));
+    }
+  });
+  await sleep(300);
+  await leftPinch(0);
+  const centre1 = await page.evaluate(() => window.xrteach.debug.hudPoint(0.5, 0.5, 0));
+  const dx = centre1[0] - centre0[0];
+  assert.ok(Math.abs(dx - 0.1) < 0.03, `the panel moved ${dx.toFixed(3)} m in x, want 0.10 ± 0.03`);
+  assert.equal((await page.evaluate(() => window.xrteach.hud.presses)).length, presses.length + 1, "dragging pressed no button");
+});
+
 test("HUD Record starts an episode and Discard drops it (or the server says recording is not there yet)", { skip: skip ?? false, timeout: 30000 }, async (t) => {
   await pokeHudButton("record");
   const outcome = await waitFor(
