@@ -176,12 +176,13 @@ def robots_cmd(_: argparse.Namespace) -> int:
 
     for name in setup_names():
         spec = get_setup(name).spec
-        dof = len(spec.joint_names)
+        dof = len(spec.arm_joint_names)
         grippers = len(spec.gripper_names)
         cams = ", ".join(spec.cameras) or "none"
+        hands = "".join(f" + {len(h.joint_names)}-DoF hand" for h in spec.hands)
         print(
-            f"{name:16s} {dof} arm DoF + {grippers} gripper(s), {spec.control_rate_hz:.0f} Hz, "
-            f"cameras: {cams} — {spec.description}"
+            f"{name:16s} {dof} arm DoF{hands} + {grippers} gripper(s), "
+            f"{spec.control_rate_hz:.0f} Hz, cameras: {cams} — {spec.description}"
         )
     return 0
 
@@ -194,6 +195,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_serve.set_defaults(func=serve)
     p_robots = sub.add_parser("robots", help="list the robot setups")
     p_robots.set_defaults(func=robots_cmd)
+    from server.recording.commands import add_commands
+
+    add_commands(sub)  # episodes list|check, replay
     args = parser.parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
     result: int = args.func(args)
