@@ -1,0 +1,95 @@
+"""`xrteach episodes list|check DIR` and `xrteach replay DIR --episode N [--robot SETUP]`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def add_commands(sub: Any) -> None:
+    """Register the subcommands on the `xrteach` parser's subparsers."""
+    p_eps = sub.add_parser("episodes", help="list or check the episodes of a dataset")
+    eps_sub = p_eps.add_subparsers(dest="episodes_command", required=True)
+    p_list = eps_sub.add_parser("list", help="one line per episode: index, length, task")
+    p_list.add_argument("dataset", type=Path, help="dataset folder (e.g. data/panda)")
+    p_list.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p_list.set_defaults(func=episodes_list)
+    p_check = eps_sub.add_parser(
+        "check", help="self-check: schema, indices, ranges, video frame counts and pts"
+    )
+    p_check.add_argument("dataset", type=Path, help="dataset folder (e.g. data/panda)")
+    p_check.set_defaults(func=episodes_check)
+    p_replay = sub.add_parser(
+        "replay", help="replay an episode's actions in the sim and report the tracking error"
+    )
+    p_replay.add_argument("dataset", type=Path, help="dataset folder (e.g. data/panda)")
+    p_replay.add_argument("--episode", type=int, required=True, help="episode index")
+    p_replay.add_argument(
+        "--robot", default=None, help="robot setup to replay on (default: the dataset's)"
+    )
+    p_replay.add_argument("--json", action="store_true", help="print the report as JSON")
+    p_replay.set_defaults(func=replay)
+
+
+def _missing(dataset: Path) -> bool:
+    if not (dataset / "meta" / "info.json").exists():
+        print(f"xrteach: {dataset} is not a dataset (no meta/info.json)", file=sys.stderr)
+        return True
+    return False
+
+
+def episodes_list(args: argparse.Namespace) -> int:
+    from server.recording.check import list_episodes
+
+    if _missing(args.dataset):
+        return 2
+    episodes = list_episodes(args.dataset)
+    if args.json:
+        print(json.dumps(episodes, indent=2))
+        return 0
+    print(f"{'index':>5}  {'frames':>6}  {'seconds':>7}  cameras  task")
+    for e in episodes:
+        cams = ",".join(e["cameras"]) or "-"
+        print(f"{e['index']:>5}  {e['length']:>6}  {e['duration_s']:>7.2f}  {cams}  {e['task']}")
+    total = sum(e["length"] for e in episodes)
+    print(f"{len(episodes)} episode(s), {total} frames")
+    return 0
+
+
+def episodes_check(args: argparse.Namespace) -> int:
+    from server.recording.check import check_dataset
+
+    problems = check_dataset(args.dataset, progress=True)
+    if problems:
+        for p in problems:
+            print(f"FAIL {p}")
+        print(f"{args.dataset}: {len(problems)} problem(s)")
+        return 1
+    print(f"{args.dataset}: OK")
+    return 0
+
+
+def replay(args: argparse.Namespace) -> int:
+    from robots.registry import UnknownSetup
+    from server.recording.replay import ReplayError, replay_episode
+
+    if _missing(args.dataset):
+        return 2
+    try:
+        report = replay_episode(args.dataset, args.episode, setup=args.robot, progress=True)
+    except (ReplayError, UnknownSetup) as exc:
+        print(f"xrteach: {exc}", file=sys.stderr)
+        return 2
+    d = report.as_dict()
+    if args.json:
+        print(json.dumps(d, indent=2))
+        return 0
+    print(
+        f"episode {d['episode']} on {d['setup']}: {d['frames']} frames; "
+        f"end effector error max {d['ee_error_max_mm']:.2f} mm, mean {d['ee_error_mean_mm']:.2f} mm; "
+        f"joint error max {d['joint_error_max_rad']:.4f} rad, rms {d['joint_error_rms_rad']:.4f} rad"
+    )
+    return 0
