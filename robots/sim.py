@@ -118,6 +118,11 @@ class MujocoSim:
             assert self._state is not None
             return self._state
 
+    def qpos_snapshot(self) -> np.ndarray:
+        """A copy of the whole `qpos` (the dashboard runs its own kinematics on it)."""
+        with self._lock:
+            return self.data.qpos.copy()
+
     def command(self, command: RobotCommand) -> None:
         with self._lock:
             for arm, q in command.arm_q.items():

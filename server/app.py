@@ -6,6 +6,7 @@ import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -34,6 +35,19 @@ def _error(status: int, code: str, message: str) -> JSONResponse:
     return JSONResponse({"error": {"code": code, "message": message}}, status_code=status)
 
 
+def _start_dashboard(runtime: Runtime, settings: Settings) -> Any:
+    """The viser dashboard on its own port (an observer: see server/dashboard)."""
+    from server.dashboard import Dashboard
+
+    dashboard = Dashboard(runtime, host=settings.bind_host(), port=settings.dashboard_port)
+    dashboard.start()
+    runtime.dashboard = dashboard
+    if dashboard.port != settings.dashboard_port and settings.dashboard_port != 0:
+        print(f"  dashboard port {settings.dashboard_port} was busy", flush=True)
+    print(f"  Dashboard (viser):                      {dashboard.url}", flush=True)
+    return dashboard
+
+
 def create_app(settings: Settings | None = None, runtime: Runtime | None = None) -> FastAPI:
     settings = settings or Settings()
     runtime = runtime or Runtime(settings)
@@ -41,9 +55,15 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         runtime.start()
+        dashboard = None
         try:
+            if not settings.no_dashboard:
+                dashboard = _start_dashboard(runtime, settings)
             yield
         finally:
+            if dashboard is not None:
+                runtime.dashboard = None
+                dashboard.stop()
             runtime.stop()
 
     app = FastAPI(

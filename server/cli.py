@@ -94,6 +94,12 @@ def banner(settings: Settings, lan: list[str]) -> str:
     lines.append(f"  Desktop emulator (no headset):          {local}?emulate=1")
     lines.append(f"  API docs:                               {local}docs")
     lines.append(f"  Live status:                            {local}api/status")
+    if not settings.no_dashboard:
+        dash_host = "localhost" if bind in ("0.0.0.0", "::", "127.0.0.1") else bind
+        lines.append(
+            f"  Dashboard (viser, plain HTTP):          http://{dash_host}:{settings.dashboard_port}/"
+            "  (the real port is printed at start if this one is busy)"
+        )
     if settings.http and bind not in ("127.0.0.1", "localhost", "::1"):
         lines.append(
             "  WARNING: plain HTTP on a network interface: anyone on it can reach the robot"

@@ -54,16 +54,22 @@ class RunningServer:
 
 
 def start_server(
-    workdir: Path, *extra: str, https: bool = False, timeout_s: float = 60.0
+    workdir: Path,
+    *extra: str,
+    https: bool = False,
+    timeout_s: float = 60.0,
+    dashboard: bool = False,
 ) -> RunningServer:
     """Launch on 127.0.0.1 with `--no-dashboard` (plus `extra`), wait until /api/status answers.
 
+    `dashboard=True` starts the dashboard instead, on another free port (`status()["dashboard"]`).
     The certificate (for https) goes under `workdir/config`, so a user's own is never touched.
     """
     port = free_port()
     log_path = workdir / f"server-{port}.log"
     args = [sys.executable, "-m", "server.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
-    args += ["--no-dashboard", *extra]
+    args += ["--dashboard-port", str(free_port())] if dashboard else ["--no-dashboard"]
+    args += list(extra)
     if not https:
         args.append("--http")
     env = dict(os.environ, XDG_CONFIG_HOME=str(workdir / "config"))

@@ -29,6 +29,12 @@ class Ring:
     def __len__(self) -> int:
         return self._n
 
+    def last(self, k: int) -> np.ndarray:
+        """The newest `k` samples (fewer if there are fewer), oldest first."""
+        k = min(k, self._n)
+        idx = (self._i - k + np.arange(k)) % len(self._buf)
+        return self._buf[idx]
+
 
 class RateMeter:
     """Events per second over the last `window_s`."""
@@ -108,6 +114,11 @@ class Telemetry:
     def ik_failed(self) -> None:
         with self._lock:
             self.ik_failures += 1
+
+    def recent(self, k: int) -> dict[str, np.ndarray]:
+        """The last `k` commanded frames' pipeline and IK times [ms] (the dashboard's plots)."""
+        with self._lock:
+            return {"pipeline_ms": self.pipeline_ms.last(k), "ik_ms": self.ik_solve_ms.last(k)}
 
     def input_summary(self) -> dict[str, object]:
         with self._lock:

@@ -1,0 +1,404 @@
+"""The operator dashboard: a viser server on its own port, an observer of the runtime.
+
+Threads: viser runs its own asyncio loop thread (and a pool for GUI callbacks); the dashboard adds
+one thread, `dashboard`, that copies snapshots out of the runtime and pushes them to viser at
+`rate_hz` (2 Hz while nobody is watching). Nothing here is on the control path: the control loop
+never waits for the dashboard, and viser drops superseded pose messages for a slow browser, so a
+slow client gets fewer updates. The GUI callbacks call the same service objects as REST
+(`runtime.session`, `runtime.robot`, and `runtime.recorder` when recording is available).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from server.session import MAX_SCALE, MIN_SCALE, SessionError
+
+if TYPE_CHECKING:
+    import viser
+
+    from server.dashboard.scene import RobotScene
+    from server.runtime import Runtime
+
+log = logging.getLogger(__name__)
+
+PLOT_WINDOW_S = 30.0
+PLOT_HZ = 2.0
+PANEL_HZ = 4.0
+CAMERA_HZ = 2.0
+CAMERA_THUMB_WIDTH = 240
+IDLE_HZ = 2.0
+
+
+class Dashboard:
+    """`start()` serves it (the real port in `.port`), `stop()` ends it."""
+
+    def __init__(
+        self, runtime: Runtime, *, host: str = "127.0.0.1", port: int = 8080, rate_hz: float = 30.0
+    ) -> None:
+        self.runtime = runtime
+        self.host = host
+        self.requested_port = port
+        self.rate_hz = min(rate_hz, 30.0)
+        self.server: viser.ViserServer | None = None
+        self.scene: RobotScene | None = None
+        self.port: int | None = None
+        self.message = ""
+        self.callbacks: dict[str, Callable[[], object]] = {}  # what each GUI control runs
+        self.updates = 0
+        self.update_ms: deque[float] = deque(maxlen=512)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._plot_t: deque[float] = deque()
+        self._plot_rows: deque[tuple[float, ...]] = deque()
+        self._last_commanded = 0
+        self._gui: dict[str, Any] = {}
+
+    # -- lifecycle ---------------------------------------------------------------------------------
+    def start(self) -> None:
+        import viser
+
+        from server.dashboard.scene import RobotScene
+
+        self.server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
+        self.port = self.server.get_port()
+        self.server.gui.configure_theme(control_width="large", dark_mode=False)
+        self.server.gui.set_panel_label(f"xrteach · {self.runtime.spec.setup}")
+        cam = self.server.initial_camera
+        cam.position = (1.8, -1.2, 1.2)
+        cam.look_at = (0.45, 0.3, 0.3)
+        cam.up = (0.0, 0.0, 1.0)
+        self.scene = RobotScene(self.server, self.runtime)
+        self._build_gui()
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="dashboard", daemon=True)
+        self._thread.start()
+        log.info("dashboard (viser) on %s", self.url)
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        if self.server is not None:
+            self.server.stop()
+            self.server = None
+
+    @property
+    def url(self) -> str:
+        host = "localhost" if self.host in ("0.0.0.0", "::", "127.0.0.1") else self.host
+        return f"http://{host}:{self.port}/"
+
+    def info(self) -> dict[str, Any]:
+        clients = len(self.server.get_clients()) if self.server is not None else 0
+        return {"port": self.port, "url": self.url, "clients": clients}
+
+    def clients(self) -> int:
+        return len(self.server.get_clients()) if self.server is not None else 0
+
+    def set_layer_visible(self, layer: str, visible: bool) -> None:
+        """Show or hide "robot", "hands", "targets" (the GUI checkboxes; tests compare shots)."""
+        scene = self.scene
+        assert scene is not None
+        if layer == "robot":
+            scene.robot_root.visible = visible
+        elif layer == "hands":
+            scene.hands_root.visible = visible
+        elif layer == "targets":
+            for h in [*scene.target_frames.values(), *scene.ee_frames.values()]:
+                h.visible = visible
+        else:
+            raise ValueError(f"unknown layer {layer!r}")
+
+    # -- actions (the GUI's callbacks; same service layer as REST) -----------------------------------
+    def _act(self, what: str, fn: Callable[[], object]) -> str:
+        try:
+            fn()
+            self.message = f"{what}: ok"
+        except SessionError as exc:
+            self.message = f"{what}: {exc.message}"
+        except Exception as exc:  # a dashboard button must never take the server down
+            log.exception("dashboard action %s failed", what)
+            self.message = f"{what} failed: {exc}"
+        if "message" in self._gui:
+            self._gui["message"].content = self.message
+        return self.message
+
+    def engage(self) -> str:
+        return self._act("engage", self.runtime.session.engage)
+
+    def pause(self) -> str:
+        return self._act("pause", lambda: self.runtime.session.pause("paused from the dashboard"))
+
+    def estop(self) -> str:
+        return self._act("e-stop", lambda: self.runtime.session.estop("e-stop from the dashboard"))
+
+    def clear_estop(self) -> str:
+        return self._act("clear e-stop", self.runtime.session.clear_estop)
+
+    def set_scale(self, scale: float) -> str:
+        return self._act(f"scale {scale:.2f}", lambda: self.runtime.session.set_scale(scale))
+
+    def reset_sim(self) -> str:
+        def reset() -> None:
+            self.runtime.session.pause("simulation reset")
+            self.runtime.robot.reset()
+
+        return self._act("sim reset", reset)
+
+    @property
+    def recorder(self) -> Any:
+        return getattr(self.runtime, "recorder", None)
+
+    def record(self, task: str) -> str:
+        rec = self.recorder
+        if rec is None:
+            self.message = "recording not available on this server"
+            return self.message
+        return self._act(f"record '{task}'", lambda: rec.start(task))
+
+    def stop_recording(self, keep: bool) -> str:
+        rec = self.recorder
+        if rec is None:
+            self.message = "recording not available on this server"
+            return self.message
+        return self._act("stop (keep)" if keep else "stop (discard)", lambda: rec.stop(keep=keep))
+
+    # -- GUI -------------------------------------------------------------------------------------------
+    def _build_gui(self) -> None:
+        import viser.uplot as uplot
+
+        assert self.server is not None
+        gui = self.server.gui
+        g = self._gui
+        with gui.add_folder("Status"):
+            g["status"] = gui.add_markdown("starting …")
+        with gui.add_folder("Teleop"):
+            engage = gui.add_button("Engage", color="green")
+            pause = gui.add_button("Pause")
+            scale = gui.add_slider(
+                "Motion scale",
+                min=MIN_SCALE,
+                max=MAX_SCALE,
+                step=0.05,
+                initial_value=self.runtime.session.scale,
+            )
+            estop = gui.add_button("E-STOP", color="red")
+            clear = gui.add_button("Clear e-stop")
+            reset = gui.add_button("Reset sim")
+        with gui.add_folder("Recording"):
+            task = gui.add_text("Task", initial_value="")
+            record = gui.add_button("Record", color="red")
+            keep = gui.add_button("Stop · keep")
+            discard = gui.add_button("Stop · discard")
+            g["episodes"] = gui.add_markdown("")
+        g["message"] = gui.add_markdown("")
+        with gui.add_folder("Plots (last 30 s)"):
+            empty = (np.zeros(1), np.zeros(1))
+            x = uplot.Series(label="t [s]")
+            g["plot_rate"] = gui.add_uplot(
+                data=empty,
+                series=(x, uplot.Series(label="input Hz", stroke="#2a7", width=2)),
+                title="input rate [Hz]",
+                aspect=2.5,
+            )
+            g["plot_latency"] = gui.add_uplot(
+                data=(np.zeros(1),) * 3,
+                series=(
+                    x,
+                    uplot.Series(label="p50", stroke="#27c", width=2),
+                    uplot.Series(label="p99", stroke="#c52", width=2),
+                ),
+                title="pipeline latency [ms]",
+                aspect=2.5,
+            )
+            g["plot_ik"] = gui.add_uplot(
+                data=(np.zeros(1),) * 3,
+                series=(
+                    x,
+                    uplot.Series(label="p50", stroke="#27c", width=2),
+                    uplot.Series(label="p99", stroke="#c52", width=2),
+                ),
+                title="IK solve [ms]",
+                aspect=2.5,
+            )
+        with gui.add_folder("Show"):
+            layers = {
+                name: gui.add_checkbox(name, initial_value=True)
+                for name in ("robot", "hands", "targets")
+            }
+        self._cameras_folder = gui.add_folder("Cameras")
+        g["cameras"] = {}
+
+        self.callbacks = {
+            "engage": self.engage,
+            "pause": self.pause,
+            "scale": lambda: self.set_scale(float(scale.value)),
+            "estop": self.estop,
+            "clear_estop": self.clear_estop,
+            "reset_sim": self.reset_sim,
+            "record": lambda: self.record(str(task.value)),
+            "stop_keep": lambda: self.stop_recording(True),
+            "stop_discard": lambda: self.stop_recording(False),
+        }
+        bound: list[tuple[Any, str]] = [
+            (engage, "engage"),
+            (pause, "pause"),
+            (estop, "estop"),
+            (clear, "clear_estop"),
+            (reset, "reset_sim"),
+            (record, "record"),
+            (keep, "stop_keep"),
+            (discard, "stop_discard"),
+        ]
+        for handle, name in bound:
+            handle.on_click(self._runner(name))
+        scale.on_update(self._runner("scale"))
+        for name, box in layers.items():
+            box.on_update(self._layer_toggle(name, box))
+        g["scale"] = scale
+        g["task"] = task
+
+    def _runner(self, name: str) -> Callable[[Any], None]:
+        def run(_event: Any) -> None:
+            self.callbacks[name]()
+
+        return run
+
+    def _layer_toggle(self, name: str, box: Any) -> Callable[[Any], None]:
+        def toggle(_event: Any) -> None:
+            self.set_layer_visible(name, bool(box.value))
+
+        return toggle
+
+    # -- the dashboard thread ----------------------------------------------------------------------
+    def _run(self) -> None:
+        next_panel = next_plot = next_cam = 0.0
+        while not self._stop.is_set():
+            t0 = time.monotonic()
+            watched = self.clients() > 0
+            try:
+                assert self.scene is not None
+                self.scene.update()
+                if t0 >= next_panel:
+                    self._update_panels()
+                    next_panel = t0 + 1.0 / PANEL_HZ
+                if t0 >= next_plot:
+                    self._update_plots(t0)
+                    next_plot = t0 + 1.0 / PLOT_HZ
+                if watched and t0 >= next_cam:
+                    self._update_cameras()
+                    next_cam = t0 + 1.0 / CAMERA_HZ
+            except Exception:  # the dashboard must never take the server down
+                log.exception("dashboard update failed")
+            self.updates += 1
+            self.update_ms.append((time.monotonic() - t0) * 1e3)
+            period = 1.0 / (self.rate_hz if watched else IDLE_HZ)
+            self._stop.wait(max(0.0, period - (time.monotonic() - t0)))
+
+    def _update_panels(self) -> None:
+        rt = self.runtime
+        st = rt.status()
+        teleop, inp = st["teleop"], st["input"]
+        rec = st.get("recording", {})
+        lat = st["latency_ms"]
+        lines = [
+            f"**Setup** `{rt.spec.setup}` ({st['robot']['backend']})  ",
+            f"**Teleop** **{teleop['state'].upper()}** — {teleop['reason']}  ",
+            f"**Operator** {'connected' if teleop['operator_connected'] else 'not connected'}  ",
+            f"**Input** {inp['rate_hz']:.0f} Hz · scale {teleop['scale']:.2f}  ",
+            f"**Pipeline** p50 {lat['pipeline_p50']:.2f} ms · p99 {lat['pipeline_p99']:.2f} ms  ",
+            f"**Uptime** {st['server']['uptime_s']:.0f} s · viewers {self.clients()}  ",
+        ]
+        if self.recorder is None:
+            lines.append("**Recording** not available on this server")
+        elif rec.get("active"):
+            lines.append(
+                f"**Recording** episode {rec.get('episode_index')} · {rec.get('frames', 0)} frames"
+                f" · {rec.get('task') or ''}"
+            )
+        else:
+            lines.append("**Recording** idle")
+        text = "\n".join(lines)
+        if self._gui["status"].content != text:
+            self._gui["status"].content = text
+        if abs(float(self._gui["scale"].value) - rt.session.scale) > 1e-6:
+            self._gui["scale"].value = rt.session.scale
+        self._update_episodes()
+
+    def _update_episodes(self) -> None:
+        rec = self.recorder
+        if rec is None:
+            text = "*recording not available*"
+        else:
+            try:
+                episodes = rec.episodes()
+            except Exception as exc:
+                episodes = []
+                log.debug("episode list failed: %s", exc)
+            rows = [
+                f"| {e.get('index', '?')} | {e.get('task', '')} | {e.get('duration_s', 0):.1f} |"
+                for e in episodes[-10:]
+            ]
+            text = (
+                f"{len(episodes)} episode(s); the last ones:\n\n"
+                "| # | task | s |\n|---|---|---|\n" + "\n".join(rows)
+                if rows
+                else "*no episodes yet*"
+            )
+        if self._gui["episodes"].content != text:
+            self._gui["episodes"].content = text
+
+    def _update_plots(self, now: float) -> None:
+        tel = self.runtime.telemetry
+        commanded = tel.frames_commanded
+        new = max(0, commanded - self._last_commanded)
+        self._last_commanded = commanded
+        recent = tel.recent(min(new, 1024)) if new else None
+        p50 = p99 = ik50 = ik99 = np.nan
+        if recent is not None and len(recent["pipeline_ms"]):
+            p50, p99 = np.percentile(recent["pipeline_ms"], [50, 99])
+            ik50, ik99 = np.percentile(recent["ik_ms"], [50, 99])
+        t = now - self.runtime.started_ns / 1e9
+        self._plot_t.append(t)
+        self._plot_rows.append((tel.input_rate.rate(), p50, p99, ik50, ik99))
+        while self._plot_t and self._plot_t[0] < t - PLOT_WINDOW_S:
+            self._plot_t.popleft()
+            self._plot_rows.popleft()
+        ts = np.array(self._plot_t) - t
+        rows = np.array(self._plot_rows, dtype=np.float64).reshape(-1, 5)
+        self._gui["plot_rate"].data = (ts, rows[:, 0])
+        self._gui["plot_latency"].data = (ts, rows[:, 1], rows[:, 2])
+        self._gui["plot_ik"].data = (ts, rows[:, 3], rows[:, 4])
+
+    def _camera_sources(self) -> dict[str, Any]:
+        """The hook for camera thumbnails: `runtime.cameras` or the recorder's cameras."""
+        cams = getattr(self.runtime, "cameras", None)
+        if cams is None and self.recorder is not None:
+            cams = getattr(self.recorder, "cameras", None)
+        return dict(cams) if cams else {}
+
+    def _update_cameras(self) -> None:
+        assert self.server is not None
+        for name, cam in self._camera_sources().items():
+            frame = cam.latest()
+            if frame is None:
+                continue
+            rgb = np.asarray(frame.rgb)
+            step = max(1, rgb.shape[1] // CAMERA_THUMB_WIDTH)
+            thumb = np.ascontiguousarray(rgb[::step, ::step])
+            handles = self._gui["cameras"]
+            if name not in handles:
+                with self._cameras_folder:
+                    handles[name] = self.server.gui.add_image(
+                        thumb, label=name, format="jpeg", jpeg_quality=70
+                    )
+            else:
+                handles[name].image = thumb

@@ -1,0 +1,198 @@
+"""The viser dashboard: served on its own port, draws robot and hands, its controls drive the session.
+
+The screenshot test runs the whole app in this process (uvicorn in a thread, the real lifespan and
+/ws) so it can hide scene layers and compare shots. With CI=true a missing Chromium is a failure.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+from server.config import Settings
+from server.dashboard.headless import HeadlessTab, missing
+from server.launch import REPO, free_port, start_server
+from server.runtime import Runtime
+from server.session import TeleopState
+
+ARTIFACTS = REPO / "artifacts" / "dashboard"
+VIEW_W, VIEW_H = 1024, 700
+SCENE_X = 600  # left of the GUI panel: only the 3-D view
+
+
+def _need_browser() -> None:
+    why = missing()
+    if why is None:
+        return
+    if os.environ.get("CI") == "true":
+        pytest.fail(f"dashboard browser test {why}; CI=true, so this is a failure")
+    pytest.skip(f"dashboard browser test {why}")
+
+
+def test_serve_starts_the_dashboard_on_its_port(tmp_path: Path) -> None:
+    server = start_server(tmp_path, dashboard=True)
+    try:
+        info = server.status()["dashboard"]
+        assert info is not None and info["port"] > 0
+        page = httpx.get(f"http://127.0.0.1:{info['port']}/", timeout=10)
+        assert page.status_code == 200 and "<html" in page.text.lower()
+        assert f":{info['port']}/" in server.log()  # the real port is printed
+    finally:
+        server.stop()
+
+
+def test_no_dashboard_flag_turns_it_off(tmp_path: Path) -> None:
+    server = start_server(tmp_path)  # passes --no-dashboard
+    try:
+        assert server.status()["dashboard"] is None
+    finally:
+        server.stop()
+
+
+# -- in-process app ------------------------------------------------------------------------------------
+class _App:
+    def __init__(self, tmp: Path) -> None:
+        import uvicorn
+
+        from server.app import create_app
+
+        self.port = free_port()
+        settings = Settings(
+            http=True, host="127.0.0.1", port=self.port, dashboard_port=0, dataset=tmp / "data"
+        )
+        self.app = create_app(settings)
+        self.runtime: Runtime = self.app.state.runtime
+        config = uvicorn.Config(
+            self.app, host="127.0.0.1", port=self.port, log_level="warning", lifespan="on"
+        )
+        self.server = uvicorn.Server(config)
+        self.thread = threading.Thread(target=self.server.run, name="uvicorn-test", daemon=True)
+
+    def __enter__(self) -> _App:
+        self.thread.start()
+        deadline = time.monotonic() + 30
+        while not self.server.started:
+            assert time.monotonic() < deadline, "app did not start"
+            time.sleep(0.05)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.server.should_exit = True
+        self.thread.join(timeout=15)
+
+    @property
+    def base(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+
+@pytest.fixture(scope="module")
+def app(tmp_path_factory: pytest.TempPathFactory) -> Iterator[_App]:
+    with _App(Path(tmp_path_factory.mktemp("dash"))) as running:
+        yield running
+
+
+def _changed_pixels(a: Path, b: Path) -> int:
+    from PIL import Image
+
+    x = np.asarray(Image.open(a).convert("RGB"), dtype=np.int16)[:, :SCENE_X]
+    y = np.asarray(Image.open(b).convert("RGB"), dtype=np.int16)[:, :SCENE_X]
+    return int(np.count_nonzero(np.abs(x - y).max(axis=2) > 24))
+
+
+def _settled_shot(tab: HeadlessTab, path: Path, tries: int = 15) -> Path:
+    """Shoot until two shots in a row agree (the scene fades in; SwiftShader is slow)."""
+    prev = path.with_suffix(".prev.png")
+    tab.shot(prev)
+    for _ in range(tries):
+        tab.wait(600)
+        tab.shot(path)
+        if _changed_pixels(prev, path) < 50:
+            break
+        path.replace(prev)
+    prev.unlink(missing_ok=True)
+    return path
+
+
+def test_screenshot_shows_robot_and_hands_after_teleop(app: _App) -> None:
+    _need_browser()
+    from server.client import HandStreamer
+
+    dash = app.runtime.dashboard
+    assert dash is not None
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    streamer = HandStreamer(f"ws://127.0.0.1:{app.port}/ws", rate_hz=60.0)
+    streamer.left_wrist = np.array([-0.2, 1.2, -0.35])
+    with streamer:
+        deadline = time.monotonic() + 10
+        while httpx.post(app.base + "/api/teleop/engage").status_code != 200:
+            assert time.monotonic() < deadline, "could not engage"
+            time.sleep(0.1)
+        streamer.move_right((0.05, 0.05, -0.05), 1.0)
+        time.sleep(0.5)
+        assert app.runtime.control.targets, "the control loop never set a target"
+        with HeadlessTab(dash.url, width=VIEW_W, height=VIEW_H) as tab:
+            assert dash.clients() == 1
+            full = _settled_shot(tab, ARTIFACTS / "dashboard.png")
+            dash.set_layer_visible("robot", False)
+            no_robot = _settled_shot(tab, ARTIFACTS / "dashboard_no_robot.png")
+            dash.set_layer_visible("robot", True)
+            dash.set_layer_visible("hands", False)
+            no_hands = _settled_shot(tab, ARTIFACTS / "dashboard_no_hands.png")
+            dash.set_layer_visible("hands", True)
+    robot_px = _changed_pixels(full, no_robot)
+    hand_px = _changed_pixels(full, no_hands)
+    (ARTIFACTS / "pixels.txt").write_text(f"robot {robot_px}\nhands {hand_px}\n")
+    assert robot_px > 3000, f"robot barely drawn: {robot_px} pixels differ"
+    assert hand_px > 150, f"hands barely drawn: {hand_px} pixels differ"
+
+
+def test_gui_callbacks_drive_the_session_and_recording(app: _App) -> None:
+    rt = app.runtime
+    dash = rt.dashboard
+    assert dash is not None
+    cb = dash.callbacks
+    rt.session.pause("test")
+    # Engage needs a live operator: fake one straight into the session (the socket's job).
+    rt.session.operator_changed(True)
+    rt.session.input_seen(time.monotonic_ns() + 10**9)  # counts as fresh for a second
+    cb["engage"]()
+    assert rt.session.state is TeleopState.ENGAGED, dash.message
+    cb["pause"]()
+    assert rt.session.state is TeleopState.PAUSED
+    dash._gui["scale"].value = 0.5
+    cb["scale"]()
+    assert rt.session.scale == pytest.approx(0.5)
+    cb["estop"]()
+    assert rt.session.state is TeleopState.ESTOPPED
+    cb["engage"]()  # refused while e-stopped, with a message, no exception
+    assert rt.session.state is TeleopState.ESTOPPED and "e-stop" in dash.message
+    cb["clear_estop"]()
+    assert rt.session.state is TeleopState.IDLE
+    cb["reset_sim"]()
+    rt.session.operator_changed(False)
+
+    if getattr(rt, "recorder", None) is None:
+        cb["record"]()
+        assert "not available" in dash.message
+        return
+    dash._gui["task"].value = "pick the cube"
+    cb["record"]()
+    assert rt.recorder.active, dash.message
+    time.sleep(0.3)
+    cb["stop_keep"]()
+    assert not rt.recorder.active, dash.message
+    episodes = rt.recorder.episodes()
+    assert episodes and episodes[-1]["task"] == "pick the cube"
+    cb["record"]()
+    assert rt.recorder.active
+    cb["stop_discard"]()
+    assert not rt.recorder.active and len(rt.recorder.episodes()) == len(episodes)
+    dash._update_episodes()
+    assert "pick the cube" in dash._gui["episodes"].content
