@@ -23,7 +23,12 @@ _shared = REPO.parent / "shared" / "menagerie"
 if "MENAGERIE_ROOT" not in os.environ and _shared.is_dir():
     os.environ["MENAGERIE_ROOT"] = str(_shared)
 
-SUITES = ["bench.bench_pipeline", "bench.bench_setups", "bench.bench_recording"]
+SUITES = [
+    "bench.bench_pipeline",
+    "bench.bench_setups",
+    "bench.bench_recording",
+    "bench.bench_dashboard",
+]
 RESULTS = REPO / "bench" / "results.json"
 DOC = REPO / "docs" / "benchmarks.md"
 

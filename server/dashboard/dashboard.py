@@ -54,6 +54,7 @@ class Dashboard:
         self.callbacks: dict[str, Callable[[], object]] = {}  # what each GUI control runs
         self.updates = 0
         self.update_ms: deque[float] = deque(maxlen=512)
+        self._stats_lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._plot_t: deque[float] = deque()
@@ -97,8 +98,16 @@ class Dashboard:
         return f"http://{host}:{self.port}/"
 
     def info(self) -> dict[str, Any]:
-        clients = len(self.server.get_clients()) if self.server is not None else 0
-        return {"port": self.port, "url": self.url, "clients": clients}
+        with self._stats_lock:
+            ms = np.array(self.update_ms) if self.update_ms else np.zeros(1)
+        return {
+            "port": self.port,
+            "url": self.url,
+            "clients": self.clients(),
+            "updates": self.updates,
+            "update_ms_p50": round(float(np.percentile(ms, 50)), 3),
+            "update_ms_p99": round(float(np.percentile(ms, 99)), 3),
+        }
 
     def clients(self) -> int:
         return len(self.server.get_clients()) if self.server is not None else 0
@@ -298,8 +307,9 @@ class Dashboard:
                     next_cam = t0 + 1.0 / CAMERA_HZ
             except Exception:  # the dashboard must never take the server down
                 log.exception("dashboard update failed")
-            self.updates += 1
-            self.update_ms.append((time.monotonic() - t0) * 1e3)
+            with self._stats_lock:
+                self.updates += 1
+                self.update_ms.append((time.monotonic() - t0) * 1e3)
             period = 1.0 / (self.rate_hz if watched else IDLE_HZ)
             self._stop.wait(max(0.0, period - (time.monotonic() - t0)))
 

@@ -136,6 +136,8 @@ class RobotScene:
             "/hands/head", axes_length=0.12, axes_radius=0.006, visible=False
         )
         self._frame_version = -1
+        self._sent: dict[str, Array] = {}
+        self._visible: dict[str, bool] = {}
         self._hands_visible = {"left": False, "right": False}
         self._flush_poses(force=True)
 
@@ -236,21 +238,35 @@ class RobotScene:
     def _update_frames(self) -> None:
         d = self.data
         for arm, sid in self._ee_sites.items():
-            frame = self.ee_frames[arm]
-            frame.position = d.site_xpos[sid].copy()
-            frame.wxyz = _mat_quat(d.site_xmat[sid].reshape(3, 3))
+            pose = np.concatenate([d.site_xpos[sid], _mat_quat(d.site_xmat[sid].reshape(3, 3))])
+            self._move(self.ee_frames[arm], f"ee/{arm}", pose)
         targets = self.runtime.control.targets  # replaced whole by the control loop: a snapshot
         for arm, frame in self.target_frames.items():
             target = targets.get(arm)
             ghost = self.ghosts[arm]
             if target is None:
-                frame.visible = ghost.visible = False
+                self._show(frame, f"target/{arm}", False)
+                self._show(ghost, f"ghost/{arm}", False)
                 continue
             p, R = target
-            q = _mat_quat(R)
-            frame.position = ghost.position = np.asarray(p, dtype=np.float64)
-            frame.wxyz = ghost.wxyz = q
-            frame.visible = ghost.visible = True
+            pose = np.concatenate([np.asarray(p, dtype=np.float64), _mat_quat(R)])
+            self._move(frame, f"target/{arm}", pose)
+            self._move(ghost, f"ghost/{arm}", pose)
+            self._show(frame, f"target/{arm}", True)
+            self._show(ghost, f"ghost/{arm}", True)
+
+    def _move(self, handle: Any, key: str, pose: Array) -> None:
+        """Send a pose only when it changed (every assignment is a message to every viewer)."""
+        last = self._sent.get(key)
+        if last is None or np.max(np.abs(pose - last)) > POSE_EPS:
+            handle.position = pose[:3]
+            handle.wxyz = pose[3:]
+            self._sent[key] = pose
+
+    def _show(self, handle: Any, key: str, visible: bool) -> None:
+        if self._visible.get(key) != visible:
+            handle.visible = visible
+            self._visible[key] = visible
 
     def _update_operator(self) -> None:
         received, version = self.runtime.frames.get()
