@@ -100,25 +100,33 @@ def replay_episode(
         data.qpos[model.joint(name).qposadr[0]] = q
     mujoco.mj_forward(model, data)
     sim.command(_command(spec, actions[0]))
-    steps = max(1, round(1.0 / fps / float(model.opt.timestep)))
-    chunks = np.diff(np.linspace(0, steps, SUBSTEPS + 1).round().astype(int))
+    dt = float(model.opt.timestep)
     sim.step(1)
 
+    # Sample k was measured at its real capture time (on the 1/fps grid up to scheduling
+    # jitter, and off it where a late tick was filled): replay on that clock.
     n = len(table)
+    t_rec = np.arange(n) / fps
+    if "observation.capture_time" in table.column_names:
+        cap = table["observation.capture_time"].to_numpy().astype(np.float64)
+        if np.all(cap > 0) and np.all(np.diff(cap) >= 0):
+            t_rec = cap - cap[0]
+    max_chunk = max(1, round(1.0 / fps / SUBSTEPS / dt))  # command updates ≥ SUBSTEPS per period
+    t_sim = 0.0
     q_rep = np.zeros((n, n_joints))
     ee_rep = np.zeros((n, len(spec.arms), 3))
     bar = Progress(n, f"replaying episode {episode}") if progress else None
     for k in range(n):
+        while t_sim + dt / 2 < t_rec[k]:
+            chunk = min(max_chunk, max(1, round((t_rec[k] - t_sim) / dt)))
+            action = np.array([np.interp(t_sim, t_rec, actions[:, j]) for j in range(dim)])
+            sim.command(_command(spec, action))
+            sim.step(chunk)
+            t_sim += chunk * dt
         state = sim.state()
         q_rep[k] = state.q
         for i, arm in enumerate(spec.arms):
             ee_rep[k, i] = state.end_effectors[arm.name].position
-        a0 = actions[k]
-        a1 = actions[k + 1] if k + 1 < n else a0
-        for j, chunk in enumerate(chunks):
-            if chunk:
-                sim.command(_command(spec, a0 + (a1 - a0) * (j / SUBSTEPS)))
-                sim.step(int(chunk))
         if bar:
             bar.step()
     if bar:
