@@ -69,6 +69,7 @@ class MujocoSim:
         self._ee_site_ids = {arm.name: int(model.site(arm.ee_site).id) for arm in spec.arms}
         self._ctrl = np.zeros(model.nu)
         self._state: RobotState | None = None
+        self._bad_warnings = 0
         self._home()
 
     def _actuator_for_joint(self, joint: str) -> int:
@@ -101,7 +102,8 @@ class MujocoSim:
 
     def _home(self) -> None:
         """Home configuration, objects back in place, grippers open (caller holds the lock)."""
-        mujoco.mj_resetData(self.model, self.data)
+        mujoco.mj_resetData(self.model, self.data)  # also zeroes MuJoCo's warning counters
+        self._bad_warnings = 0
         for arm in self.spec.arms:
             for j, q in zip(arm.joint_names, arm.home_q, strict=True):
                 self.data.qpos[self.model.joint(j).qposadr[0]] = q
@@ -136,16 +138,37 @@ class MujocoSim:
         """Advance `n` physics steps now (the thread calls this; tests may too when not started)."""
         with self._lock:
             self.data.ctrl[:] = self._ctrl
+            t_before = self.data.time
             mujoco.mj_step(self.model, self.data, nstep=n)
-            if not np.isfinite(self.data.qpos).all() or not np.isfinite(self.data.qvel).all():
+            # MuJoCo resets the data itself when it meets a bad value (and warns); a non-finite
+            # state can also survive a step. Either way: home, counted, with a clear error.
+            warnings = self._bad_state_warnings()
+            if (
+                warnings != self._bad_warnings
+                or not np.isfinite(self.data.qpos).all()
+                or not np.isfinite(self.data.qvel).all()
+            ):
+                self._bad_warnings = warnings
                 self.resets += 1
                 self.last_error = (
-                    f"simulation became unstable at t={self.data.time:.3f} s; reset to home"
+                    f"simulation became unstable at t={t_before:.3f} s (NaN or huge state); "
+                    "reset to home"
                 )
                 log.error(self.last_error)
                 self._home()
                 return
             self._publish()
+
+    def _bad_state_warnings(self) -> int:
+        w = self.data.warning
+        return sum(
+            int(w[k].number)
+            for k in (
+                mujoco.mjtWarning.mjWARN_BADQPOS,
+                mujoco.mjtWarning.mjWARN_BADQVEL,
+                mujoco.mjtWarning.mjWARN_BADQACC,
+            )
+        )
 
     def _publish(self) -> None:
         d = self.data

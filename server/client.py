@@ -46,6 +46,8 @@ class HandStreamer:
         self.sent = 0
         self.messages: deque[dict[str, Any]] = deque(maxlen=2000)
         self.close_code: int | None = None
+        self.sending = True  # False: keep the socket open but send nothing (stale input)
+        self._burst = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._ws: ClientConnection | None = None
@@ -77,6 +79,11 @@ class HandStreamer:
         for i in range(1, n + 1):
             self.set_right(start + d * (i / n))
             time.sleep(duration_s / n)
+
+    def burst(self, n: int) -> None:
+        """Send `n` frames back to back on the next tick (as a stalled client catching up would)."""
+        with self._lock:
+            self._burst = n
 
     def frame(self) -> bytes:
         with self._lock:
@@ -139,8 +146,11 @@ class HandStreamer:
         next_t = time.monotonic()
         try:
             while not self._stop.is_set():
-                self._ws.send(self.frame())
-                self.sent += 1
+                with self._lock:
+                    count, self._burst = max(self._burst, 1 if self.sending else 0), 0
+                for _ in range(count):
+                    self._ws.send(self.frame())
+                    self.sent += 1
                 self._drain()
                 if period:
                     next_t += period

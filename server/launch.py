@@ -70,6 +70,8 @@ def start_server(
     args = [sys.executable, "-m", "server.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
     args += ["--dashboard-port", str(free_port())] if dashboard else ["--no-dashboard"]
     args += list(extra)
+    if "--dataset" not in extra:  # recordings of a test or benchmark stay in its own folder
+        args += ["--dataset", str(workdir / "dataset")]
     if not https:
         args.append("--http")
     env = dict(os.environ, XDG_CONFIG_HOME=str(workdir / "config"))
