@@ -22,6 +22,16 @@ class Settings(BaseSettings):
     http: bool = Field(False, description="plain HTTP (for `adb reverse` to localhost)")
     cert_dir: Path | None = Field(None, description="where the self-signed certificate is kept")
     dataset: Path | None = Field(None, description="dataset folder (default ./data/<setup>)")
+    fps: int = Field(30, ge=1, le=120, description="recording rate of the dataset [samples/s]")
+    video_codec: Literal["h264", "av1"] = Field(
+        "h264", description="camera video codec (h264 plays everywhere; av1 is smaller)"
+    )
+    synthetic_cameras: int = Field(
+        0, ge=0, le=8, description="add N synthetic test-pattern cameras (tests, benchmarks)"
+    )
+    synthetic_camera_size: str = Field(
+        "320x240", pattern=r"^\d{2,4}x\d{2,4}$", description="WIDTHxHEIGHT of synthetic cameras"
+    )
     no_dashboard: bool = Field(False, description="do not start the viser dashboard")
     dashboard_port: int = Field(
         8080, ge=0, le=65535, description="dashboard port (busy: the next free one; 0: any)"
