@@ -9,14 +9,31 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
+from retarget.dexterous import FingerTargets, FingertipTasks
 from retarget.transforms import mat_to_quat
-from robots.spec import ArmSpec
+from robots.spec import ArmSpec, HandSpec
 
 Array = npt.NDArray[np.float64]
 
 
 class IKFailed(RuntimeError):
     """No usable solution this tick; the caller holds the last target."""
+
+
+def _geoms(model: mujoco.MjModel, names: Sequence[str]) -> list[int]:
+    """Collision geom ids of named geoms, or of the geoms attached to named bodies."""
+    ids: list[int] = []
+    for name in names:
+        gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+        if gid >= 0:
+            ids.append(gid)
+            continue
+        ids += [
+            int(g)
+            for g in mink.get_body_geom_ids(model, model.body(name).id)
+            if model.geom_contype[g] or model.geom_conaffinity[g]
+        ]
+    return ids
 
 
 class ArmIK:
@@ -34,6 +51,10 @@ class ArmIK:
         posture_cost: float = 1e-2,
         max_iters: int = 3,
         tolerance_m: float = 5e-4,
+        hands: Sequence[HandSpec] = (),
+        hand_posture_cost: float = 2e-3,
+        collision_pairs: Sequence[tuple[Sequence[str], Sequence[str]]] = (),
+        collision_min_distance: float = 0.03,
     ) -> None:
         self.model = model
         self.arms = list(arms)
@@ -46,9 +67,16 @@ class ArmIK:
             arm.name: np.array([model.joint(j).qposadr[0] for j in arm.joint_names], dtype=int)
             for arm in self.arms
         }
+        self.hands = list(hands)
+        self._hand_qadr = {
+            hand.name: np.array([model.joint(j).qposadr[0] for j in hand.joint_names], dtype=int)
+            for hand in self.hands
+        }
         q_home = self.configuration.q.copy()
         for arm in self.arms:
             q_home[self._qadr[arm.name]] = arm.home_q
+        for hand in self.hands:
+            q_home[self._hand_qadr[hand.name]] = hand.home_q
         self.configuration.update(q_home)
         self.frame_tasks = {
             arm.name: mink.FrameTask(
@@ -60,23 +88,65 @@ class ArmIK:
             )
             for arm in self.arms
         }
-        self.posture_task = mink.PostureTask(model, cost=posture_cost)
+        posture = np.full(model.nv, posture_cost)
+        for hand in self.hands:
+            for j in hand.joint_names:
+                posture[model.joint(j).dofadr[0]] = hand_posture_cost
+        self.posture_task = mink.PostureTask(model, cost=posture)
         self.posture_task.set_target(q_home)
         velocities = {j: arm.max_joint_velocity for arm in self.arms for j in arm.joint_names}
+        velocities.update({j: h.max_joint_velocity for h in self.hands for j in h.joint_names})
         # Passing limits= replaces mink's default, so the joint range limit is listed explicitly.
-        self.limits = [mink.ConfigurationLimit(model), mink.VelocityLimit(model, velocities)]
-        self.tasks = [*self.frame_tasks.values(), self.posture_task]
+        self.limits: list[mink.Limit] = [
+            mink.ConfigurationLimit(model),
+            mink.VelocityLimit(model, velocities),
+        ]
+        if collision_pairs:
+            self.limits.append(
+                mink.CollisionAvoidanceLimit(
+                    model,
+                    [(_geoms(model, a), _geoms(model, b)) for a, b in collision_pairs],
+                    minimum_distance_from_collisions=collision_min_distance,
+                    collision_detection_distance=collision_min_distance + 0.1,
+                )
+            )
+        for hand in self.hands:
+            if hand.self_collision_pairs:
+                self.limits.append(
+                    mink.CollisionAvoidanceLimit(
+                        model,
+                        [(_geoms(model, a), _geoms(model, b)) for a, b in hand.self_collision_pairs],
+                        minimum_distance_from_collisions=hand.self_collision_distance,
+                        collision_detection_distance=hand.self_collision_distance + 0.02,
+                    )
+                )
+        self.finger_tasks = {hand.name: FingertipTasks(model, hand) for hand in self.hands}
+        for ft in self.finger_tasks.values():
+            ft.hold(self.configuration)
+        self.tasks = [
+            *self.frame_tasks.values(),
+            self.posture_task,
+            *(t for ft in self.finger_tasks.values() for t in ft.tasks),
+        ]
 
-    def sync(self, arm_q: dict[str, Array]) -> None:
+    def sync(self, arm_q: dict[str, Array], hand_q: dict[str, Array] | None = None) -> None:
         """Set the configuration from measured joint positions (at every engage)."""
         q = self.configuration.q.copy()
         for name, values in arm_q.items():
             q[self._qadr[name]] = values
+        for name, values in (hand_q or {}).items():
+            q[self._hand_qadr[name]] = values
         self.configuration.update(q)
+        for ft in self.finger_tasks.values():
+            ft.hold(self.configuration)
 
     def arm_q(self) -> dict[str, Array]:
         q = self.configuration.q
         return {name: q[idx].copy() for name, idx in self._qadr.items()}
+
+    def hand_q(self) -> dict[str, Array]:
+        q = self.configuration.q
+        return {name: q[idx].copy() for name, idx in self._hand_qadr.items()}
 
     def ee_pose(self, arm: str) -> tuple[Array, Array]:
         """(position, rotation matrix) of an arm's end-effector site in the current configuration."""
@@ -84,8 +154,15 @@ class ArmIK:
         T = self.configuration.get_transform_frame_to_world(spec.ee_site, "site")
         return T.translation().copy(), T.rotation().as_matrix().copy()
 
-    def solve(self, targets: dict[str, tuple[Array, Array]]) -> dict[str, Array]:
-        """Move towards the targets ((position, rotation) per arm) by one control tick."""
+    def solve(
+        self,
+        targets: dict[str, tuple[Array, Array]],
+        hand_targets: dict[str, FingerTargets] | None = None,
+    ) -> dict[str, Array]:
+        """Move towards the targets ((position, rotation) per arm, fingertips per hand) by one
+        control tick; returns the arm joints (`hand_q()` has the hand joints)."""
+        for name, ft in (hand_targets or {}).items():
+            self.finger_tasks[name].set_targets(ft)
         for name, (p, R) in targets.items():
             if not (np.isfinite(p).all() and np.isfinite(R).all()):
                 raise IKFailed(f"non-finite target for arm {name!r}")
@@ -107,9 +184,10 @@ class ArmIK:
                 if not np.isfinite(v).all():
                     raise IKFailed("the IK returned a non-finite velocity")
                 self.configuration.integrate_inplace(v, step_dt)
+                tip_tasks = (t for ft in self.finger_tasks.values() for t in ft.tip_tasks.values())
                 if all(
                     np.linalg.norm(task.compute_error(self.configuration)[:3]) < self.tolerance_m
-                    for task in self.frame_tasks.values()
+                    for task in (*self.frame_tasks.values(), *tip_tasks)
                 ):
                     break
         except mink.NoSolutionFound as exc:

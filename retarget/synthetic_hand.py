@@ -43,22 +43,58 @@ _RIGHT_HAND_OFFSETS = np.array(
 )
 
 
+_FINGER_ROWS = {
+    "index": (5, 6, 7, 8, 9),
+    "middle": (10, 11, 12, 13, 14),
+    "ring": (15, 16, 17, 18, 19),
+    "pinky": (20, 21, 22, 23, 24),
+}
+_THUMB_ROWS = (1, 2, 3, 4)
+# Flexion [rad] at full curl for the MCP, PIP and DIP joints (a loose fist).
+_CURL_ANGLES = (1.3, 1.5, 0.9)
+
+
+def _rot_x(a: float) -> Array:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _flex_chain(offsets: Array, rows: tuple[int, ...], angles: tuple[float, ...]) -> None:
+    """Bend a finger towards the palm (−Y): each joint rotates everything beyond it about X."""
+    for k, angle in enumerate(angles):
+        pivot = offsets[rows[k + 1]].copy()
+        R = _rot_x(-angle)
+        for r in rows[k + 2 :]:
+            offsets[r] = pivot + R @ (offsets[r] - pivot)
+
+
 def synthetic_hand(
     wrist_position: npt.ArrayLike,
     wrist_wxyz: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0),
     *,
     pinch: float = 0.0,
     side: str = "right",
+    curl: float = 0.0,
+    pinch_with: str = "index",
 ) -> Array:
-    """(25, 7) joint poses `px py pz qw qx qy qz`; `pinch` 0 (open) … 1 (tips 5 mm apart)."""
+    """(25, 7) joint poses `px py pz qw qx qy qz`.
+
+    `curl` 0 (open) … 1 (loose fist) bends index to pinky; `pinch` 0 (open) … 1 brings the thumb
+    tip and the `pinch_with` fingertip to 5 mm apart (opposition when it is not the index).
+    """
     offsets = _RIGHT_HAND_OFFSETS.copy()
+    c = float(np.clip(curl, 0.0, 1.0))
+    if c > 0.0:
+        for rows in _FINGER_ROWS.values():
+            _flex_chain(offsets, rows, tuple(c * a for a in _CURL_ANGLES))
     if side == "left":
         offsets[:, 0] *= -1.0
-    thumb, index = offsets[Joint.THUMB_TIP].copy(), offsets[Joint.INDEX_TIP].copy()
+    tip_row = _FINGER_ROWS[pinch_with][-1]
+    thumb, index = offsets[Joint.THUMB_TIP].copy(), offsets[tip_row].copy()
     gap = index - thumb
     closing = np.clip(pinch, 0.0, 1.0) * (1.0 - 0.005 / np.linalg.norm(gap)) / 2.0
     offsets[Joint.THUMB_TIP] = thumb + closing * gap
-    offsets[Joint.INDEX_TIP] = index - closing * gap
+    offsets[tip_row] = index - closing * gap
     q = np.asarray(wrist_wxyz, dtype=np.float64)
     R = quat_to_mat(q)
     positions = np.asarray(wrist_position, dtype=np.float64) + offsets @ R.T

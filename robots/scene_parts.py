@@ -95,3 +95,11 @@ def add_scene_camera(
     up = np.cross(back, right)
     xyaxes = [*right.tolist(), *up.tolist()]
     spec.worldbody.add_camera(name=name, pos=list(pos), xyaxes=xyaxes, fovy=55.0)
+
+
+def add_floor_and_light(spec: mujoco.MjSpec) -> None:
+    """A checker-free grey floor and an overhead light (for scenes built from robot-only models)."""
+    spec.worldbody.add_light(name="xrteach_top", pos=[0.3, 0.0, 2.0], dir=[0.0, 0.0, -1.0])
+    spec.worldbody.add_geom(
+        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05], rgba=[0.8, 0.8, 0.8, 1]
+    )

@@ -57,11 +57,38 @@ class MujocoSim:
         def qadr(name: str) -> int:
             return int(model.joint(name).qposadr[0])
 
-        self._joint_qadr = np.array([qadr(j) for j in spec.joint_names], dtype=int)
+        # A coordinate is a joint, or a fixed tendon (Stretch's telescoping arm: one actuator
+        # drives four coupled slides); `_coordinates` reads them all from `data`.
+        self._coord_kind = []
+        self._coord_index = []
+        for name in spec.joint_names:
+            jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+            if jid >= 0:
+                self._coord_kind.append(0)
+                self._coord_index.append(int(model.jnt_qposadr[jid]))
+                continue
+            tid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TENDON, name)
+            if tid < 0:
+                raise ValueError(f"setup {spec.setup!r}: no joint or tendon named {name!r}")
+            self._coord_kind.append(1)
+            self._coord_index.append(tid)
+        self._joint_qadr = np.array(
+            [i for k, i in zip(self._coord_kind, self._coord_index, strict=True) if k == 0],
+            dtype=int,
+        )
+        self._all_joints = all(k == 0 for k in self._coord_kind)
         self._arm_actuators: dict[str, np.ndarray] = {}
         for arm in spec.arms:
             ids = [self._actuator_for_joint(j) for j in arm.joint_names]
             self._arm_actuators[arm.name] = np.array(ids, dtype=int)
+        self._hand_actuators = {
+            hand.name: np.array([self._actuator_for_joint(j) for j in hand.joint_names], dtype=int)
+            for hand in spec.hands
+        }
+        self._tip_site_ids = {
+            hand.name: {f: int(model.site(site).id) for f, site in hand.fingertip_sites}
+            for hand in spec.hands
+        }
         self._gripper_ids = {
             name: (int(model.actuator(g.actuator).id), qadr(g.joint))
             for name, g in grippers.items()
@@ -73,14 +100,42 @@ class MujocoSim:
         self._home()
 
     def _actuator_for_joint(self, joint: str) -> int:
-        jid = self.model.joint(joint).id
-        for i in range(self.model.nu):
-            if (
-                self.model.actuator_trntype[i] == mujoco.mjtTrn.mjTRN_JOINT
-                and self.model.actuator_trnid[i, 0] == jid
-            ):
+        """The actuator driving a joint (or a tendon of that name)."""
+        m = self.model
+        jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, joint)
+        trn, oid = (mujoco.mjtTrn.mjTRN_JOINT, jid)
+        if jid < 0:
+            trn = mujoco.mjtTrn.mjTRN_TENDON
+            oid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, joint)
+        for i in range(m.nu):
+            if m.actuator_trntype[i] == trn and m.actuator_trnid[i, 0] == oid:
                 return i
-        raise ValueError(f"no joint actuator drives {joint!r} in setup {self.spec.setup!r}")
+        raise ValueError(f"no actuator drives {joint!r} in setup {self.spec.setup!r}")
+
+    def _set_coordinate(self, name: str, value: float) -> None:
+        """Put one coordinate at `value` (a fixed tendon: its joints share the length equally)."""
+        m = self.model
+        jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+        if jid >= 0:
+            self.data.qpos[m.jnt_qposadr[jid]] = value
+            return
+        tid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, name)
+        adr, num = int(m.tendon_adr[tid]), int(m.tendon_num[tid])
+        coefs = m.wrap_prm[adr : adr + num]
+        for k in range(num):
+            joint_id = int(m.wrap_objid[adr + k])
+            self.data.qpos[m.jnt_qposadr[joint_id]] = value / (num * coefs[k])
+
+    def _coordinates(self) -> np.ndarray:
+        d = self.data
+        if self._all_joints:
+            return d.qpos[self._joint_qadr].copy()
+        return np.array(
+            [
+                d.qpos[i] if k == 0 else d.ten_length[i]
+                for k, i in zip(self._coord_kind, self._coord_index, strict=True)
+            ]
+        )
 
     # -- lifecycle ------------------------------------------------------------------------------
     def start(self) -> None:
@@ -106,8 +161,12 @@ class MujocoSim:
         self._bad_warnings = 0
         for arm in self.spec.arms:
             for j, q in zip(arm.joint_names, arm.home_q, strict=True):
-                self.data.qpos[self.model.joint(j).qposadr[0]] = q
+                self._set_coordinate(j, q)
             self._ctrl[self._arm_actuators[arm.name]] = arm.home_q
+        for hand in self.spec.hands:
+            for j, q in zip(hand.joint_names, hand.home_q, strict=True):
+                self._set_coordinate(j, q)
+            self._ctrl[self._hand_actuators[hand.name]] = hand.home_q
         for name, g in self._grippers.items():
             self._ctrl[self._gripper_ids[name][0]] = g.to_ctrl(0.0)
         self.data.ctrl[:] = self._ctrl
@@ -129,6 +188,8 @@ class MujocoSim:
         with self._lock:
             for arm, q in command.arm_q.items():
                 self._ctrl[self._arm_actuators[arm]] = q
+            for hand, q in command.hand_q.items():
+                self._ctrl[self._hand_actuators[hand]] = q
             for name, closure in command.grippers.items():
                 actuator_id, _ = self._gripper_ids[name]
                 self._ctrl[actuator_id] = self._grippers[name].to_ctrl(closure)
@@ -182,12 +243,17 @@ class MujocoSim:
             name: self._grippers[name].from_q(float(d.qpos[qadr]))
             for name, (_, qadr) in self._gripper_ids.items()
         }
+        tips = {
+            hand: {f: d.site_xpos[sid].copy() for f, sid in sites.items()}
+            for hand, sites in self._tip_site_ids.items()
+        }
         self._state = RobotState(
             t_ns=time.monotonic_ns(),
-            q=d.qpos[self._joint_qadr].copy(),
+            q=self._coordinates(),
             end_effectors=ees,
             grippers=grippers,
             sim_time=float(d.time),
+            fingertips=tips,
         )
 
     def _run(self) -> None:

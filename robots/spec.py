@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal
 
 import mujoco
 import numpy as np
@@ -26,6 +27,36 @@ class ArmSpec:
 
 
 @dataclass(frozen=True)
+class HandSpec:
+    """A multi-fingered hand retargeted from the operator's fingertips (see retarget/dexterous.py).
+
+    `palm_site` follows the WebXR wrist convention (−Z towards the fingers, +Y out of the back of
+    the hand, thumb on −X for a right hand) with its origin where the operator's wrist would be, so
+    operator fingertips in their wrist frame map onto it by one scale factor.
+    """
+
+    name: str  # "right" / "left"
+    joint_names: tuple[str, ...]
+    home_q: tuple[float, ...]
+    palm_site: str
+    fingertip_sites: tuple[tuple[str, str], ...]  # (finger, site): "thumb", "index", …
+    size_finger: str = "middle"  # whose straight length (palm site → tip) sets the hand size
+    hand: str = "right"  # which operator hand drives it
+    arm: str | None = None  # the arm it is mounted on (solved in the same IK problem)
+    max_joint_velocity: float = 8.0  # [rad/s]
+    # Body-name groups the IK keeps from crossing through each other (thumb vs fingers).
+    self_collision_pairs: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = ()
+    self_collision_distance: float = 0.002  # [m]
+
+    @property
+    def fingers(self) -> tuple[str, ...]:
+        return tuple(f for f, _ in self.fingertip_sites)
+
+
+Mapping = Literal["ik", "stretch"]
+
+
+@dataclass(frozen=True)
 class RobotSpec:
     """A named setup: what the control loop, retargeting and status need to know."""
 
@@ -38,10 +69,29 @@ class RobotSpec:
     workspace_min: tuple[float, float, float] = (-1.0, -1.0, 0.0)
     workspace_max: tuple[float, float, float] = (1.0, 1.0, 1.5)
     cameras: tuple[str, ...] = ()
+    hands: tuple[HandSpec, ...] = ()
+    # "ik": end-effector targets through mink; "stretch": the paper's direct joint mapping.
+    mapping: Mapping = "ik"
+    # Groups of geoms (geom or body names in the kinematic model) kept apart by a mink
+    # CollisionAvoidanceLimit.
+    collision_pairs: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = ()
+    collision_min_distance: float = 0.03  # [m]
+    # What stands in for what, how the operator maps onto it (shown by `xrteach robots`, docs).
+    notes: str = ""
 
     @property
     def joint_names(self) -> tuple[str, ...]:
+        """Arm joints (in arm order), then hand joints: the order of `RobotState.q`."""
+        arm = tuple(j for arm in self.arms for j in arm.joint_names)
+        return arm + tuple(j for hand in self.hands for j in hand.joint_names)
+
+    @property
+    def arm_joint_names(self) -> tuple[str, ...]:
         return tuple(j for arm in self.arms for j in arm.joint_names)
+
+    @property
+    def dof(self) -> int:
+        return len(self.joint_names)
 
     @property
     def gripper_names(self) -> tuple[str, ...]:
@@ -71,6 +121,8 @@ class RobotState:
     end_effectors: dict[str, EndEffectorPose]
     grippers: dict[str, float]  # 0 open … 1 closed
     sim_time: float = 0.0  # [s], 0 for real robots
+    # Fingertip positions [m] in the robot base frame, per hand and finger.
+    fingertips: dict[str, dict[str, Array]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -79,3 +131,4 @@ class RobotCommand:
 
     arm_q: dict[str, Array]
     grippers: dict[str, float]
+    hand_q: dict[str, Array] = field(default_factory=dict)  # order of `HandSpec.joint_names`

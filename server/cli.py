@@ -182,12 +182,13 @@ def robots_cmd(_: argparse.Namespace) -> int:
 
     for name in setup_names():
         spec = get_setup(name).spec
-        dof = len(spec.joint_names)
+        dof = len(spec.arm_joint_names)
         grippers = len(spec.gripper_names)
         cams = ", ".join(spec.cameras) or "none"
+        hands = "".join(f" + {len(h.joint_names)}-DoF hand" for h in spec.hands)
         print(
-            f"{name:16s} {dof} arm DoF + {grippers} gripper(s), {spec.control_rate_hz:.0f} Hz, "
-            f"cameras: {cams} — {spec.description}"
+            f"{name:16s} {dof} arm DoF{hands} + {grippers} gripper(s), "
+            f"{spec.control_rate_hz:.0f} Hz, cameras: {cams} — {spec.description}"
         )
     return 0
 

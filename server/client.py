@@ -41,6 +41,10 @@ class HandStreamer:
         self.right_pinch = 0.0
         self.right_tracked = True
         self.left_wrist: Array | None = None
+        self.left_wxyz = np.array([1.0, 0.0, 0.0, 0.0])
+        self.left_pinch = 0.0
+        self.right_curl = 0.0
+        self.right_pinch_with = "index"
         self.head = head if head is not None else head_pose()
         self.seq = 0
         self.sent = 0
@@ -60,8 +64,14 @@ class HandStreamer:
         wxyz: npt.ArrayLike | None = None,
         pinch: float | None = None,
         tracked: bool | None = None,
+        curl: float | None = None,
+        pinch_with: str | None = None,
     ) -> None:
         with self._lock:
+            if curl is not None:
+                self.right_curl = curl
+            if pinch_with is not None:
+                self.right_pinch_with = pinch_with
             if wrist is not None:
                 self.right_wrist = np.asarray(wrist, dtype=np.float64)
             if wxyz is not None:
@@ -70,6 +80,35 @@ class HandStreamer:
                 self.right_pinch = pinch
             if tracked is not None:
                 self.right_tracked = tracked
+
+    def set_left(
+        self,
+        wrist: npt.ArrayLike | None = None,
+        *,
+        wxyz: npt.ArrayLike | None = None,
+        pinch: float | None = None,
+    ) -> None:
+        """Track the left hand too (`wrist=None` on a fresh streamer means untracked)."""
+        with self._lock:
+            if wrist is not None:
+                self.left_wrist = np.asarray(wrist, dtype=np.float64)
+            if wxyz is not None:
+                self.left_wxyz = np.asarray(wxyz, dtype=np.float64)
+            if pinch is not None:
+                self.left_pinch = pinch
+
+    def move_both(
+        self, right_delta: npt.ArrayLike, left_delta: npt.ArrayLike, duration_s: float
+    ) -> None:
+        """Move both wrists in straight lines over `duration_s` (blocking; left must be tracked)."""
+        assert self.left_wrist is not None
+        r0, l0 = self.right_wrist.copy(), self.left_wrist.copy()
+        dr, dl = np.asarray(right_delta, float), np.asarray(left_delta, float)
+        n = max(1, int(duration_s * 90.0))
+        for i in range(1, n + 1):
+            self.set_right(r0 + dr * (i / n))
+            self.set_left(l0 + dl * (i / n))
+            time.sleep(duration_s / n)
 
     def move_right(self, delta: npt.ArrayLike, duration_s: float, steps_hz: float = 90.0) -> None:
         """Move the right wrist by `delta` [m] in a straight line over `duration_s` (blocking)."""
@@ -89,12 +128,18 @@ class HandStreamer:
         with self._lock:
             self.seq = (self.seq + 1) & 0xFFFFFFFF
             right = (
-                synthetic_hand(self.right_wrist, self.right_wxyz, pinch=self.right_pinch)
+                synthetic_hand(
+                    self.right_wrist,
+                    self.right_wxyz,
+                    pinch=self.right_pinch,
+                    curl=self.right_curl,
+                    pinch_with=self.right_pinch_with,
+                )
                 if self.right_tracked
                 else None
             )
             left = (
-                synthetic_hand(self.left_wrist, side="left")
+                synthetic_hand(self.left_wrist, self.left_wxyz, pinch=self.left_pinch, side="left")
                 if self.left_wrist is not None
                 else None
             )

@@ -10,10 +10,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from retarget.arm import ClutchedArmMapper
+from retarget.dexterous import DexterousRetargeter, FingerTargets, robot_hand_length
 from retarget.filters import OneEuroFilter
 from retarget.gripper import PinchGripper
 from retarget.hand import pinch_distance, wrist_pose
 from retarget.ik import ArmIK, IKFailed
+from retarget.stretch import StretchMapper
 from retarget.safety import JumpGuard, limit_pose_step
 from retarget.transforms import quat_to_mat, yaw_about_y
 from robots.base import Robot
@@ -58,7 +60,24 @@ class ControlLoop:
         self.telemetry = telemetry
         spec = robot.spec
         self.period_s = 1.0 / spec.control_rate_hz
-        self.ik = ArmIK(spec.kinematic_model(), spec.arms, dt=self.period_s)
+        kinematic = spec.kinematic_model()
+        self.stretch: StretchMapper | None = None
+        self.ik: ArmIK | None = None
+        if spec.mapping == "stretch":
+            self.stretch = StretchMapper(spec, kinematic, dt=self.period_s)
+        else:
+            self.ik = ArmIK(
+                kinematic,
+                spec.arms,
+                dt=self.period_s,
+                hands=spec.hands,
+                collision_pairs=spec.collision_pairs,
+                collision_min_distance=spec.collision_min_distance,
+            )
+        self.dexterous = {
+            hand.name: DexterousRetargeter(hand, robot_hand_length(kinematic, hand))
+            for hand in spec.hands
+        }
         self.mappers = {
             arm.name: ClutchedArmMapper(
                 scale=session.scale,
@@ -107,23 +126,36 @@ class ControlLoop:
         """Clutch in at the measured robot state and the current hand pose."""
         state = self.robot.state()
         spec = self.robot.spec
-        arm_q = {}
+        arm_q, hand_q = {}, {}
         offset = 0
         for arm in spec.arms:
             n = len(arm.joint_names)
             arm_q[arm.name] = state.q[offset : offset + n]
             offset += n
-        self.ik.sync(arm_q)
+        for hand in spec.hands:
+            n = len(hand.joint_names)
+            hand_q[hand.name] = state.q[offset : offset + n]
+            offset += n
+        if self.ik is not None:
+            self.ik.sync(arm_q, hand_q)
+        if self.stretch is not None:
+            self.stretch.sync(state.q)
         frame = received.frame
         head_yaw = yaw_about_y(quat_to_mat(frame.head[3:7])) if frame.head_valid else 0.0
         for arm in spec.arms:
             joints = frame.hand(arm.hand)
             assert joints is not None
             p_hand, R_hand = wrist_pose(joints)
-            p_ee, R_ee = self.ik.ee_pose(arm.name)
+            if self.ik is not None:
+                p_ee, R_ee = self.ik.ee_pose(arm.name)
+            else:
+                ee = state.end_effectors[arm.name]
+                p_ee, R_ee = ee.position, quat_to_mat(ee.wxyz)
             mapper = self.mappers[arm.name]
             mapper.scale = self.session.scale
             mapper.set_anchor(p_hand, R_hand, p_ee, R_ee, head_yaw)
+            if self.stretch is not None:
+                self.stretch.set_anchor(p_hand, R_hand, mapper.rotation_base_from_xr(head_yaw))
             if self.filters is not None:
                 self.filters[arm.name].reset()
             self.targets[arm.name] = (p_ee, R_ee)
@@ -141,6 +173,11 @@ class ControlLoop:
             self.session.pause("the simulation became unstable and was reset to home")
             self.last_error = str(getattr(self.robot, "last_error", "robot reset"))
         self.session.watchdog(now_ns, tracked)
+        if frame is not None and is_new:
+            for hand in spec.hands:  # the first second of tracking measures the hand size
+                hand_joints = frame.hand(hand.hand)
+                if hand_joints is not None:
+                    self.dexterous[hand.name].observe(hand_joints, now_ns / 1e9)
         if self.session.state is not TeleopState.ENGAGED or not is_new or not tracked:
             return False
         assert received is not None and frame is not None
@@ -184,9 +221,23 @@ class ControlLoop:
             targets[arm.name] = (p, R)
             if arm.gripper is not None:
                 self._closures[arm.gripper] = self.grippers[arm.name].update(pinch_distance(joints))
+        hand_targets: dict[str, FingerTargets] = {}
+        for hand in spec.hands:
+            hand_joints = frame.hand(hand.hand)
+            assert hand_joints is not None
+            hand_targets[hand.name] = self.dexterous[hand.name].targets(hand_joints)
         t_retargeted = time.monotonic_ns()
+        hand_q = {}
         try:
-            arm_q = self.ik.solve(targets)
+            if self.stretch is not None:
+                arm = spec.arms[0]
+                joints = frame.hand(arm.hand)
+                assert joints is not None
+                arm_q = self.stretch.solve(joints, self.mappers[arm.name].scale)
+            else:
+                assert self.ik is not None
+                arm_q = self.ik.solve(targets, hand_targets)
+                hand_q = self.ik.hand_q()
         except IKFailed as exc:
             self.telemetry.ik_failed()
             self.last_error = str(exc)
@@ -194,7 +245,7 @@ class ControlLoop:
         t_ik = time.monotonic_ns()
         self.targets = targets
         self._last_command_ns = now_ns
-        command = RobotCommand(arm_q=arm_q, grippers=dict(self._closures))
+        command = RobotCommand(arm_q=arm_q, grippers=dict(self._closures), hand_q=hand_q)
         self.last_command = command  # read by the recorder (latest value, never blocks)
         self.robot.command(command)
         t_cmd = time.monotonic_ns()

@@ -137,6 +137,16 @@ class Runtime:
                 for name, ee in state.end_effectors.items()
             },
             "grippers": {k: round(v, 4) for k, v in state.grippers.items()},
+            **(
+                {
+                    "fingertips": {
+                        hand: {f: [round(float(v), 6) for v in p] for f, p in tips.items()}
+                        for hand, tips in state.fingertips.items()
+                    }
+                }
+                if state.fingertips
+                else {}
+            ),
             "sim_time": round(state.sim_time, 4),
             "workspace": {"min": self.spec.workspace_min, "max": self.spec.workspace_max},
         }

@@ -1,0 +1,230 @@
+"""Menagerie's right Allegro hand, prepared for retargeting and mounting; the floating `allegro` setup.
+
+`hand_spec()` returns the hand as an MjSpec ready to attach: the palm is shifted so the attachment
+frame sits at the base of the palm (where the operator's wrist would be), with fingers along the
+frame's +Z, and it gains the sites that retargeting needs (`palm_site`, one pad site per finger).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from retarget.transforms import mat_to_quat
+from robots.menagerie import load_spec
+from robots.scene_parts import add_cube, add_scene_camera, add_table
+from robots.spec import ArmSpec, HandSpec, RobotSpec
+
+MENAGERIE_NAME = "wonik_allegro"
+PALM_LENGTH = 0.095  # [m] palm base → finger knuckles along the palm's +Z (palm collision box)
+PREFIX = "allegro/"  # names of attached hand elements (an empty prefix breaks saving the model)
+HAND_JOINTS = tuple(f"{PREFIX}{f}j{i}" for f in ("ff", "mf", "rf", "th") for i in range(4))
+# Relaxed: fingers slightly bent, thumb rotated under the palm so it can oppose each finger.
+HOME_Q = (0.0, 0.15, 0.15, 0.15) * 3 + (0.9, 0.3, 0.2, 0.2)
+PALM_SITE = f"{PREFIX}palm_site"
+FINGERTIP_SITES = (
+    ("thumb", f"{PREFIX}th_tip_site"),
+    ("index", f"{PREFIX}ff_tip_site"),
+    ("middle", f"{PREFIX}mf_tip_site"),
+    ("ring", f"{PREFIX}rf_tip_site"),
+)
+# Pad sites: on the flexion side (+X of the tip body) of each fingertip capsule, near its end.
+TIP_RADIUS = 0.012  # [m] fingertip capsule radius
+_TIP_SITE_POS = {
+    "ff_tip": (0.011, 0.0, 0.026),
+    "mf_tip": (0.011, 0.0, 0.026),
+    "rf_tip": (0.011, 0.0, 0.026),
+    "th_tip": (0.011, 0.0, 0.040),
+}
+# The palm site in palm coordinates: −Z along the fingers (+Z_palm), +Y out of the back of the
+# hand (the fingers flex towards +X_palm), thumb side (+Y_palm) on −X — the WebXR wrist convention.
+R_PALM_SITE = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+def hand_spec() -> mujoco.MjSpec:
+    """The right Allegro hand as an MjSpec whose origin is the base of the palm."""
+    spec = load_spec(MENAGERIE_NAME, "right_hand")
+    for key in list(spec.keys):
+        spec.delete(key)
+    palm = spec.body("palm")
+    palm.quat = [1.0, 0.0, 0.0, 0.0]
+    palm.pos = [0.0, 0.0, PALM_LENGTH]
+    palm.add_site(
+        name="palm_site",
+        pos=[0.0, 0.0, -PALM_LENGTH],
+        quat=mat_to_quat(R_PALM_SITE).tolist(),
+        size=[0.005, 0, 0],
+    )
+    for body_name, pos in _TIP_SITE_POS.items():
+        body = spec.body(body_name)
+        body.add_site(
+            name=f"{body_name}_site", pos=list(pos), size=[0.004, 0, 0], rgba=[0.1, 0.8, 0.2, 1]
+        )
+        # On the capsule's axis behind the pad: pads that touch face each other when their
+        # cores are two radii apart (retarget/dexterous.py uses `<tip>_core` when present).
+        body.add_site(name=f"{body_name}_core", pos=[0.0, 0.0, pos[2]], size=[0.002, 0, 0])
+    for body in spec.bodies:
+        if body.name != "world":
+            body.gravcomp = 1.0
+    return spec
+
+
+def hand_only_model() -> mujoco.MjModel:
+    """The hand alone with a fixed palm (dexterous-retargeting unit tests and benchmarks)."""
+    spec = mujoco.MjSpec()
+    match_hand_options(spec)
+    mount = spec.worldbody.add_site(name="mount")
+    spec.attach(hand_spec(), site=mount, prefix=PREFIX)
+    return spec.compile()
+
+
+def match_hand_options(parent: mujoco.MjSpec) -> None:
+    """Set the parent's options to the hand's on purpose, so attaching raises no conflict.
+
+    The Allegro model asks for elliptic friction cones and impratio 10 (stable fingertip grasps);
+    Menagerie arms use MuJoCo's defaults, and MjSpec.attach would keep the parent's values with a
+    warning.
+    """
+    parent.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    parent.option.impratio = 10.0
+
+
+def make_hand(arm: str | None) -> HandSpec:
+    return HandSpec(
+        name="right",
+        joint_names=HAND_JOINTS,
+        home_q=HOME_Q,
+        palm_site=PALM_SITE,
+        fingertip_sites=FINGERTIP_SITES,
+        size_finger="middle",
+        hand="right",
+        arm=arm,
+        max_joint_velocity=8.0,
+        self_collision_pairs=tuple(
+            (
+                tuple(f"{PREFIX}th_{b}" for b in ("medial", "distal", "tip")),
+                tuple(f"{PREFIX}{f}_{b}" for b in ("medial", "distal", "tip")),
+            )
+            for f in ("ff", "mf", "rf")
+        )
+        + (((f"{PREFIX}palm",), tuple(f"{PREFIX}th_{b}" for b in ("medial", "distal", "tip"))),),
+    )
+
+
+# -- the floating `allegro` setup -----------------------------------------------------------------
+WRIST_JOINTS = ("wrist_x", "wrist_y", "wrist_z", "wrist_yaw", "wrist_pitch", "wrist_roll")
+WRIST_HOME_POS = (0.42, 0.0, 0.36)  # [m] palm base above the table, fingers forward, palm down
+TABLE_TOP = 0.2
+# Palm site at zero wrist joints: fingers along world +X, back of the hand up (operator at rest).
+R_WORLD_PALM_HOME = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+def _add_floating_wrist(spec: mujoco.MjSpec) -> mujoco.MjsSite:
+    """Six position-controlled joints (3 slides, yaw-pitch-roll hinges) standing in for a free wrist."""
+    parent = spec.worldbody.add_body(name="wrist_base", pos=list(WRIST_HOME_POS))
+    axes = [(1, 0, 0), (0, 1, 0), (0, 0, 1), (0, 0, 1), (0, 1, 0), (1, 0, 0)]
+    for i, (name, axis) in enumerate(zip(WRIST_JOINTS, axes, strict=True)):
+        body = parent.add_body(name=f"{name}_link", gravcomp=1.0)
+        body.mass = 0.05
+        body.inertia = [1e-4, 1e-4, 1e-4]
+        slide = i < 3
+        body.add_joint(
+            name=name,
+            type=mujoco.mjtJoint.mjJNT_SLIDE if slide else mujoco.mjtJoint.mjJNT_HINGE,
+            axis=list(axis),
+            range=[-0.35, 0.35] if slide else ([-1.4, 1.4] if name == "wrist_pitch" else [-3.0, 3.0]),
+            damping=5.0 if slide else 0.5,
+            armature=0.01,
+        )
+        kp, kv = (800.0, 80.0) if slide else (60.0, 6.0)
+        spec.add_actuator(
+            name=name,
+            target=name,
+            trntype=mujoco.mjtTrn.mjTRN_JOINT,
+            gaintype=mujoco.mjtGain.mjGAIN_FIXED,
+            biastype=mujoco.mjtBias.mjBIAS_AFFINE,
+            gainprm=[kp] + [0] * 9,
+            biasprm=[0, -kp, -kv] + [0] * 7,
+        )
+        parent = body
+    # Mount so that the palm site (R_PALM_SITE in the mount frame) starts at R_WORLD_PALM_HOME.
+    R_mount = R_WORLD_PALM_HOME @ R_PALM_SITE.T
+    return parent.add_site(name="mount", quat=mat_to_quat(R_mount).tolist())
+
+
+def _floating_spec(*, scene: bool) -> mujoco.MjSpec:
+    spec = mujoco.MjSpec()
+    spec.modelname = "allegro_floating"
+    spec.option.timestep = 0.002
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    match_hand_options(spec)
+    mount = _add_floating_wrist(spec)
+    spec.attach(hand_spec(), site=mount, prefix=PREFIX)
+    if scene:
+        spec.worldbody.add_light(pos=[0.4, 0.0, 1.5], dir=[0, 0, -1])
+        spec.worldbody.add_geom(
+            name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05], rgba=[0.8, 0.8, 0.8, 1]
+        )
+        add_table(spec, center_xy=(0.55, 0.0), half_size=(0.3, 0.35), top_z=TABLE_TOP)
+        add_cube(spec, name="cube", pos=(0.62, 0.0, TABLE_TOP + 0.03), edge=0.06)
+        add_pinch_object(spec, pos=(0.6, -0.15, TABLE_TOP + 0.02))
+        add_scene_camera(spec, name="scene", pos=(1.2, 0.4, 0.75), target=(0.55, 0.0, 0.25))
+        spec.body(f"{PREFIX}palm").add_camera(
+            name="wrist", pos=[0.06, 0.0, -0.04], xyaxes=[0, 1, 0, -1, 0, 0.6], fovy=75.0
+        )
+        spec.visual.global_.offwidth = 1280
+        spec.visual.global_.offheight = 960
+    return spec
+
+
+def add_pinch_object(spec: mujoco.MjSpec, *, pos: tuple[float, float, float]) -> None:
+    """A 4 cm tall, 2.4 cm wide cylinder of 20 g: small enough to need a thumb–index pinch."""
+    body = spec.worldbody.add_body(name="peg", pos=list(pos))
+    body.add_freejoint(name="peg_free")
+    body.add_geom(
+        name="peg",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[0.012, 0.02, 0],
+        mass=0.02,
+        rgba=[0.2, 0.6, 0.9, 1.0],
+        friction=[1.5, 0.01, 0.001],
+        condim=4,
+    )
+
+
+def build_scene() -> mujoco.MjModel:
+    return _floating_spec(scene=True).compile()
+
+
+def kinematic_model() -> mujoco.MjModel:
+    return _floating_spec(scene=False).compile()
+
+
+SPEC = RobotSpec(
+    setup="allegro",
+    description=(
+        "floating right Allegro hand (wrist follows the operator's wrist) over a table "
+        "with a 6 cm cube to flip and a small peg to pinch"
+    ),
+    arms=(
+        ArmSpec(
+            name="right",
+            joint_names=WRIST_JOINTS,
+            ee_site=PALM_SITE,
+            home_q=(0.0,) * 6,
+            gripper=None,
+            max_joint_velocity=3.0,
+            hand="right",
+        ),
+    ),
+    hands=(make_hand(arm="right"),),
+    control_rate_hz=90.0,
+    kinematic_model=kinematic_model,
+    workspace_min=(0.1, -0.33, TABLE_TOP + 0.02),
+    workspace_max=(0.75, 0.33, 0.7),
+    cameras=("scene", "wrist"),
+    notes=(
+        "A 6-DoF position-controlled virtual wrist (3 slides + yaw/pitch/roll hinges) stands in "
+        "for the reference's free-floating Isaac Gym hand."
+    ),
+)

@@ -1,0 +1,87 @@
+"""Every setup's server starts, lists its shape, and follows a scripted operator (hands: fingers)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from tests.conftest import RunningServer, start_server, stop_server
+from tests.setup_helpers import FORWARD, LEFT, UP, engage, ee, ramp, start_operator, tips
+
+HAND_SETUPS = ["franka-allegro", "allegro", "kinova-allegro"]
+
+
+@pytest.fixture(scope="module", params=HAND_SETUPS)
+def hand_server(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[RunningServer]:
+    srv = start_server(tmp_path_factory.mktemp(request.param), "--robot", request.param)
+    yield srv
+    stop_server(srv)
+
+
+def _closure(tip_positions: dict[str, np.ndarray], palm: np.ndarray) -> float:
+    """Mean fingertip (index…ring) distance to the palm site [m]."""
+    return float(np.mean([np.linalg.norm(tip_positions[f] - palm) for f in ("index", "middle", "ring")]))
+
+
+def test_status_reports_hand_joints_and_fingertips(hand_server: RunningServer) -> None:
+    robot = hand_server.status()["robot"]
+    assert len(robot["joint_names"]) in (22, 23)  # 6 or 7 arm/wrist joints + 16 Allegro joints
+    assert set(robot["fingertips"]["right"]) == {"thumb", "index", "middle", "ring"}
+    assert set(robot["end_effectors"]) == {"right"}
+
+
+def test_wrist_motion_moves_the_hand_along_robot_axes(hand_server: RunningServer) -> None:
+    op = start_operator(hand_server)
+    try:
+        engage(hand_server)
+        for delta, axis in ((FORWARD, 0), (LEFT, 1), (UP, 2)):
+            p0 = ee(hand_server)
+            op.move_right(delta * 0.08, 0.8)
+            time.sleep(0.8)
+            moved = ee(hand_server) - p0
+            expected = np.zeros(3)
+            expected[axis] = 0.08
+            assert np.allclose(moved, expected, atol=0.015), (delta, moved)
+    finally:
+        op.stop()
+
+
+def test_curling_fingers_closes_the_robot_hand(hand_server: RunningServer) -> None:
+    op = start_operator(hand_server)
+    try:
+        time.sleep(1.1)  # the first second of tracking measures the hand size
+        engage(hand_server)
+        time.sleep(0.5)
+        palm = ee(hand_server)
+        open_d = _closure(tips(hand_server), palm)
+        ramp(op, 0.8, curl=1.0)
+        time.sleep(1.0)
+        palm = ee(hand_server)
+        closed_d = _closure(tips(hand_server), palm)
+        assert closed_d < open_d - 0.04, (open_d, closed_d)
+        ramp(op, 0.8, curl=0.0)
+        time.sleep(1.0)
+        assert _closure(tips(hand_server), ee(hand_server)) > closed_d + 0.03
+    finally:
+        op.stop()
+
+
+def test_thumb_index_pinch_brings_robot_tips_together(hand_server: RunningServer) -> None:
+    op = start_operator(hand_server)
+    try:
+        time.sleep(1.1)
+        engage(hand_server)
+        t = tips(hand_server)
+        assert np.linalg.norm(t["thumb"] - t["index"]) > 0.04
+        ramp(op, 0.8, pinch=1.0)
+        time.sleep(1.2)
+        t = tips(hand_server)
+        gap = float(np.linalg.norm(t["thumb"] - t["index"]))
+        assert gap < 0.015, gap
+    finally:
+        op.stop()
