@@ -15,6 +15,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from server.api import router
+from server.auth import new_token, require_token_middleware
 from server.config import Settings
 from server.recording.routes import router as recording_router
 from server.runtime import Runtime
@@ -50,6 +51,9 @@ def _start_dashboard(runtime: Runtime, settings: Settings) -> Any:
 
 def create_app(settings: Settings | None = None, runtime: Runtime | None = None) -> FastAPI:
     settings = settings or Settings()
+    if settings.token is None:  # safe by default: nobody moves the robot without the token
+        settings = settings.model_copy(update={"token": new_token()})
+    assert settings.token is not None
     runtime = runtime or Runtime(settings)
 
     @asynccontextmanager
@@ -75,6 +79,8 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
     )
     app.state.runtime = runtime
     app.state.settings = settings
+    app.state.token = settings.token
+    app.middleware("http")(require_token_middleware(settings.token))
 
     @app.exception_handler(SessionError)
     async def session_error(_: Request, exc: SessionError) -> JSONResponse:

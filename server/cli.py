@@ -73,13 +73,15 @@ def banner(settings: Settings, lan: list[str]) -> str:
     port = settings.port
     bind = settings.bind_host()
     lines = ["", f"xrteach — serving robot setup '{settings.robot}'", ""]
-    lines.append("settings: " + ", ".join(f"{k}={v}" for k, v in settings.model_dump().items()))
+    shown = {**settings.model_dump(), "token": "***"}  # the token is in the URLs below only
+    lines.append("settings: " + ", ".join(f"{k}={v}" for k, v in shown.items()))
     lines.append("")
+    query = f"?token={settings.token}" if settings.token else ""
     urls: list[str] = []
     if bind in ("0.0.0.0", "::"):
-        urls += [f"{scheme}://{ip}:{port}/" for ip in lan]
+        urls += [f"{scheme}://{ip}:{port}/{query}" for ip in lan]
     elif bind not in ("127.0.0.1", "localhost", "::1"):
-        urls.append(f"{scheme}://{bind}:{port}/")
+        urls.append(f"{scheme}://{bind}:{port}/{query}")
     local = f"{scheme}://localhost:{port}/"
     if urls:
         lines.append(f"  Headset (Quest browser, same network):  {urls[0]}")
@@ -89,11 +91,15 @@ def banner(settings: Settings, lan: list[str]) -> str:
             lines.append("    first visit: accept the self-signed certificate (Advanced → Proceed)")
     lines.append(
         f"  Headset over USB: adb reverse tcp:{port} tcp:{port}, then open {local}"
+        + query
         + ("" if settings.http else "  (plain HTTP: add --http)")
     )
-    lines.append(f"  Desktop emulator (no headset):          {local}?emulate=1")
+    lines.append(f"  Desktop emulator (no headset):          {local}{query}&emulate=1")
     lines.append(f"  API docs:                               {local}docs")
     lines.append(f"  Live status:                            {local}api/status")
+    lines.append(
+        "  REST calls that change state need: Authorization: Bearer <the token= of these URLs>"
+    )
     if not settings.no_dashboard:
         dash_host = "localhost" if bind in ("0.0.0.0", "::", "127.0.0.1") else bind
         lines.append(
@@ -109,6 +115,24 @@ def banner(settings: Settings, lan: list[str]) -> str:
         lines.append(f"  Scan with the headset: {urls[0]}")
         lines.append(_qr(urls[0]))
     return "\n".join(lines)
+
+
+class _RedactTokens(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        from server.auth import redact
+
+        if record.args:
+            record.msg = redact(record.getMessage())
+            record.args = ()
+        elif isinstance(record.msg, str):
+            record.msg = redact(record.msg)
+        return True
+
+
+def _redact_tokens_in_logs() -> None:
+    """uvicorn logs each WebSocket's path with its query: keep the token out of the log."""
+    for name in ("uvicorn.error", "uvicorn.access", "uvicorn", ""):
+        logging.getLogger(name).addFilter(_RedactTokens())
 
 
 def serve(args: argparse.Namespace) -> int:
@@ -151,6 +175,10 @@ def serve(args: argparse.Namespace) -> int:
         cert_dir = settings.cert_dir or config_dir()
         cert, key = ensure_certificate(Path(cert_dir), lan)
         ssl = {"ssl_certfile": str(cert), "ssl_keyfile": str(key)}
+    if settings.token is None:
+        from server.auth import new_token
+
+        settings = settings.model_copy(update={"token": new_token()})
     try:
         app = create_app(settings)
     except ModelUnavailable as exc:
@@ -173,6 +201,7 @@ def serve(args: argparse.Namespace) -> int:
         access_log=settings.log_level == "debug",
         **ssl,
     )
+    _redact_tokens_in_logs()
     uvicorn.Server(config).run()
     return 0
 

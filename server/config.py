@@ -18,6 +18,9 @@ class Settings(BaseSettings):
     host: str | None = Field(
         None, description="interface to bind; default all interfaces (localhost only with --http)"
     )
+    token: str | None = Field(
+        None, description="access token for /ws and mutating REST calls (default: a new one)"
+    )
     port: int = Field(8443, ge=1, le=65535, description="HTTPS (or HTTP) port")
     http: bool = Field(False, description="plain HTTP (for `adb reverse` to localhost)")
     cert_dir: Path | None = Field(None, description="where the self-signed certificate is kept")

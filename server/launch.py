@@ -13,6 +13,8 @@ from typing import Any
 
 import httpx
 
+from server.auth import new_token
+
 REPO = Path(__file__).resolve().parent.parent
 
 
@@ -28,12 +30,20 @@ class RunningServer:
     ws_url: str
     process: subprocess.Popen[bytes]
     log_path: Path
+    token: str = ""
+
+    @property
+    def auth(self) -> dict[str, str]:
+        """The header every state-changing REST call needs."""
+        return {"Authorization": f"Bearer {self.token}"}
 
     def get(self, path: str) -> httpx.Response:
         return httpx.get(self.base_url + path, timeout=5.0, verify=False)
 
     def post(self, path: str, json: object | None = None) -> httpx.Response:
-        return httpx.post(self.base_url + path, json=json, timeout=5.0, verify=False)
+        return httpx.post(
+            self.base_url + path, json=json, headers=self.auth, timeout=5.0, verify=False
+        )
 
     def status(self) -> dict[str, Any]:
         r = self.get("/api/status")
@@ -66,10 +76,13 @@ def start_server(
     The certificate (for https) goes under `workdir/config`, so a user's own is never touched.
     """
     port = free_port()
+    token = extra[extra.index("--token") + 1] if "--token" in extra else new_token()
     log_path = workdir / f"server-{port}.log"
     args = [sys.executable, "-m", "server.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
     args += ["--dashboard-port", str(free_port())] if dashboard else ["--no-dashboard"]
     args += list(extra)
+    if "--token" not in extra:
+        args += ["--token", token]
     if "--dataset" not in extra:  # recordings of a test or benchmark stay in its own folder
         args += ["--dataset", str(workdir / "dataset")]
     if not https:
@@ -80,9 +93,10 @@ def start_server(
     scheme = "https" if https else "http"
     server = RunningServer(
         base_url=f"{scheme}://127.0.0.1:{port}",
-        ws_url=f"{'wss' if https else 'ws'}://127.0.0.1:{port}/ws",
+        ws_url=f"{'wss' if https else 'ws'}://127.0.0.1:{port}/ws?token={token}",
         process=proc,
         log_path=log_path,
+        token=token,
     )
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

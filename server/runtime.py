@@ -106,6 +106,14 @@ class Runtime:
                 self._operator = None
                 self.session.operator_changed(False)
 
+    def take_over(self, conn_id: int) -> None:
+        """Hand the lease to `conn_id`; an engaged session pauses so nothing jumps."""
+        with self._operator_lock:
+            if self._operator != conn_id:
+                self.session.pause("control taken over by another client")
+                self._operator = conn_id
+                self.session.operator_changed(True)
+
     def has_operator(self) -> bool:
         return self._operator is not None
 

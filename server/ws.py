@@ -12,6 +12,7 @@ from typing import Any
 from fastapi import WebSocket, WebSocketDisconnect
 from starlette.websockets import WebSocketState
 
+from server.auth import origin_allowed, token_matches
 from server.control import ReceivedFrame
 from server.protocol import PROTOCOL_VERSION, FrameError, decode_frame
 from server.runtime import Runtime
@@ -118,6 +119,10 @@ class Connection:
         if kind in ("record_start", "record_stop"):
             await self.record(kind, message)
             return
+        if kind == "take_over":  # an explicit hand-over: the old operator becomes a viewer
+            self.runtime.take_over(self.id)
+            await self.ack(kind)
+            return
         if kind not in ("engage", "pause", "scale", "estop_clear"):
             await self.error(
                 "unknown_type",
@@ -190,7 +195,24 @@ class Connection:
 
 async def websocket_endpoint(ws: WebSocket) -> None:
     runtime: Runtime = ws.app.state.runtime
+    if not origin_allowed(ws.headers.get("origin"), ws.headers.get("host")):
+        log.warning("refused a WebSocket from another origin: %s", ws.headers.get("origin"))
+        await ws.close(code=1008)  # before accept: the browser sees HTTP 403
+        return
     await ws.accept()
+    if not token_matches(ws.query_params.get("token"), ws.app.state.token):
+        await ws.send_text(
+            json.dumps(
+                {
+                    "type": "error",
+                    "code": "unauthorized",
+                    "message": "open the URL printed by the server (it carries ?token=...), "
+                    "or add ?token=<token> to the socket URL",
+                }
+            )
+        )
+        await ws.close(code=1008, reason="missing or wrong token")
+        return
     conn = Connection(ws, runtime)
     # The first client to stream frames (or send a control request) while nobody does becomes
     # the operator until it disconnects; the others are viewers.

@@ -68,6 +68,7 @@ class _App:
             http=True, host="127.0.0.1", port=self.port, dashboard_port=0, dataset=tmp / "data"
         )
         self.app = create_app(settings)
+        self.token: str = self.app.state.token
         self.runtime: Runtime = self.app.state.runtime
         config = uvicorn.Config(
             self.app, host="127.0.0.1", port=self.port, log_level="warning", lifespan="on"
@@ -127,11 +128,12 @@ def test_screenshot_shows_robot_and_hands_after_teleop(app: _App) -> None:
     dash = app.runtime.dashboard
     assert dash is not None
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
-    streamer = HandStreamer(f"ws://127.0.0.1:{app.port}/ws", rate_hz=60.0)
+    streamer = HandStreamer(f"ws://127.0.0.1:{app.port}/ws?token={app.token}", rate_hz=60.0)
     streamer.left_wrist = np.array([-0.2, 1.2, -0.35])
     with streamer:
         deadline = time.monotonic() + 10
-        while httpx.post(app.base + "/api/teleop/engage").status_code != 200:
+        auth = {"Authorization": f"Bearer {app.token}"}
+        while httpx.post(app.base + "/api/teleop/engage", headers=auth).status_code != 200:
             assert time.monotonic() < deadline, "could not engage"
             time.sleep(0.1)
         streamer.move_right((0.05, 0.05, -0.05), 1.0)

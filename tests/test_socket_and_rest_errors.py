@@ -110,7 +110,9 @@ def test_rest_errors_are_json_with_code_and_message(server: RunningServer) -> No
     assert r.json()["error"]["code"] == "bad_request" and "scale" in r.json()["error"]["message"]
     r = server.post("/api/teleop/scale", {})
     assert r.status_code == 422
-    r = httpx.post(server.base_url + "/api/teleop/scale", content=b"\xff\x00", timeout=5)
+    r = httpx.post(
+        server.base_url + "/api/teleop/scale", content=b"\xff\x00", headers=server.auth, timeout=5
+    )
     assert r.status_code == 422
     r = server.get("/api/nothing-here")
     assert r.status_code == 404 and r.json()["error"]["code"] == "not_found"

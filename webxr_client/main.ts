@@ -53,7 +53,15 @@ if (params.get("emulate") === "1") {
 }
 
 const state = initialState();
-const transport = new Transport(socketUrl(location), {
+function tokenStore(): Storage | null {
+  try {
+    return window.localStorage;
+  } catch {
+    return null; // storage refused (private mode): the URL's token still works
+  }
+}
+
+const transport = new Transport(socketUrl(location, tokenStore()), {
   onMessage: (msg) => applyMessage(state, msg, performance.now()),
   onConnection: (c) => connectionChanged(state, c),
 });

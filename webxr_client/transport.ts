@@ -16,9 +16,30 @@ export interface TransportEvents {
   onConnection(state: ConnectionState, detail?: string): void;
 }
 
-/** ws(s)://host/ws for the page's own origin. */
-export function socketUrl(location: { protocol: string; host: string }): string {
-  return `${location.protocol === "https:" ? "wss:" : "ws:"}//${location.host}/ws`;
+type TokenStore = Pick<Storage, "getItem" | "setItem">;
+const TOKEN_KEY = "xrteach.token";
+
+/**
+ * The access token: `?token=` of the page URL (the server prints it in its URLs and QR code),
+ * remembered for this origin so a reload without it still connects.
+ */
+export function pageToken(search: string, store?: TokenStore | null): string | null {
+  const fromUrl = new URLSearchParams(search).get("token");
+  if (fromUrl) {
+    store?.setItem(TOKEN_KEY, fromUrl);
+    return fromUrl;
+  }
+  return store?.getItem(TOKEN_KEY) ?? null;
+}
+
+/** ws(s)://host/ws for the page's own origin, with the access token when there is one. */
+export function socketUrl(
+  location: { protocol: string; host: string; search?: string },
+  store?: TokenStore | null,
+): string {
+  const base = `${location.protocol === "https:" ? "wss:" : "ws:"}//${location.host}/ws`;
+  const token = pageToken(location.search ?? "", store);
+  return token ? `${base}?token=${encodeURIComponent(token)}` : base;
 }
 
 export class Transport {

@@ -1,6 +1,7 @@
 // Shared set-up of the browser end-to-end tests: the real xrteach server on a free 127.0.0.1 port
 // and Debian's Chromium (headless, SwiftShader WebGL) driven by playwright-core.
 import { spawn } from "node:child_process";
+import { randomBytes } from "node:crypto";
 import { existsSync, mkdirSync, mkdtempSync, rmSync } from "node:fs";
 import { createServer } from "node:net";
 import { tmpdir } from "node:os";
@@ -43,6 +44,9 @@ export async function freePort() {
 
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 
+/** The access token the test servers run with: pages get it as ?token=, REST calls as Bearer. */
+export const TOKEN = randomBytes(9).toString("base64url");
+
 /** Start `xrteach serve --http` and wait until GET /api/status answers 200 (up to 30 s). */
 export async function startServer(port) {
   port ??= await freePort();
@@ -55,6 +59,7 @@ export async function startServer(port) {
   const env = {
     XRTEACH_STALE_AFTER_MS: "400",
     XRTEACH_DATASET: datasetDir,
+    XRTEACH_TOKEN: TOKEN,
     MUJOCO_GL: "egl",
     ...process.env,
   };
@@ -144,7 +149,7 @@ export async function getStatus(base) {
 export async function post(base, path, body) {
   const res = await fetch(`${base}${path}`, {
     method: "POST",
-    headers: { "content-type": "application/json" },
+    headers: { "content-type": "application/json", authorization: `Bearer ${TOKEN}` },
     body: body === undefined ? undefined : JSON.stringify(body),
   });
   return { status: res.status, body: await res.json().catch(() => null) };

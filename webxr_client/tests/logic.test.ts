@@ -138,4 +138,12 @@ test("backoff doubles from 250 ms to at most 4 s with ±20 % jitter", () => {
 test("socket URL follows the page's scheme", () => {
   assert.equal(socketUrl({ protocol: "https:", host: "10.0.0.5:8443" }), "wss://10.0.0.5:8443/ws");
   assert.equal(socketUrl({ protocol: "http:", host: "localhost:8443" }), "ws://localhost:8443/ws");
+  const store = new Map<string, string>();
+  const storage = { getItem: (k: string) => store.get(k) ?? null, setItem: (k: string, v: string) => void store.set(k, v) };
+  assert.equal(
+    socketUrl({ protocol: "https:", host: "h:1", search: "?emulate=1&token=a%2Bb" }, storage),
+    "wss://h:1/ws?token=a%2Bb",
+  );
+  // A reload without ?token= still connects with the remembered one.
+  assert.equal(socketUrl({ protocol: "https:", host: "h:1", search: "" }, storage), "wss://h:1/ws?token=a%2Bb");
 });

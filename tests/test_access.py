@@ -1,0 +1,115 @@
+"""Access: a token on /ws and on mutating REST calls, the Origin check, one operator lease."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import httpx
+import numpy as np
+import pytest
+from websockets.exceptions import ConnectionClosed, InvalidStatus
+from websockets.sync.client import connect
+
+from retarget.synthetic_hand import head_pose, synthetic_hand
+from server.auth import origin_allowed, redact
+from server.client import HandStreamer
+from server.launch import RunningServer
+from server.protocol import encode_frame
+
+
+def recv_type(ws, kind: str, timeout: float = 3.0) -> dict:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while True:
+        msg = json.loads(ws.recv(timeout=max(0.01, deadline - time.monotonic())))
+        if msg.get("type") == kind:
+            return msg
+
+
+def frame(seq: int) -> bytes:
+    return encode_frame(
+        seq=seq, t_ms=0.0, head=head_pose(), right_hand=synthetic_hand((0.2, 1.2, -0.3))
+    )
+
+
+@pytest.mark.parametrize("path", ["/api/teleop/engage", "/api/estop", "/api/recording/start"])
+def test_mutating_rest_calls_need_the_token(server: RunningServer, path: str) -> None:
+    r = httpx.post(server.base_url + path, json={"task": "t"}, timeout=5)
+    assert r.status_code == 401
+    assert "Authorization: Bearer" in r.json()["error"]["message"]
+    r = httpx.post(
+        server.base_url + path, json={"task": "t"}, headers={"Authorization": "Bearer nope"}
+    )
+    assert r.status_code == 401
+    assert server.status()["teleop"]["state"] != "estopped"
+
+
+def test_read_only_calls_stay_open(server: RunningServer) -> None:
+    for path in ("/api/status", "/api/telemetry", "/openapi.json"):
+        assert httpx.get(server.base_url + path, timeout=5).status_code == 200
+
+
+def test_socket_without_token_is_refused_and_moves_nothing(server: RunningServer) -> None:
+    base = server.ws_url.split("?")[0]
+    before = server.status()["input"]["frames_accepted"]
+    for url in (base, base + "?token=wrong"):
+        with connect(url) as ws:
+            assert recv_type(ws, "error")["code"] == "unauthorized"
+            with pytest.raises(ConnectionClosed):  # closed with 1008
+                ws.send(frame(1))
+                ws.recv(timeout=2)
+    assert server.status()["input"]["frames_accepted"] == before
+
+
+def test_socket_from_another_origin_is_refused(server: RunningServer) -> None:
+    with (
+        pytest.raises(InvalidStatus) as err,
+        connect(server.ws_url, origin="https://evil.example"),  # type: ignore[arg-type]
+    ):
+        pass
+    assert err.value.response.status_code == 403
+    host = server.base_url.split("://")[1]
+    with connect(server.ws_url, origin=f"http://{host}") as ws:  # type: ignore[arg-type]
+        assert recv_type(ws, "hello")["protocol"] == 1
+
+
+def test_origin_rule() -> None:
+    assert origin_allowed(None, "127.0.0.1:8443")
+    assert origin_allowed("https://127.0.0.1:8443", "127.0.0.1:8443")
+    assert not origin_allowed("https://127.0.0.1:9999", "127.0.0.1:8443")
+    assert not origin_allowed("null", "127.0.0.1:8443")
+
+
+def test_viewer_cannot_drive_until_it_takes_over(server: RunningServer) -> None:
+    server.post("/api/estop/clear")
+    with HandStreamer(server.ws_url) as operator:
+        time.sleep(0.3)
+        assert server.post("/api/teleop/engage").status_code == 200
+        with connect(server.ws_url) as viewer:
+            assert recv_type(viewer, "hello")["role"] == "viewer"
+            viewer.send(json.dumps({"type": "pause"}))
+            assert recv_type(viewer, "error")["code"] == "not_operator"
+            viewer.send(json.dumps({"type": "take_over"}))
+            assert recv_type(viewer, "ack")["request"] == "take_over"
+            status = server.status()
+            assert status["teleop"]["state"] == "paused"  # nothing jumps at a hand-over
+            assert "taken over" in status["teleop"]["reason"]
+            p0 = np.array(status["robot"]["end_effectors"]["right"]["position"])
+            operator.move_right([0, 0, -0.1], 0.5)  # the old operator is now ignored
+            time.sleep(0.3)
+            p1 = np.array(server.status()["robot"]["end_effectors"]["right"]["position"])
+            assert np.linalg.norm(p1 - p0) < 0.002
+            assert any(e["code"] == "not_operator" for e in operator.errors())
+            viewer.send(frame(1))
+            viewer.send(json.dumps({"type": "engage"}))
+            assert recv_type(viewer, "ack")["state"] == "engaged"
+            viewer.send(json.dumps({"type": "pause"}))
+
+
+def test_the_token_never_reaches_the_log(server: RunningServer) -> None:
+    with HandStreamer(server.ws_url):
+        time.sleep(0.3)
+    after_banner = server.log().split("Started server process", 1)[1]  # the banner shows URLs
+    assert "WebSocket /ws?token=***" in after_banner
+    assert server.token not in after_banner
+    assert redact("GET /ws?token=abc123&x=1") == "GET /ws?token=***&x=1"
