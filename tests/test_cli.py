@@ -57,7 +57,8 @@ def test_https_by_default_with_a_certificate_for_localhost(tmp_path: Path) -> No
     srv = start_server(tmp_path, https=True)
     try:
         banner = srv.log()
-        assert "adb reverse" in banner and "?emulate=1" in banner and "/docs" in banner
+        assert "adb reverse" in banner and "&emulate=1" in banner and "/docs" in banner
+        assert f"?token={srv.token}" in banner
         r = httpx.get(srv.base_url + "/api/status", verify=False, timeout=5)
         assert r.status_code == 200 and r.json()["server"]["scheme"] == "https"
         host, port = srv.base_url.removeprefix("https://").split(":")
