@@ -105,7 +105,7 @@ def make_hand(arm: str | None) -> HandSpec:
                 tuple(f"{PREFIX}th_{b}" for b in ("medial", "distal", "tip")),
                 tuple(f"{PREFIX}{f}_{b}" for b in ("medial", "distal", "tip")),
             )
-            for f in ("ff", "mf", "rf")
+            for f in ("ff",)  # the pinch partner; more pairs can trap curling fingers on the thumb
         )
         + (((f"{PREFIX}palm",), tuple(f"{PREFIX}th_{b}" for b in ("medial", "distal", "tip"))),),
     )
@@ -166,8 +166,8 @@ def _floating_spec(*, scene: bool) -> mujoco.MjSpec:
             name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05], rgba=[0.8, 0.8, 0.8, 1]
         )
         add_table(spec, center_xy=(0.55, 0.0), half_size=(0.3, 0.35), top_z=TABLE_TOP)
-        add_cube(spec, name="cube", pos=(0.62, 0.0, TABLE_TOP + 0.03), edge=0.06)
-        add_pinch_object(spec, pos=(0.6, -0.15, TABLE_TOP + 0.02))
+        add_cube(spec, name="cube", pos=(0.6, -0.18, TABLE_TOP + 0.03), edge=0.06)
+        add_pinch_object(spec, pos=(0.7, 0.25, TABLE_TOP + 0.02))
         add_scene_camera(spec, name="scene", pos=(1.2, 0.4, 0.75), target=(0.55, 0.0, 0.25))
         spec.body(f"{PREFIX}palm").add_camera(
             name="wrist", pos=[0.06, 0.0, -0.04], xyaxes=[0, 1, 0, -1, 0, 0.6], fovy=75.0
