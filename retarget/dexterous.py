@@ -266,9 +266,7 @@ class CoreDistanceTask(mink.Task):
 class FingertipTasks:
     """The mink tasks of one hand: fingertip RelativeFrameTasks and thumb–finger pinch vectors."""
 
-    def __init__(
-        self, model: mujoco.MjModel, hand: HandSpec, *, tip_cost: float = 1.0
-    ) -> None:
+    def __init__(self, model: mujoco.MjModel, hand: HandSpec, *, tip_cost: float = 1.0) -> None:
         self.hand = hand
         self.tip_cost = tip_cost
         sites = dict(hand.fingertip_sites)
@@ -320,8 +318,8 @@ class FingertipTasks:
         """Targets = the current fingertips (before the first operator targets arrive)."""
         for task in self.tip_tasks.values():
             task.set_target_from_configuration(configuration)
-        for task in self.pinch_tasks.values():
-            task.set_target(np.zeros(3), 0.0)
+        for pinch in self.pinch_tasks.values():
+            pinch.set_target(np.zeros(3), 0.0)
         for core in self.core_tasks.values():
             core.set_cost(0.0)
 

@@ -115,7 +115,10 @@ class ArmIK:
                 self.limits.append(
                     mink.CollisionAvoidanceLimit(
                         model,
-                        [(_geoms(model, a), _geoms(model, b)) for a, b in hand.self_collision_pairs],
+                        [
+                            (_geoms(model, a), _geoms(model, b))
+                            for a, b in hand.self_collision_pairs
+                        ],
                         minimum_distance_from_collisions=hand.self_collision_distance,
                         collision_detection_distance=hand.self_collision_distance + 0.02,
                     )

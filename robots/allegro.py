@@ -132,7 +132,9 @@ def _add_floating_wrist(spec: mujoco.MjSpec) -> mujoco.MjsSite:
             name=name,
             type=mujoco.mjtJoint.mjJNT_SLIDE if slide else mujoco.mjtJoint.mjJNT_HINGE,
             axis=list(axis),
-            range=[-0.35, 0.35] if slide else ([-1.4, 1.4] if name == "wrist_pitch" else [-3.0, 3.0]),
+            range=[-0.35, 0.35]
+            if slide
+            else ([-1.4, 1.4] if name == "wrist_pitch" else [-3.0, 3.0]),
             damping=5.0 if slide else 0.5,
             armature=0.01,
         )
@@ -163,7 +165,10 @@ def _floating_spec(*, scene: bool) -> mujoco.MjSpec:
     if scene:
         spec.worldbody.add_light(pos=[0.4, 0.0, 1.5], dir=[0, 0, -1])
         spec.worldbody.add_geom(
-            name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05], rgba=[0.8, 0.8, 0.8, 1]
+            name="floor",
+            type=mujoco.mjtGeom.mjGEOM_PLANE,
+            size=[0, 0, 0.05],
+            rgba=[0.8, 0.8, 0.8, 1],
         )
         add_table(spec, center_xy=(0.55, 0.0), half_size=(0.3, 0.35), top_z=TABLE_TOP)
         add_cube(spec, name="cube", pos=(0.6, -0.18, TABLE_TOP + 0.03), edge=0.06)

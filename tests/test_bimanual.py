@@ -12,7 +12,7 @@ import pytest
 
 from robots import xarm_bimanual
 from tests.conftest import RunningServer, start_server, stop_server
-from tests.setup_helpers import FORWARD, LEFT, UP, engage, ee, q, start_operator, wait_for
+from tests.setup_helpers import FORWARD, LEFT, UP, ee, engage, q, start_operator, wait_for
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +49,9 @@ class ArmDistance:
                 self.data.qpos[self.model.joint(j).qposadr[0]] = joints[j]
         mujoco.mj_kinematics(self.model, self.data)
         fromto = np.zeros(6)
-        d = [mujoco.mj_geomDistance(self.model, self.data, a, b, 0.5, fromto) for a, b in self.pairs]
+        d = [
+            mujoco.mj_geomDistance(self.model, self.data, a, b, 0.5, fromto) for a, b in self.pairs
+        ]
         a, b = self.pairs[int(np.argmin(d))]
         m = self.model
         self.closest = (m.body(m.geom_bodyid[a]).name, m.body(m.geom_bodyid[b]).name)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import RunningServer, start_server, stop_server
-from tests.setup_helpers import FORWARD, LEFT, UP, engage, ee, ramp, start_operator, tips
+from tests.setup_helpers import FORWARD, LEFT, UP, ee, engage, ramp, start_operator, tips
 
 HAND_SETUPS = ["franka-allegro", "allegro", "kinova-allegro"]
 
@@ -25,7 +25,9 @@ def hand_server(
 
 def _closure(tip_positions: dict[str, np.ndarray], palm: np.ndarray) -> float:
     """Mean fingertip (index…ring) distance to the palm site [m]."""
-    return float(np.mean([np.linalg.norm(tip_positions[f] - palm) for f in ("index", "middle", "ring")]))
+    return float(
+        np.mean([np.linalg.norm(tip_positions[f] - palm) for f in ("index", "middle", "ring")])
+    )
 
 
 def test_status_reports_hand_joints_and_fingertips(hand_server: RunningServer) -> None:

@@ -10,7 +10,7 @@ import pytest
 
 from retarget.transforms import quat_from_axis_angle
 from tests.conftest import RunningServer, start_server, stop_server
-from tests.setup_helpers import FORWARD, LEFT, UP, engage, ee, q, start_operator, wait_for
+from tests.setup_helpers import FORWARD, LEFT, UP, ee, engage, q, start_operator, wait_for
 
 
 @pytest.fixture(scope="module")
