@@ -20,6 +20,7 @@ from server.config import Settings
 from server.recording.routes import router as recording_router
 from server.runtime import Runtime
 from server.session import SessionError
+from server.twin.routes import router as twin_router
 from server.ws import websocket_endpoint
 
 log = logging.getLogger(__name__)
@@ -49,16 +50,30 @@ def _start_dashboard(runtime: Runtime, settings: Settings) -> Any:
     return dashboard
 
 
+def _make_twin(runtime: Runtime) -> Any:
+    """The headset twin (server/twin); None if it cannot be made: teleoperation goes on without."""
+    from server.twin import Twin
+
+    try:
+        return Twin(runtime)
+    except Exception:
+        log.exception("the robot twin is unavailable for setup %s", runtime.spec.setup)
+        return None
+
+
 def create_app(settings: Settings | None = None, runtime: Runtime | None = None) -> FastAPI:
     settings = settings or Settings()
     if settings.token is None:  # safe by default: nobody moves the robot without the token
         settings = settings.model_copy(update={"token": new_token()})
     assert settings.token is not None
     runtime = runtime or Runtime(settings)
+    twin = _make_twin(runtime)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         runtime.start()
+        if twin is not None:
+            twin.start()
         dashboard = None
         try:
             if not settings.no_dashboard:
@@ -68,6 +83,8 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
             if dashboard is not None:
                 runtime.dashboard = None
                 dashboard.stop()
+            if twin is not None:
+                twin.stop()
             runtime.stop()
 
     app = FastAPI(
@@ -79,6 +96,7 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
     )
     app.state.runtime = runtime
     app.state.settings = settings
+    app.state.twin = twin
     app.state.token = settings.token
     app.middleware("http")(require_token_middleware(settings.token))
 
@@ -101,6 +119,7 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
 
     app.include_router(router)
     app.include_router(recording_router)
+    app.include_router(twin_router)
     app.add_api_websocket_route("/ws", websocket_endpoint)
 
     static_dir = STATIC_DIR

@@ -1,12 +1,14 @@
-"""What the dashboard draws of a MuJoCo model: its visual geoms, grouped per body and shape.
+"""What a viewer draws of a MuJoCo model: its visual geoms, grouped per body and shape.
 
-Pure functions of the `MjModel` (no viser here): each body with visible geoms becomes one group
-of `GeomBatch`es, one batch per distinct shape, holding every geom of that shape on the body with
+Pure functions of the `MjModel` (no viser, no trimesh here), shared by the dashboard and the
+headset twin's glTF export (server/twin): each body with visible geoms becomes one group of
+`GeomBatch`es, one batch per distinct shape, holding every geom of that shape on the body with
 its pose in the body frame, scale and colour. The viewer then moves one node per body.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mujoco
@@ -156,8 +158,24 @@ def _shape(
     return key, *cache[key], scale
 
 
-def visual_bodies(model: mujoco.MjModel) -> list[BodyVisual]:
-    """Every body with a visible geom, its geoms batched by shape."""
+def geom_label(model: mujoco.MjModel, g: int) -> str:
+    """A geom's name for messages: its own name, or its body's name and index."""
+    name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g)
+    if name:
+        return name
+    body = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.geom_bodyid[g]))
+    return f"geom {g} of body {body or int(model.geom_bodyid[g])}"
+
+
+def visual_bodies(
+    model: mujoco.MjModel, on_skip: Callable[[int, str], None] | None = None
+) -> list[BodyVisual]:
+    """Every body with a visible geom, its geoms batched by shape.
+
+    A visible geom that cannot be drawn (a height field, an SDF, a mesh that fails to convert) is
+    left out; `on_skip(geom_id, reason)` hears about each one. Planes are left out silently (the
+    floor: viewers draw their own grid, and a headset has the real floor).
+    """
     cache: dict[str, tuple[F32, I32]] = {}
     per_body: dict[int, dict[str, GeomBatch]] = {}
     for g in range(model.ngeom):
@@ -166,8 +184,16 @@ def visual_bodies(model: mujoco.MjModel) -> list[BodyVisual]:
         rgba = _rgba(model, g)
         if rgba[3] <= 0.01:
             continue
-        shape = _shape(model, g, cache)
+        try:
+            shape = _shape(model, g, cache)
+        except Exception as exc:  # one bad geom must not take the whole model down
+            if on_skip is not None:
+                on_skip(g, f"{type(exc).__name__}: {exc}")
+            continue
         if shape is None:
+            if on_skip is not None and int(model.geom_type[g]) != _G.mjGEOM_PLANE:
+                kind = mujoco.mjtGeom(int(model.geom_type[g])).name
+                on_skip(g, f"geom type {kind} is not supported")
             continue
         key, verts, faces, scale = shape
         body = int(model.geom_bodyid[g])

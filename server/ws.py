@@ -24,6 +24,7 @@ MAX_TEXT_BYTES = 64 * 1024
 GARBAGE_CLOSE_AFTER_NS = 1_000_000_000
 ERROR_INTERVAL_NS = 1_000_000_000  # at most one error message per code per second
 STATUS_INTERVAL_S = 0.1
+POSE_INTERVAL_S = 1 / 60  # the twin's pose messages: at most this often per socket
 
 _conn_ids = itertools.count(1)
 
@@ -45,6 +46,14 @@ class Connection:
             return
         try:
             await self.ws.send_text(json.dumps(message, separators=(",", ":")))
+        except (WebSocketDisconnect, RuntimeError):
+            self.closed = True
+
+    async def send_bytes(self, data: bytes) -> None:
+        if self.closed or self.ws.application_state is not WebSocketState.CONNECTED:
+            return
+        try:
+            await self.ws.send_bytes(data)
         except (WebSocketDisconnect, RuntimeError):
             self.closed = True
 
@@ -192,6 +201,21 @@ class Connection:
             status["role"] = "operator" if self.runtime.is_operator(self.id) else "viewer"
             await self.send_json(status)
 
+    async def pose_loop(self, twin: Any) -> None:
+        """The twin's newest pose message, when there is a new one; a slow socket skips some."""
+        source = twin.poses
+        source.subscribe()
+        sent = 0
+        try:
+            while not self.closed:
+                await asyncio.sleep(POSE_INTERVAL_S)
+                message, version = source.latest()
+                if message is not None and version != sent:
+                    sent = version
+                    await self.send_bytes(message)  # waits while the socket is full: no backlog
+        finally:
+            source.unsubscribe()
+
 
 async def websocket_endpoint(ws: WebSocket) -> None:
     runtime: Runtime = ws.app.state.runtime
@@ -225,6 +249,8 @@ async def websocket_endpoint(ws: WebSocket) -> None:
         }
     )
     status_task = asyncio.create_task(conn.status_loop())
+    twin = getattr(ws.app.state, "twin", None)
+    pose_task = asyncio.create_task(conn.pose_loop(twin)) if twin is not None else None
     try:
         while not conn.closed:
             message = await ws.receive()
@@ -242,4 +268,6 @@ async def websocket_endpoint(ws: WebSocket) -> None:
     finally:
         conn.closed = True
         status_task.cancel()
+        if pose_task is not None:
+            pose_task.cancel()
         runtime.release_operator(conn.id)

@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
-from server.dashboard.geometry import BodyVisual, descendants, sphere_mesh, visual_bodies
+from server.geometry import BodyVisual, descendants, sphere_mesh, visual_bodies
 
 if TYPE_CHECKING:
     import viser

@@ -1,0 +1,65 @@
+"""The twin as one object: its scene (built once, off the event loop) and its pose stream."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import threading
+import time
+from concurrent.futures import Future
+from typing import TYPE_CHECKING, Any
+
+from server.twin.export import load_or_build
+from server.twin.scene import SceneInfo
+from server.twin.stream import PoseSource
+
+if TYPE_CHECKING:
+    from server.runtime import Runtime
+
+log = logging.getLogger(__name__)
+
+
+class Twin:
+    def __init__(self, runtime: Runtime) -> None:
+        model = getattr(runtime.robot, "model", None)
+        if model is None:  # a real robot: its kinematic model is what there is to draw
+            model = runtime.spec.kinematic_model()
+        self.info = SceneInfo(model, runtime.spec)
+        self.poses = PoseSource(runtime, self.info)
+        self._glb: Future[bytes] = Future()
+        self._builder: threading.Thread | None = None
+        self.build_s: float | None = None
+
+    def start(self) -> None:
+        self.poses.start()
+        if self._builder is None:
+            self._builder = threading.Thread(target=self._build, name="twin-export", daemon=True)
+            self._builder.start()
+
+    def stop(self) -> None:
+        self.poses.stop()
+
+    def _build(self) -> None:
+        t0 = time.monotonic()
+        try:
+            glb = load_or_build(self.info)
+        except Exception as exc:  # the page shows no twin; teleoperation is unaffected
+            log.exception("twin (%s): the scene GLB could not be built", self.info.spec.setup)
+            self._glb.set_exception(exc)
+            return
+        self.build_s = time.monotonic() - t0
+        log.info(
+            "twin (%s): scene GLB ready, %d bodies, %.1f MB, %.2f s",
+            self.info.spec.setup, len(self.info.names), len(glb) / 1e6, self.build_s,
+        )  # fmt: skip
+        self._glb.set_result(glb)
+
+    async def glb(self) -> bytes:
+        """The GLB bytes (waits for the build; raises if it failed)."""
+        return await asyncio.wrap_future(self._glb)
+
+    def describe(self) -> dict[str, Any]:
+        out = self.info.describe()
+        out["ready"] = self._glb.done() and self._glb.exception() is None
+        out["stream"] = self.poses.stats()
+        return out
