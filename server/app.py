@@ -83,6 +83,7 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
             if dashboard is not None:
                 runtime.dashboard = None
                 dashboard.stop()
+            await runtime.video.close()  # every WebRTC peer
             if twin is not None:
                 twin.stop()
             runtime.stop()

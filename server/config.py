@@ -35,6 +35,31 @@ class Settings(BaseSettings):
     synthetic_camera_size: str = Field(
         "320x240", pattern=r"^\d{2,4}x\d{2,4}$", description="WIDTHxHEIGHT of synthetic cameras"
     )
+    # Camera feeds (docs/video.md): sim cameras of the setup and/or OpenCV devices, over WebRTC.
+    cameras: str = Field(
+        "none",
+        pattern=r"^[A-Za-z0-9_,\-]*$",
+        description="sim cameras to stream and record: 'all' (the setup's), 'none', or names a,b",
+    )
+    camera_devices: str = Field(
+        "", description="real cameras through OpenCV: name=index-or-path[,name=...]"
+    )
+    camera_size: str = Field(
+        "640x480", pattern=r"^\d{2,4}x\d{2,4}$", description="WIDTHxHEIGHT of every camera"
+    )
+    camera_fps: float = Field(30.0, gt=0, le=60, description="camera frame rate [frames/s]")
+    camera_quality: Literal["fast", "full"] = Field(
+        "fast", description="sim rendering: fast (no MSAA/shadows/reflections/skybox) or full"
+    )
+    stream_codec: Literal["vp8", "h264"] = Field(
+        "vp8", description="preferred WebRTC codec (the other is offered too; H.264 baseline)"
+    )
+    ice_servers: str = Field(
+        "", description="comma-separated STUN/TURN URLs for WebRTC (default none: same LAN)"
+    )
+    webrtc_loopback: bool = Field(
+        False, description="WebRTC on 127.0.0.1 only (tests: loopback-only ICE candidates)"
+    )
     no_dashboard: bool = Field(False, description="do not start the viser dashboard")
     dashboard_port: int = Field(
         8080, ge=0, le=65535, description="dashboard port (busy: the next free one; 0: any)"

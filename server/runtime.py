@@ -14,6 +14,8 @@ from typing import Any
 
 from robots.base import Robot
 from robots.registry import get_setup
+from server.cameras import LiveCamera, build_cameras
+from server.cameras.webrtc import VideoService
 from server.config import Settings
 from server.control import ControlLoop, ReceivedFrame
 from server.protocol import PROTOCOL_VERSION
@@ -43,6 +45,9 @@ class Runtime:
         for i in range(settings.synthetic_cameras):
             name = f"synthetic{i}"
             self.cameras[name] = SyntheticCamera(name, width=width, height=height, fps=settings.fps)
+        # Sim and OpenCV cameras (server/cameras), streamed by `self.video` (docs/video.md).
+        self.cameras.update(build_cameras(settings, self.robot))
+        self.video = VideoService(self.live_cameras(), settings)
         self.recorder = Recorder(
             root=settings.dataset_dir(),
             robot=self.robot,
@@ -90,6 +95,10 @@ class Runtime:
         self.robot.stop()
         self._running = False
         log.info("control loop and robot stopped")
+
+    def live_cameras(self) -> dict[str, LiveCamera]:
+        """The cameras that can be streamed (those with a latest-frame slot)."""
+        return {n: c for n, c in self.cameras.items() if hasattr(c, "slot")}  # type: ignore[misc]
 
     # -- the operator ---------------------------------------------------------------------------
     def claim_operator(self, conn_id: int) -> bool:
@@ -182,4 +191,5 @@ class Runtime:
                 "scheme": self.settings.scheme(),
             },
             "dashboard": self.dashboard.info() if self.dashboard is not None else None,
+            "video": self.video.summary(),
         }

@@ -13,6 +13,7 @@ from fastapi import WebSocket, WebSocketDisconnect
 from starlette.websockets import WebSocketState
 
 from server.auth import origin_allowed, token_matches
+from server.cameras.webrtc import VideoError
 from server.control import ReceivedFrame
 from server.protocol import PROTOCOL_VERSION, FrameError, decode_frame
 from server.runtime import Runtime
@@ -128,6 +129,9 @@ class Connection:
         if kind in ("record_start", "record_stop"):
             await self.record(kind, message)
             return
+        if kind in ("video_request", "webrtc_answer", "video_stats"):
+            await self.video(kind, message)
+            return
         if kind == "take_over":  # an explicit hand-over: the old operator becomes a viewer
             self.runtime.take_over(self.id)
             await self.ack(kind)
@@ -187,6 +191,19 @@ class Connection:
                 "recording": result,
             }
         )
+
+    async def video(self, kind: str, message: dict[str, Any]) -> None:
+        """WebRTC signaling (docs/protocol.md, "Video"): any client may watch the cameras."""
+        video = self.runtime.video
+        try:
+            if kind == "video_request":
+                await self.send_json(await video.offer(self.id))
+            elif kind == "webrtc_answer":
+                await video.answer(self.id, message.get("sdp"))
+            else:
+                video.report(self.id, message)
+        except VideoError as exc:
+            await self.error(exc.code, exc.message, rate_limited=False)
 
     async def ack(self, kind: str) -> None:
         await self.send_json(
@@ -268,6 +285,7 @@ async def websocket_endpoint(ws: WebSocket) -> None:
     finally:
         conn.closed = True
         status_task.cancel()
+        await runtime.video.drop(conn.id, "socket closed")
         if pose_task is not None:
             pose_task.cancel()
         runtime.release_operator(conn.id)

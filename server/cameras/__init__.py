@@ -1,0 +1,109 @@
+"""Camera sources: sim cameras (one `sim-render` thread) and real cameras (OpenCV).
+
+Every camera implements the recorder's `CameraSource` (name, width, height, `latest()`) and adds
+`slot` (a `LatestSlot[CameraFrame]` that video tracks wait on), `stats` and `kind`. Which cameras
+run is chosen by settings (`--cameras`, `--camera-devices`); see docs/video.md.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any, Protocol
+
+from server.cameras.base import CameraStats
+from server.cameras.opencv import OpenCVCamera
+from server.cameras.sim import SimCamera, SimRenderThread, build_sim_cameras
+from server.config import Settings
+from server.recording.cameras import CameraFrame
+from server.slots import LatestSlot
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "CameraStats",
+    "LiveCamera",
+    "OpenCVCamera",
+    "SimCamera",
+    "SimRenderThread",
+    "build_cameras",
+    "parse_size",
+]
+
+
+class LiveCamera(Protocol):
+    name: str
+    width: int
+    height: int
+    kind: str
+    slot: LatestSlot[CameraFrame]
+    stats: CameraStats
+
+    def latest(self) -> CameraFrame | None: ...
+
+    def wanted(self, now: float) -> bool: ...
+
+    def start(self) -> None: ...
+
+    def stop(self) -> None: ...
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    width, height = (int(v) for v in text.lower().split("x"))
+    return width, height
+
+
+def selected_sim_cameras(setting: str, declared: tuple[str, ...]) -> list[str]:
+    text = setting.strip()
+    if text in ("", "none"):
+        return []
+    if text == "all":
+        return list(declared)
+    names = [n for n in (p.strip() for p in text.split(",")) if n]
+    unknown = [n for n in names if n not in declared]
+    if unknown:
+        raise ValueError(
+            f"--cameras: {unknown} are not cameras of this setup; it has {list(declared)}"
+        )
+    return names
+
+
+def parse_devices(text: str) -> list[tuple[str, int | str]]:
+    out: list[tuple[str, int | str]] = []
+    for part in (p.strip() for p in text.split(",")):
+        if not part:
+            continue
+        name, sep, device = part.partition("=")
+        if not sep or not name or not device:
+            raise ValueError(f"--camera-devices: {part!r} is not name=index-or-path")
+        out.append((name, int(device) if device.isdigit() else device))
+    return out
+
+
+def build_cameras(settings: Settings, robot: Any) -> dict[str, LiveCamera]:
+    """The cameras the settings ask for (not started)."""
+    width, height = parse_size(settings.camera_size)
+    cameras: dict[str, LiveCamera] = {}
+    names = selected_sim_cameras(settings.cameras, robot.spec.cameras)
+    if names:
+        model = getattr(robot, "model", None)
+        qpos = getattr(robot, "qpos_snapshot", None)
+        if model is None or qpos is None:
+            log.error("sim cameras %s need the MuJoCo backend; not streaming them", names)
+        else:
+            for cam in build_sim_cameras(
+                model,
+                qpos,
+                names,
+                width=width,
+                height=height,
+                fps=settings.camera_fps,
+                quality=settings.camera_quality,
+            ):
+                cameras[cam.name] = cam
+    for name, device in parse_devices(settings.camera_devices):
+        if name in cameras:
+            raise ValueError(f"camera name {name!r} is used twice")
+        cameras[name] = OpenCVCamera(
+            name, device, width=width, height=height, fps=settings.camera_fps
+        )
+    return cameras

@@ -1,0 +1,112 @@
+"""Real cameras through OpenCV (optional: `pip install opencv-python-headless`).
+
+Thread `camera-<name>` reads the device as fast as it delivers, so the slot always holds the
+freshest frame (OpenCV's own buffer is set to one frame where the backend allows it). A device
+that fails to open, or stops delivering, gives one log line and the camera shows "no signal";
+the thread retries opening it every few seconds.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from server.cameras.base import CameraStats
+from server.recording.cameras import CameraFrame
+from server.slots import LatestSlot
+
+log = logging.getLogger(__name__)
+
+REOPEN_AFTER_S = 3.0
+
+
+class OpenCVCamera:
+    kind = "opencv"
+
+    def __init__(
+        self, name: str, device: int | str, *, width: int, height: int, fps: float
+    ) -> None:
+        self.name = name
+        self.device = device
+        self.width = width
+        self.height = height
+        self.fps = fps
+        self.slot: LatestSlot[CameraFrame] = LatestSlot()
+        self.stats = CameraStats()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def latest(self) -> CameraFrame | None:
+        return self.slot.get()[0]
+
+    def wanted(self, now: float) -> bool:
+        return True
+
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name=f"camera-{self.name}", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=3.0)
+            self._thread = None
+
+    def _open(self) -> Any:
+        import cv2  # optional dependency, imported only when a real camera is configured
+
+        cap = cv2.VideoCapture(self.device)
+        if not cap.isOpened():
+            cap.release()
+            return None
+        cap.set(cv2.CAP_PROP_FRAME_WIDTH, self.width)
+        cap.set(cv2.CAP_PROP_FRAME_HEIGHT, self.height)
+        cap.set(cv2.CAP_PROP_FPS, self.fps)
+        cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)
+        return cap
+
+    def _run(self) -> None:
+        try:
+            import cv2
+        except ImportError:
+            reason = "OpenCV is not installed (pip install opencv-python-headless)"
+            log.error("camera %s (%s): %s", self.name, self.device, reason)
+            self.stats.failed(reason)
+            return
+        reported = False  # one log line per outage, not one per retry
+        while not self._stop.is_set():
+            cap = self._open()
+            if cap is None:
+                if not reported:
+                    log.error("camera %s: cannot open device %r; retrying", self.name, self.device)
+                    reported = True
+                self.stats.failed(f"cannot open device {self.device!r}")
+                self._stop.wait(REOPEN_AFTER_S)
+                continue
+            if reported:
+                log.info("camera %s: device %r is delivering again", self.name, self.device)
+            reported = False
+            try:
+                while not self._stop.is_set():
+                    ok, bgr = cap.read()
+                    t = time.monotonic_ns()
+                    if not ok or bgr is None:
+                        log.error("camera %s: device %r stopped delivering", self.name, self.device)
+                        reported = True
+                        self.stats.failed(f"device {self.device!r} stopped delivering")
+                        break
+                    if bgr.shape[1] != self.width or bgr.shape[0] != self.height:
+                        bgr = cv2.resize(bgr, (self.width, self.height))
+                    rgb = np.ascontiguousarray(bgr[:, :, ::-1])
+                    self.slot.put(CameraFrame(rgb, t))
+                    self.stats.frame(t)
+            finally:
+                cap.release()
+            self._stop.wait(REOPEN_AFTER_S)

@@ -1,0 +1,235 @@
+"""A headless viewer: an aiortc client that watches the cameras through `/ws` like the page does.
+
+It asks for video, answers the server's offer, decodes every track, reads the capture stamp of
+each decoded frame (server/cameras/stamp.py; same machine, so the same monotonic clock) and
+reports `video_stats` like the page. Used by the tests and bench/bench_video.py, which run it
+inside a loopback-only network namespace (`in_loopback_netns`).
+
+    python -m server.cameras.probe --seconds 5 [server args...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import websockets
+from aiortc import RTCConfiguration, RTCPeerConnection, RTCSessionDescription
+from aiortc.mediastreams import MediaStreamError, MediaStreamTrack
+
+from server.cameras.stamp import read_stamp, unwrap_ms
+from server.cameras.webrtc import loopback_candidates_only, offered_codecs, use_loopback_only
+
+
+def percentile(values: list[float], q: float) -> float | None:
+    return round(float(np.percentile(values, q)), 2) if values else None
+
+
+class TrackStats:
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.times: list[float] = []  # decode times, monotonic [s]
+        self.latency_ms: list[float] = []
+        self.unstamped = 0
+        self.size: tuple[int, int] | None = None
+
+    def fps(self, window_s: float | None = None) -> float:
+        t = self.times
+        if window_s is not None:
+            t = [x for x in t if x >= t[-1] - window_s] if t else []
+        if len(t) < 2:
+            return 0.0
+        return (len(t) - 1) / (t[-1] - t[0])
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "frames": len(self.times),
+            "fps": round(self.fps(), 2),
+            "latency_p50_ms": percentile(self.latency_ms, 50),
+            "latency_p95_ms": percentile(self.latency_ms, 95),
+            "unstamped": self.unstamped,
+            "size": self.size,
+        }
+
+
+class Viewer:
+    """One viewer connection; `await run(seconds)` returns what it saw."""
+
+    def __init__(self, ws_url: str, *, report: bool = True, warmup_s: float = 1.0) -> None:
+        self.ws_url = ws_url
+        self.report = report
+        self.warmup_s = warmup_s
+        self.tracks: dict[str, TrackStats] = {}
+        self.offer: dict[str, Any] | None = None
+        self.pc: RTCPeerConnection | None = None
+        self.errors: list[dict[str, Any]] = []
+        self._t_start = 0.0
+
+    async def _consume(self, track: MediaStreamTrack, stats: TrackStats) -> None:
+        with contextlib.suppress(MediaStreamError):
+            while True:
+                frame = await track.recv()
+                now_ns = time.monotonic_ns()
+                rgb = frame.to_ndarray(format="rgb24")  # type: ignore[union-attr]
+                stats.size = (rgb.shape[1], rgb.shape[0])
+                if time.monotonic() - self._t_start < self.warmup_s:
+                    continue  # the first second: connection set-up, first keyframe
+                stats.times.append(now_ns / 1e9)
+                stamp = read_stamp(rgb)
+                if stamp is None:
+                    stats.unstamped += 1
+                    continue
+                now_ms = now_ns // 1_000_000
+                stats.latency_ms.append(float(now_ms - unwrap_ms(stamp, now_ms)))
+
+    async def run(self, seconds: float, *, stop_reporting_after: float | None = None) -> None:
+        async with websockets.connect(self.ws_url, max_size=None) as ws:
+            await ws.send(json.dumps({"type": "video_request"}))
+            while self.offer is None:
+                raw = await asyncio.wait_for(ws.recv(), 10)
+                if isinstance(raw, bytes):  # binary messages (the twin's poses): not ours
+                    continue
+                msg = json.loads(raw)
+                if msg.get("type") == "webrtc_offer":
+                    self.offer = msg
+                elif msg.get("type") == "error":
+                    raise RuntimeError(f"video_request refused: {msg}")
+            names = {c["mid"]: c["name"] for c in self.offer["cameras"]}
+            pc = self.pc = RTCPeerConnection(RTCConfiguration(iceServers=[]))
+            consumers: list[asyncio.Task[None]] = []
+
+            @pc.on("track")
+            def on_track(track: MediaStreamTrack) -> None:
+                mid = next((t.mid for t in pc.getTransceivers() if t.receiver.track is track), None)
+                name = names.get(str(mid), f"mid{mid}")
+                stats = self.tracks.setdefault(name, TrackStats(name))
+                consumers.append(asyncio.ensure_future(self._consume(track, stats)))
+
+            await pc.setRemoteDescription(RTCSessionDescription(self.offer["sdp"], "offer"))
+            await pc.setLocalDescription(await pc.createAnswer())
+            sdp = loopback_candidates_only(pc.localDescription.sdp)
+            await ws.send(json.dumps({"type": "webrtc_answer", "sdp": sdp}))
+            self._t_start = time.monotonic()
+            next_report = self._t_start + 1.0
+            end = self._t_start + seconds
+            while (now := time.monotonic()) < end:
+                with contextlib.suppress(asyncio.TimeoutError):
+                    raw = await asyncio.wait_for(ws.recv(), max(0.01, next_report - now))
+                    msg = json.loads(raw) if isinstance(raw, str) else {}
+                    if msg.get("type") == "error":
+                        self.errors.append(msg)
+                if time.monotonic() >= next_report:
+                    next_report += 1.0
+                    elapsed = time.monotonic() - self._t_start
+                    if self.report and (
+                        stop_reporting_after is None or elapsed < stop_reporting_after
+                    ):
+                        await ws.send(json.dumps({"type": "video_stats", "cameras": self._stats()}))
+            await pc.close()
+            for task in consumers:
+                task.cancel()
+
+    def _stats(self) -> dict[str, Any]:
+        out = {}
+        for name, s in self.tracks.items():
+            out[name] = {
+                "fps": round(s.fps(2.0), 2),
+                "frames": len(s.times),
+                "latency_p50_ms": percentile(s.latency_ms[-60:], 50),
+                "latency_p95_ms": percentile(s.latency_ms[-60:], 95),
+            }
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        sdp = self.offer["sdp"] if self.offer else ""
+        return {
+            "cameras": {n: s.summary() for n, s in self.tracks.items()},
+            "offered_codecs": offered_codecs(sdp),
+            "offer_candidates": [ln for ln in sdp.splitlines() if ln.startswith("a=candidate")],
+            "errors": self.errors,
+        }
+
+
+def in_loopback_netns() -> list[str] | None:
+    """The command prefix that runs a program in a new network namespace with only `lo` up,
+    or None when this machine cannot make one (needs root or user namespaces, and `ip`)."""
+    unshare, ip = shutil.which("unshare"), shutil.which("ip") or "/usr/sbin/ip"
+    if unshare is None or not os.path.exists(ip):
+        return None
+    for prefix in ([unshare, "-n"], [unshare, "-rn"]):
+        probe = subprocess.run(
+            [*prefix, ip, "link", "set", "lo", "up"], capture_output=True, timeout=10
+        )
+        if probe.returncode == 0:
+            return [*prefix, "sh", "-c", f'{ip} link set lo up && exec "$0" "$@"']
+    return None
+
+
+async def _watch(args: argparse.Namespace, server_args: list[str]) -> dict[str, Any]:
+    from server.launch import start_server
+
+    use_loopback_only()
+    with tempfile.TemporaryDirectory() as tmp:
+        server = start_server(Path(tmp), "--webrtc-loopback", *server_args)
+        try:
+            result: dict[str, Any] = {}
+            viewers = [Viewer(server.ws_url) for _ in range(args.viewers)]
+
+            async def status_while_watched() -> dict[str, Any]:
+                await asyncio.sleep(max(0.5, args.seconds - 1.0))
+                return await asyncio.to_thread(server.status)
+
+            *_, status = await asyncio.gather(
+                *(v.run(args.seconds) for v in viewers), status_while_watched()
+            )
+            result["viewers"] = [v.summary() for v in viewers]
+            result["status"] = status
+            if args.reap:  # a viewer that stops reporting (vanished page) is closed by the server
+                vanishing = Viewer(server.ws_url)
+                task = asyncio.ensure_future(vanishing.run(30.0, stop_reporting_after=2.0))
+                await asyncio.sleep(3.0)
+                result["viewers_while_watched"] = server.status()["video"]["viewers"]
+                t_silent = time.monotonic()
+                reaped_after = None
+                while time.monotonic() - t_silent < 14.0:
+                    await asyncio.sleep(0.25)
+                    if server.status()["video"]["viewers"] == 0:
+                        reaped_after = round(time.monotonic() - t_silent + 1.0, 2)
+                        break
+                result["reaped_after_s"] = reaped_after
+                task.cancel()
+                with contextlib.suppress(BaseException):
+                    await task
+            if args.telemetry:
+                result["telemetry"] = server.get("/api/telemetry").json()
+            result["log_tail"] = server.log()[-3000:]
+            return result
+        finally:
+            server.stop()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--seconds", type=float, default=5.0)
+    parser.add_argument("--viewers", type=int, default=1)
+    parser.add_argument("--reap", action="store_true", help="also check a silent viewer is reaped")
+    parser.add_argument("--telemetry", action="store_true")
+    args, server_args = parser.parse_known_args(argv)
+    result = asyncio.run(_watch(args, server_args))
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,203 @@
+"""Simulated cameras: every MuJoCo camera of a setup rendered by ONE thread, `sim-render`.
+
+The thread owns its GL context (mujoco.Renderer, MUJOCO_GL=egl or osmesa), a private copy of the
+model with cheap visual settings (no MSAA, no shadows, no reflections, no skybox by default) and a
+private MjData. Each round it copies `qpos` from the physics thread (`qpos_snapshot()`, a short
+lock), runs kinematics only, and renders the cameras somebody read in the last second (a viewer's
+track or the recorder), so an idle server renders nothing.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import threading
+import time
+from collections.abc import Callable, Sequence
+
+import mujoco
+import numpy as np
+
+from server.cameras.base import CameraStats
+from server.recording.cameras import CameraFrame
+from server.slots import LatestSlot
+
+log = logging.getLogger(__name__)
+
+DEMAND_WINDOW_S = 1.0  # a camera nobody read for this long is not rendered
+
+
+class SimCamera:
+    """One MuJoCo camera; frames come from the shared `SimRenderThread`."""
+
+    kind = "sim"
+
+    def __init__(self, name: str, renderer: SimRenderThread, *, width: int, height: int) -> None:
+        self.name = name
+        self.width = width
+        self.height = height
+        self._renderer = renderer
+        self.slot: LatestSlot[CameraFrame] = LatestSlot()
+        self.stats = CameraStats()
+        self.last_read = time.monotonic() if renderer.always_on else 0.0
+
+    def latest(self) -> CameraFrame | None:
+        self.last_read = time.monotonic()
+        self._renderer.wake()
+        return self.slot.get()[0]
+
+    def wanted(self, now: float) -> bool:
+        return self._renderer.always_on or now - self.last_read < DEMAND_WINDOW_S
+
+    def start(self) -> None:
+        self._renderer.start()
+
+    def stop(self) -> None:
+        self._renderer.stop()
+
+
+class SimRenderThread:
+    """Renders all sim cameras of one model, round-robin, at up to `fps` each."""
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        qpos: Callable[[], np.ndarray],
+        *,
+        fps: float,
+        quality: str = "fast",
+        always_on: bool = False,
+    ) -> None:
+        self._model_src = model
+        self._qpos = qpos
+        self.fps = fps
+        self.quality = quality
+        self.always_on = always_on
+        self.cameras: list[SimCamera] = []
+        self._stop = threading.Event()
+        self._wake = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.error: str | None = None
+        self.render_ms = 0.0  # mean render time of one camera frame, last second [ms]
+
+    def add(self, name: str, *, width: int, height: int) -> SimCamera:
+        if mujoco.mj_name2id(self._model_src, mujoco.mjtObj.mjOBJ_CAMERA, name) < 0:
+            raise ValueError(f"the scene has no camera named {name!r}")
+        cam = SimCamera(name, self, width=width, height=height)
+        self.cameras.append(cam)
+        return cam
+
+    def wake(self) -> None:
+        if not self._wake.is_set():
+            self._wake.set()
+
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="sim-render", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(timeout=3.0)
+            self._thread = None
+
+    # -- the render thread ---------------------------------------------------------------------
+    def _setup(
+        self,
+    ) -> tuple[mujoco.MjModel, mujoco.MjData, dict[tuple[int, int], mujoco.Renderer]]:
+        model = copy.copy(self._model_src)  # vis settings changed on our copy only
+        width = max(c.width for c in self.cameras)
+        height = max(c.height for c in self.cameras)
+        model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), width)
+        model.vis.global_.offheight = max(int(model.vis.global_.offheight), height)
+        if self.quality == "fast":
+            model.vis.quality.offsamples = 0
+            model.vis.quality.shadowsize = 0
+        data = mujoco.MjData(model)
+        renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        for c in self.cameras:
+            size = (c.width, c.height)
+            if size not in renderers:
+                renderers[size] = mujoco.Renderer(model, height=c.height, width=c.width)
+        return model, data, renderers
+
+    def _run(self) -> None:
+        try:
+            model, data, renderers = self._setup()
+        except Exception as exc:  # no GL: cameras show "no signal", the rest goes on
+            self.error = f"sim cameras unavailable: cannot create a GL context ({exc})"
+            log.error("%s; set MUJOCO_GL=egl or osmesa", self.error)
+            for c in self.cameras:
+                c.stats.failed(self.error)
+            return
+        flags = (
+            mujoco.mjtRndFlag.mjRND_SHADOW,
+            mujoco.mjtRndFlag.mjRND_REFLECTION,
+            mujoco.mjtRndFlag.mjRND_SKYBOX,
+        )
+        period = 1.0 / self.fps
+        next_t = time.monotonic()
+        busy_s = 0.0
+        renders = 0
+        window_t = time.monotonic()
+        try:
+            while not self._stop.is_set():
+                now = time.monotonic()
+                wanted = [c for c in self.cameras if c.wanted(now)]
+                if not wanted:
+                    self._wake.clear()
+                    self._wake.wait(0.5)
+                    next_t = time.monotonic()
+                    continue
+                t_capture = time.monotonic_ns()
+                data.qpos[:] = self._qpos()
+                mujoco.mj_kinematics(model, data)
+                mujoco.mj_camlight(model, data)
+                for c in wanted:
+                    r = renderers[(c.width, c.height)]
+                    t0 = time.perf_counter()
+                    r.update_scene(data, camera=c.name)
+                    if self.quality == "fast":
+                        for f in flags:
+                            r.scene.flags[f] = 0
+                    rgb = r.render()
+                    busy_s += time.perf_counter() - t0
+                    renders += 1
+                    c.slot.put(CameraFrame(rgb, t_capture))
+                    c.stats.frame(t_capture)
+                if now - window_t >= 1.0:
+                    self.render_ms = 1000.0 * busy_s / max(1, renders)
+                    busy_s, renders, window_t = 0.0, 0, now
+                next_t += period
+                delay = next_t - time.monotonic()
+                if delay > 0:
+                    self._stop.wait(delay)
+                else:  # behind: render again at once, but never try to catch up
+                    next_t = time.monotonic()
+        except Exception as exc:
+            self.error = f"sim camera rendering stopped: {exc}"
+            log.exception(self.error)
+            for c in self.cameras:
+                c.stats.failed(self.error)
+        finally:
+            for r in renderers.values():
+                r.close()
+
+
+def build_sim_cameras(
+    model: mujoco.MjModel,
+    qpos: Callable[[], np.ndarray],
+    names: Sequence[str],
+    *,
+    width: int,
+    height: int,
+    fps: float,
+    quality: str = "fast",
+    always_on: bool = False,
+) -> list[SimCamera]:
+    thread = SimRenderThread(model, qpos, fps=fps, quality=quality, always_on=always_on)
+    return [thread.add(n, width=width, height=height) for n in names]

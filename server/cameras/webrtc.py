@@ -1,0 +1,329 @@
+"""WebRTC video to the headset (aiortc): one peer connection per viewer, signaling over `/ws`.
+
+The server creates the offer (the Quest browser's `createOffer()` may never resolve), with one
+send-only video transceiver per camera; the page answers. Each camera has ONE source track that
+reads the camera's latest-frame slot (frames the encoder is too slow for are dropped, never
+queued) and stamps the capture time into the picture (server/cameras/stamp.py); a `MediaRelay`
+fans it out to every peer (each peer still encodes its own copy). VP8 is preferred, H.264
+constrained baseline is offered too. A peer is closed when its socket closes, when its page stops
+sending `video_stats` for `REAP_AFTER_S`, when ICE fails, and at shutdown.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import fractions
+import logging
+import re
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import av
+from aiortc import (
+    RTCConfiguration,
+    RTCIceServer,
+    RTCPeerConnection,
+    RTCRtpSender,
+    RTCSessionDescription,
+)
+from aiortc.contrib.media import MediaRelay
+from aiortc.mediastreams import MediaStreamError, MediaStreamTrack
+
+from server.cameras import LiveCamera
+from server.cameras.stamp import stamped
+from server.config import Settings
+
+log = logging.getLogger(__name__)
+logging.getLogger("aioice").setLevel(logging.WARNING)  # one INFO line per ICE check otherwise
+
+VIDEO_CLOCK_HZ = 90_000
+POLL_S = 0.003  # how often a track looks for a new frame (the event loop never blocks)
+REAP_AFTER_S = 6.0  # a viewer whose page stopped reporting is closed after this long
+REAP_EVERY_S = 1.0
+
+_loopback_patched = False
+
+
+def use_loopback_only() -> None:
+    """Gather only a 127.0.0.1 host candidate (aioice leaves loopback out by default)."""
+    global _loopback_patched
+    if _loopback_patched:
+        return
+    import aioice.ice
+
+    aioice.ice.get_host_addresses = lambda use_ipv4, use_ipv6: ["127.0.0.1"]
+    _loopback_patched = True
+
+
+def loopback_candidates_only(sdp: str) -> str:
+    keep = [
+        line
+        for line in sdp.splitlines()
+        if not line.startswith("a=candidate:") or " 127.0.0.1 " in line
+    ]
+    return "\r\n".join(keep) + "\r\n"
+
+
+def codec_preferences(preferred: str) -> list[Any]:
+    """VP8 and H.264 constrained baseline (42e0xx), `preferred` first, then RTX."""
+    caps = RTCRtpSender.getCapabilities("video").codecs
+    vp8 = [c for c in caps if c.mimeType.lower() == "video/vp8"]
+    h264 = [
+        c
+        for c in caps
+        if c.mimeType.lower() == "video/h264"
+        and str(c.parameters.get("profile-level-id", "")).lower().startswith("42e0")
+    ]
+    rtx = [c for c in caps if c.mimeType.lower() == "video/rtx"]
+    first, second = (h264, vp8) if preferred == "h264" else (vp8, h264)
+    return first + second + rtx
+
+
+class CameraTrack(MediaStreamTrack):
+    """A camera's frames as video: the newest frame at each `recv`, capture time stamped in."""
+
+    kind = "video"
+
+    def __init__(self, camera: LiveCamera, viewers: Any, max_fps: float) -> None:
+        super().__init__()
+        self.camera = camera
+        self._viewers = viewers  # () -> int: nobody watching, nothing is read (or rendered)
+        self._min_gap_ns = int(1e9 / max_fps * 0.9)
+        self._version = 0
+        self._last_capture_ns = 0
+        self._last_pts = -1
+        self._t0_ns: int | None = None
+        self.sent = 0
+
+    async def recv(self) -> av.VideoFrame:
+        while True:
+            if self.readyState != "live":
+                raise MediaStreamError
+            if self._viewers() == 0:
+                await asyncio.sleep(0.1)
+                continue
+            self.camera.latest()  # marks the camera as wanted (sim cameras render on demand)
+            frame, version = self.camera.slot.get()
+            if (
+                frame is not None
+                and version != self._version
+                and frame.t_capture_ns - self._last_capture_ns >= self._min_gap_ns
+            ):
+                break
+            await asyncio.sleep(POLL_S)
+        self._version = version
+        self._last_capture_ns = frame.t_capture_ns
+        if self._t0_ns is None:
+            self._t0_ns = frame.t_capture_ns
+        video = av.VideoFrame.from_ndarray(stamped(frame.rgb, frame.t_capture_ns), format="rgb24")
+        pts = (frame.t_capture_ns - self._t0_ns) * VIDEO_CLOCK_HZ // 1_000_000_000
+        pts = max(pts, self._last_pts + 1)
+        self._last_pts = pts
+        video.pts = pts
+        video.time_base = fractions.Fraction(1, VIDEO_CLOCK_HZ)
+        self.sent += 1
+        return video
+
+
+@dataclass
+class Peer:
+    conn_id: int
+    pc: RTCPeerConnection
+    cameras: dict[str, str]  # mid → camera name
+    last_seen: float = field(default_factory=time.monotonic)
+    answered: bool = False
+    report: dict[str, dict[str, float]] = field(default_factory=dict)  # from the page
+
+
+class VideoError(Exception):
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+        self.message = message
+
+
+def _number(value: Any) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    v = float(value)
+    return v if v == v and abs(v) < 1e9 else None
+
+
+class VideoService:
+    """The cameras' WebRTC side; all methods run on the server's event loop."""
+
+    def __init__(self, cameras: dict[str, LiveCamera], settings: Settings) -> None:
+        self.cameras = cameras
+        self.settings = settings
+        self.peers: dict[int, Peer] = {}
+        self._relay: MediaRelay | None = None
+        self._tracks: dict[str, CameraTrack] = {}
+        self._reaper: asyncio.Task[None] | None = None
+        self.reaped = 0
+        self.ice_servers = [u.strip() for u in settings.ice_servers.split(",") if u.strip()]
+        if settings.webrtc_loopback:
+            use_loopback_only()
+
+    def viewers_of(self, camera: str) -> int:
+        return sum(1 for p in self.peers.values() if p.answered and camera in p.cameras.values())
+
+    def _source(self, name: str) -> CameraTrack:
+        track = self._tracks.get(name)
+        if track is None or track.readyState != "live":
+            track = CameraTrack(
+                self.cameras[name], lambda: self.viewers_of(name), self.settings.camera_fps
+            )
+            self._tracks[name] = track
+        return track
+
+    async def offer(self, conn_id: int) -> dict[str, Any]:
+        """A new peer for this connection (replacing its old one) and the offer to send."""
+        if not self.cameras:
+            raise VideoError("no_cameras", "this server streams no cameras (see --cameras)")
+        await self.drop(conn_id, None)
+        if self._relay is None:
+            self._relay = MediaRelay()
+        if self._reaper is None or self._reaper.done():
+            self._reaper = asyncio.create_task(self._reap_loop(), name="video-reaper")
+        config = RTCConfiguration(iceServers=[RTCIceServer(urls=u) for u in self.ice_servers])
+        pc = RTCPeerConnection(configuration=config)
+        transceivers = []
+        prefs = codec_preferences(self.settings.stream_codec)
+        for name in self.cameras:
+            transceiver = pc.addTransceiver(
+                self._relay.subscribe(self._source(name), buffered=False), direction="sendonly"
+            )
+            transceiver.setCodecPreferences(prefs)
+            transceivers.append((transceiver, name))
+        peer = Peer(conn_id, pc, {})
+        self.peers[conn_id] = peer
+
+        @pc.on("connectionstatechange")
+        async def on_state() -> None:
+            if pc.connectionState in ("failed", "closed") and self.peers.get(conn_id) is peer:
+                await self.drop(conn_id, f"connection {pc.connectionState}")
+
+        await pc.setLocalDescription(await pc.createOffer())
+        peer.cameras = {str(t.mid): name for t, name in transceivers}
+        sdp = pc.localDescription.sdp
+        if self.settings.webrtc_loopback:
+            sdp = loopback_candidates_only(sdp)
+        peer.last_seen = time.monotonic()
+        return {
+            "type": "webrtc_offer",
+            "sdp": sdp,
+            "cameras": [
+                {
+                    "name": name,
+                    "mid": mid,
+                    "width": self.cameras[name].width,
+                    "height": self.cameras[name].height,
+                    "kind": self.cameras[name].kind,
+                }
+                for mid, name in peer.cameras.items()
+            ],
+            "ice_servers": self.ice_servers,
+            "server_ms": time.monotonic_ns() / 1e6,
+        }
+
+    async def answer(self, conn_id: int, sdp: Any) -> None:
+        peer = self.peers.get(conn_id)
+        if peer is None:
+            raise VideoError("no_offer", "send video_request first: there is no offer to answer")
+        if not isinstance(sdp, str) or "v=0" not in sdp:
+            raise VideoError("bad_sdp", '"sdp" must be the SDP text of the answer')
+        try:
+            await peer.pc.setRemoteDescription(RTCSessionDescription(sdp=sdp, type="answer"))
+        except Exception as exc:
+            await self.drop(conn_id, None)
+            raise VideoError("bad_sdp", f"the answer was refused: {exc}") from exc
+        peer.answered = True
+        peer.last_seen = time.monotonic()
+        log.info("video: viewer %d connected (%d cameras)", conn_id, len(peer.cameras))
+
+    def report(self, conn_id: int, message: dict[str, Any]) -> None:
+        """A page's `video_stats`: its measured fps and latency per camera (and a heartbeat)."""
+        peer = self.peers.get(conn_id)
+        if peer is None:
+            return
+        peer.last_seen = time.monotonic()
+        cams = message.get("cameras")
+        if not isinstance(cams, dict):
+            return
+        report: dict[str, dict[str, float]] = {}
+        for name, stats in cams.items():
+            if name not in self.cameras or not isinstance(stats, dict):
+                continue
+            report[name] = {
+                k: v
+                for k in ("fps", "frames", "latency_p50_ms", "latency_p95_ms")
+                if (v := _number(stats.get(k))) is not None
+            }
+        peer.report = report
+
+    async def drop(self, conn_id: int, reason: str | None) -> None:
+        peer = self.peers.pop(conn_id, None)
+        if peer is None:
+            return
+        if reason is not None:
+            log.info("video: viewer %d closed (%s)", conn_id, reason)
+        try:
+            await peer.pc.close()
+        except Exception:  # closing must not fail the caller (disconnect, shutdown)
+            log.exception("video: closing viewer %d failed", conn_id)
+
+    async def _reap_loop(self) -> None:
+        while True:
+            await asyncio.sleep(REAP_EVERY_S)
+            now = time.monotonic()
+            for conn_id, peer in list(self.peers.items()):
+                if now - peer.last_seen > REAP_AFTER_S:
+                    self.reaped += 1
+                    await self.drop(conn_id, f"no video_stats for {REAP_AFTER_S:.0f} s")
+
+    async def close(self) -> None:
+        """Shutdown: every peer, the source tracks and the reaper."""
+        for conn_id in list(self.peers):
+            await self.drop(conn_id, None)
+        for track in self._tracks.values():
+            track.stop()
+        self._tracks.clear()
+        if self._reaper is not None:
+            self._reaper.cancel()
+            self._reaper = None
+
+    def summary(self) -> dict[str, Any]:
+        now = time.monotonic()
+        cameras: dict[str, Any] = {}
+        for name, cam in self.cameras.items():
+            entry: dict[str, Any] = {
+                "kind": cam.kind,
+                "size": [cam.width, cam.height],
+                **cam.stats.summary(wanted=cam.wanted(now)),
+                "viewers": self.viewers_of(name),
+            }
+            reports = [p.report[name] for p in self.peers.values() if name in p.report]
+            if reports:
+                entry["displayed_fps"] = [round(r.get("fps", 0.0), 1) for r in reports]
+                p50 = [r["latency_p50_ms"] for r in reports if "latency_p50_ms" in r]
+                p95 = [r["latency_p95_ms"] for r in reports if "latency_p95_ms" in r]
+                entry["latency_ms"] = {
+                    "p50": round(max(p50), 1) if p50 else None,
+                    "p95": round(max(p95), 1) if p95 else None,
+                }
+            cameras[name] = entry
+        return {
+            "cameras": cameras,
+            "viewers": sum(1 for p in self.peers.values() if p.answered),
+            "codec": self.settings.stream_codec,
+            "reaped": self.reaped,
+        }
+
+
+_SDP_CODEC = re.compile(r"a=rtpmap:\d+ ([A-Za-z0-9]+)/")
+
+
+def offered_codecs(sdp: str) -> list[str]:
+    """Codec names in an SDP, in order (tests, logs)."""
+    return _SDP_CODEC.findall(sdp)

@@ -1,0 +1,122 @@
+"""Camera feeds over WebRTC: a headless aiortc viewer (server/cameras/probe.py) watches the sim
+scene camera through `/ws` signaling, inside a loopback-only network namespace, so every packet
+stays on 127.0.0.1. Plus the pieces: capture stamps, codec order, camera selection, faults."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from server.cameras import parse_devices, selected_sim_cameras
+from server.cameras.opencv import OpenCVCamera
+from server.cameras.probe import in_loopback_netns
+from server.cameras.stamp import read_stamp, stamp_ms, stamped, unwrap_ms
+from server.cameras.webrtc import codec_preferences, loopback_candidates_only
+from server.launch import REPO
+
+IN_CI = os.environ.get("CI") == "true"
+
+
+def test_stamp_round_trip_and_unwrap() -> None:
+    rgb = np.full((240, 320, 3), 90, dtype=np.uint8)
+    t_ns = 123_456_789_000_000
+    out = stamped(rgb, t_ns)
+    assert read_stamp(rgb) is None  # the original is untouched: the recorder keeps it clean
+    assert read_stamp(out) == stamp_ms(t_ns)
+    now_ms = t_ns // 1_000_000 + 40
+    assert unwrap_ms(read_stamp(out) or 0, now_ms) == t_ns // 1_000_000
+    small = stamped(np.zeros((120, 160, 3), dtype=np.uint8), t_ns)
+    assert read_stamp(small) == stamp_ms(t_ns)
+
+
+def test_codec_order_and_loopback_filter() -> None:
+    vp8_first = [c.mimeType for c in codec_preferences("vp8")]
+    assert vp8_first[0] == "video/VP8" and "video/H264" in vp8_first
+    h264 = [c for c in codec_preferences("h264") if c.mimeType == "video/H264"]
+    assert h264 and all(c.parameters["profile-level-id"].startswith("42e0") for c in h264)
+    sdp = "v=0\r\na=candidate:1 1 udp 1 10.0.0.5 5000 typ host\r\na=candidate:2 1 udp 1 127.0.0.1 5001 typ host\r\n"
+    assert "10.0.0.5" not in loopback_candidates_only(sdp)
+    assert "127.0.0.1 5001" in loopback_candidates_only(sdp)
+
+
+def test_camera_selection() -> None:
+    declared = ("scene", "wrist")
+    assert selected_sim_cameras("none", declared) == []
+    assert selected_sim_cameras("all", declared) == ["scene", "wrist"]
+    assert selected_sim_cameras("wrist", declared) == ["wrist"]
+    with pytest.raises(ValueError, match="not cameras of this setup"):
+        selected_sim_cameras("scene,top", declared)
+    assert parse_devices("front=0,top=/dev/video2") == [("front", 0), ("top", "/dev/video2")]
+    with pytest.raises(ValueError):
+        parse_devices("front")
+
+
+def test_missing_real_camera_is_no_signal(caplog: pytest.LogCaptureFixture) -> None:
+    cam = OpenCVCamera("front", "/nonexistent/video9", width=320, height=240, fps=30)
+    cam.start()
+    try:
+        deadline = time.monotonic() + 5
+        while cam.stats.error is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert cam.stats.summary()["state"] == "no_signal"
+        assert cam.latest() is None
+    finally:
+        cam.stop()
+    errors = [r for r in caplog.records if r.levelname == "ERROR" and "front" in r.getMessage()]
+    assert len(errors) == 1  # one clear line, not one per retry
+
+
+def _netns_or_skip() -> list[str]:
+    prefix = in_loopback_netns()
+    if prefix is None:
+        why = "needs a loopback-only network namespace (unshare -n as root, and `ip`)"
+        if IN_CI:
+            pytest.fail(f"{why}; CI=true, so this is a failure")
+        pytest.skip(why)
+    return prefix
+
+
+def test_sim_camera_streams_over_webrtc_and_silent_viewer_is_reaped() -> None:
+    prefix = _netns_or_skip()
+    cmd = [
+        *prefix,
+        sys.executable,
+        "-m",
+        "server.cameras.probe",
+        "--seconds",
+        "5",
+        "--reap",
+        "--cameras",
+        "scene",
+        "--camera-size",
+        "320x240",
+    ]
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    viewer = result["viewers"][0]
+    scene = viewer["cameras"]["scene"]
+    detail = json.dumps({k: v for k, v in result.items() if k != "status"})[-4000:]
+    assert scene["fps"] >= 15.0, detail
+    assert scene["size"] == [320, 240]
+    assert scene["unstamped"] == 0 and scene["latency_p95_ms"] is not None, detail
+    # VP8 first, H.264 offered too; only loopback candidates leave the server.
+    assert viewer["offered_codecs"][0] == "VP8" and "H264" in viewer["offered_codecs"]
+    assert viewer["offer_candidates"]
+    assert all(" 127.0.0.1 " in c for c in viewer["offer_candidates"])
+    # /api/status: the camera and what the page reported
+    video = result["status"]["video"]
+    assert video["cameras"]["scene"]["kind"] == "sim"
+    assert video["cameras"]["scene"]["frames"] > 0
+    assert video["viewers"] == 1 and video["cameras"]["scene"]["viewers"] == 1
+    assert video["cameras"]["scene"]["state"] == "ok"
+    assert video["cameras"]["scene"]["latency_ms"]["p95"] is not None  # as the viewer reported
+    assert result["viewers_while_watched"] == 1
+    assert result["reaped_after_s"] is not None and result["reaped_after_s"] <= 10.0, detail
