@@ -17,7 +17,7 @@ endif
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= $(MUJOCO_GL)
 
-.PHONY: install run test lint typecheck pytest client-test browser-test bench clean
+.PHONY: install run test lint typecheck pytest client-test browser-test bench soak clean
 
 install: $(VENV)/.installed node_modules/.installed static/app.js
 
@@ -58,6 +58,11 @@ test: lint typecheck client-test pytest browser-test
 
 bench: install
 	$(PY) bench/run.py
+
+# The long soak (10 minutes at 90 Hz with a viewer and recording on); `make test` runs 20 s of it.
+SOAK_S ?= 600
+soak: install
+	XRTEACH_SOAK_S=$(SOAK_S) $(BIN)/pytest -q tests/test_soak.py
 
 clean:
 	rm -rf $(VENV) node_modules static/app.js static/app.js.map .pytest_cache .mypy_cache .ruff_cache
