@@ -41,7 +41,13 @@ def _start_dashboard(runtime: Runtime, settings: Settings) -> Any:
     """The viser dashboard on its own port (an observer: see server/dashboard)."""
     from server.dashboard import Dashboard
 
-    dashboard = Dashboard(runtime, host=settings.bind_host(), port=settings.dashboard_port)
+    dashboard = Dashboard(runtime, host=settings.dashboard_host, port=settings.dashboard_port)
+    if settings.dashboard_host not in ("127.0.0.1", "localhost", "::1"):
+        print(
+            "  WARNING: the dashboard (no login, with robot controls) is reachable on "
+            f"{settings.dashboard_host}",
+            flush=True,
+        )
     dashboard.start()
     runtime.dashboard = dashboard
     if dashboard.port != settings.dashboard_port and settings.dashboard_port != 0:

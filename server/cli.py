@@ -101,7 +101,8 @@ def banner(settings: Settings, lan: list[str]) -> str:
         "  REST calls that change state need: Authorization: Bearer <the token= of these URLs>"
     )
     if not settings.no_dashboard:
-        dash_host = "localhost" if bind in ("0.0.0.0", "::", "127.0.0.1") else bind
+        dh = settings.dashboard_host
+        dash_host = "localhost" if dh in ("0.0.0.0", "::", "127.0.0.1") else dh
         lines.append(
             f"  Dashboard (viser, plain HTTP):          http://{dash_host}:{settings.dashboard_port}/"
             "  (the real port is printed at start if this one is busy)"
