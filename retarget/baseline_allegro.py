@@ -91,7 +91,7 @@ def _snap_into_quad(pt: Array, quad: Array) -> Array:
     return best
 
 
-def _ccw_order(quad: Array) -> Array:
+def _ccw_order(quad: Array) -> npt.NDArray[np.intp]:
     c = quad.mean(axis=0)
     return np.argsort(np.arctan2(quad[:, 1] - c[1], quad[:, 0] - c[0]))
 
