@@ -397,13 +397,13 @@ class Recorder:
             self.thread_cpu_s += time.thread_time() - cpu0
             self.thread_wall_s = (time.monotonic_ns() - t0) / 1e9
         if failure:  # disk full, unwritable folder, encoder failure …
-            exc = failure[0]
-            self.error = f"recording stopped: {exc}"
+            cause = failure[0]
+            self.error = f"recording stopped: {cause}"
             log.error(
                 "recording of episode %d stopped by an error: %s",
                 writer.episode_index,
-                exc,
-                exc_info=exc,
+                cause,
+                exc_info=cause,
             )
             writer.discard()
             if self._writer is writer:  # no lock: stop() may hold it while joining this thread

@@ -64,7 +64,7 @@ def _command(spec: RobotSpec, action: np.ndarray) -> RobotCommand:
         offset += n
     grippers = {g: float(action[offset + i]) for i, g in enumerate(spec.gripper_names)}
     if hand_q:
-        return RobotCommand(arm_q=arm_q, grippers=grippers, hand_q=hand_q)  # type: ignore[call-arg]
+        return RobotCommand(arm_q=arm_q, grippers=grippers, hand_q=hand_q)
     return RobotCommand(arm_q=arm_q, grippers=grippers)
 
 
