@@ -25,7 +25,9 @@ MAX_TEXT_BYTES = 64 * 1024
 GARBAGE_CLOSE_AFTER_NS = 1_000_000_000
 ERROR_INTERVAL_NS = 1_000_000_000  # at most one error message per code per second
 STATUS_INTERVAL_S = 0.1
-POSE_INTERVAL_S = 1 / 60  # the twin's pose messages: at most this often per socket
+# The twin's pose messages (60 Hz at the source): look twice per period, so polling does not
+# beat against the producer and halve the rate.
+POSE_POLL_S = 1 / 120
 
 _conn_ids = itertools.count(1)
 
@@ -225,7 +227,7 @@ class Connection:
         sent = 0
         try:
             while not self.closed:
-                await asyncio.sleep(POSE_INTERVAL_S)
+                await asyncio.sleep(POSE_POLL_S)
                 message, version = source.latest()
                 if message is not None and version != sent:
                     sent = version

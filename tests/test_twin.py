@@ -82,6 +82,12 @@ def _load(glb: bytes) -> trimesh.Scene:
     return scene
 
 
+def _gltf_node_names(glb: bytes) -> set[str]:
+    """Node names as a glTF loader sees them (the JSON chunk of the GLB)."""
+    n = int.from_bytes(glb[12:16], "little")
+    return {node.get("name") for node in json.loads(glb[20 : 20 + n])["nodes"]}
+
+
 def _body_frame_bounds(scene: trimesh.Scene, node: str) -> np.ndarray:
     """AABB (2, 3) of the node's meshes, in the node's own frame."""
     T_world_node, _ = scene.graph.get(node)
@@ -103,8 +109,10 @@ def test_every_visual_body_is_a_node_with_the_geom_sizes_and_bad_geoms_are_logge
     model = mujoco.MjModel.from_xml_string(PRIMITIVES_XML)
     with caplog.at_level(logging.WARNING):
         info = SceneInfo(model, _spec())
-    scene = _load(build_glb(info))
-    assert info.names == ["base", "link1", "link2", "tip"]  # not the group-3 body, not the world
+    glb = build_glb(info)
+    scene = _load(glb)
+    assert set(info.names) <= _gltf_node_names(glb)
+    assert info.names == ["base", "link1", "link2", "tip"]  # not the group-3 body, nor the floor
     for name in info.names:
         assert name in scene.graph.nodes
     for name, (lo, hi) in EXPECTED_BOUNDS.items():
@@ -125,7 +133,9 @@ def test_panda_glb_has_every_visual_body_with_its_mesh_extents() -> None:
     robot = get_setup("panda").make_sim()
     model = robot.model  # type: ignore[attr-defined]
     info = SceneInfo(model, robot.spec)
-    scene = _load(build_glb(info))
+    glb = build_glb(info)
+    scene = _load(glb)
+    assert set(info.names) <= _gltf_node_names(glb)
     with_visuals = {
         int(model.geom_bodyid[g])
         for g in range(model.ngeom)
@@ -158,7 +168,8 @@ def test_panda_glb_has_every_visual_body_with_its_mesh_extents() -> None:
             bounds = _body_frame_bounds(scene, node)
             np.testing.assert_allclose(bounds[0], ref.min(axis=0), atol=1e-4, err_msg=node)
             np.testing.assert_allclose(bounds[1], ref.max(axis=0), atol=1e-4, err_msg=node)
-    assert {"link1", "link7", "hand", "left_finger"} <= set(info.names)
+    # The world body (table) must not collide with the writer's root frame.
+    assert {"world_0", "link1", "link7", "hand", "left_finger"} <= set(info.names)
 
 
 def test_glb_is_cached_by_content_outside_the_models(

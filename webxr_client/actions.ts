@@ -11,6 +11,8 @@ export const PRECISION_SCALE = 0.3;
 
 export class Actions {
   private estopAtMs = -Infinity;
+  /** The twin toggle is local to the page (nothing is sent): main.ts sets this. */
+  onTwinToggle: (() => void) | null = null;
 
   constructor(
     private readonly state: ClientState,
@@ -22,6 +24,10 @@ export class Actions {
   press(id: ButtonId): ClientMessage | null {
     const s = this.state;
     let msg: ClientMessage | null = null;
+    if (id === "twin") {
+      this.onTwinToggle?.();
+      return null;
+    }
     switch (id) {
       case "engage":
         msg = s.teleop === "engaged" ? { type: "pause" } : { type: "engage" };

@@ -52,6 +52,7 @@ export function hudView(s: ClientState, nowMs: number, gestureProgress: number):
       record: s.recording ? "Keep" : "Record",
       discard: "Discard",
       estop: s.teleop === "estopped" ? "Clear stop" : "E-STOP",
+      twin: s.twinMode === "life" ? "Twin 1:1" : s.twinMode === "mini" ? "Twin mini" : "Twin off",
     },
     gestureProgress,
   };

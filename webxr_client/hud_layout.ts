@@ -8,7 +8,7 @@ export const PANEL_HEIGHT_M = 0.2;
 /** The strip at the top that a pinch-ray grabs to move the panel (v < DRAG_BAR_V). */
 export const DRAG_BAR_V = 0.14;
 
-export type ButtonId = "engage" | "precision" | "record" | "discard" | "estop";
+export type ButtonId = "engage" | "precision" | "record" | "discard" | "estop" | "twin";
 
 export interface ButtonRect {
   id: ButtonId;
@@ -18,13 +18,15 @@ export interface ButtonRect {
   v1: number;
 }
 
-/** Bottom row of five buttons; E-stop is the widest, on the right. */
+/** Bottom row of five buttons (E-stop the widest, on the right), and the twin toggle. */
 export const BUTTONS: readonly ButtonRect[] = [
   { id: "engage", u0: 0.02, v0: 0.72, u1: 0.21, v1: 0.97 },
   { id: "precision", u0: 0.22, v0: 0.72, u1: 0.41, v1: 0.97 },
   { id: "record", u0: 0.42, v0: 0.72, u1: 0.58, v1: 0.97 },
   { id: "discard", u0: 0.59, v0: 0.72, u1: 0.73, v1: 0.97 },
   { id: "estop", u0: 0.74, v0: 0.72, u1: 0.98, v1: 0.97 },
+  // The robot twin: life-size → miniature → hidden (top right, away from the session controls).
+  { id: "twin", u0: 0.8, v0: 0.16, u1: 0.98, v1: 0.3 },
 ];
 
 /** Panel-local metres (x right, y up, origin at the centre) → u, v. */

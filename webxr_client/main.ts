@@ -10,6 +10,7 @@ import { BUTTONS, type ButtonId } from "./hud_layout";
 import { explainNoXr, Overlay } from "./overlay";
 import { applyMessage, connectionChanged, handLook, initialState, type ClientState, type HandLook } from "./state";
 import { socketUrl, Transport } from "./transport";
+import { Twin } from "./twin";
 import { XrApp } from "./xr";
 
 interface XrteachWindowApi {
@@ -37,6 +38,10 @@ interface XrteachWindowApi {
     targetRay(side: "left" | "right"): { origin: number[]; direction: number[] } | null;
     hudPoint(u: number, v: number, z: number): [number, number, number];
     buttons: typeof BUTTONS;
+    /** The robot twin: load state, poses applied, anchor, ghost and workspace visibility. */
+    twin(): Record<string, unknown>;
+    /** Each arm's end-effector site as drawn by the twin, in the robot frame [m]. */
+    twinEe(): Record<string, [number, number, number]>;
   };
 }
 
@@ -61,9 +66,13 @@ function tokenStore(): Storage | null {
   }
 }
 
+const twin = new Twin();
 const transport = new Transport(socketUrl(location, tokenStore()), {
   onMessage: (msg) => applyMessage(state, msg, performance.now()),
   onConnection: (c) => connectionChanged(state, c),
+  onBinary: (kind, data) => {
+    if (kind === "XRP1") twin.onMessage(data);
+  },
 });
 const taskInput = document.getElementById("task") as HTMLInputElement | null;
 if (taskInput && params.get("task")) taskInput.value = params.get("task")!;
@@ -73,7 +82,11 @@ const actions = new Actions(
   () => taskInput?.value.trim() || "demo",
 );
 const overlay = new Overlay(state, actions);
-const app = new XrApp(state, transport, actions);
+const app = new XrApp(state, transport, actions, twin);
+actions.onTwinToggle = () => {
+  const head = app.headPose();
+  state.twinMode = twin.cycleMode(head.position, head.quaternion);
+};
 const enterButton = document.getElementById("enter-xr") as HTMLButtonElement;
 let mode: XRSessionMode | null = null;
 
@@ -143,6 +156,8 @@ window.xrteach = {
     targetRay: (side) => app.targetRay(side),
     hudPoint: (u, v, z) => app.hud.worldPoint(u, v, z),
     buttons: BUTTONS,
+    twin: () => twin.info(),
+    twinEe: () => twin.eeInRobotFrame(),
   },
 };
 
@@ -151,4 +166,5 @@ setInterval(() => {
   enterButton.textContent = app.active ? "Exit XR" : mode === "immersive-vr" ? "Enter VR" : "Enter XR";
 }, 100);
 transport.start();
+void twin.load();
 void detect();

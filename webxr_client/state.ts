@@ -40,6 +40,8 @@ export interface ClientState {
   frameGapMaxMs: number;
   /** Valid-section flags of the last frame sent (bit0 left hand … bit4 right controller). */
   lastFlags: number;
+  /** The robot twin's display mode (twin.ts): life-size, miniature or hidden. */
+  twinMode: "life" | "mini" | "hidden";
   /** Longest time spent in our own frame callback in the last full second [ms]. */
   frameWorkMaxMs: number;
   /** XR session facts. */
@@ -71,6 +73,7 @@ export function initialState(): ClientState {
     sendRateHz: 0,
     frameGapMaxMs: 0,
     lastFlags: 0,
+    twinMode: "life",
     frameWorkMaxMs: 0,
     xr: { active: false, mode: null, handTracking: null, referenceSpace: null },
     message: null,

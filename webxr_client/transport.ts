@@ -7,6 +7,7 @@
 import { backoffDelayMs } from "./backoff";
 import { FRAME_BYTES, parseServerMessage, type ClientMessage, type ServerMessage } from "./protocol";
 import type { ConnectionState } from "./state";
+import { binaryKind } from "./twin_protocol";
 
 /** Send a frame only while less than this is waiting in the socket (about two frames) [bytes]. */
 export const MAX_BUFFERED_BYTES = 2 * FRAME_BYTES;
@@ -14,6 +15,8 @@ export const MAX_BUFFERED_BYTES = 2 * FRAME_BYTES;
 export interface TransportEvents {
   onMessage(msg: ServerMessage): void;
   onConnection(state: ConnectionState, detail?: string): void;
+  /** A server→client binary message, by its 4-byte magic (e.g. "XRP1", the twin's poses). */
+  onBinary?(kind: string, data: ArrayBuffer): void;
 }
 
 type TokenStore = Pick<Storage, "getItem" | "setItem">;
@@ -101,7 +104,11 @@ export class Transport {
       this.events.onConnection("open");
     };
     ws.onmessage = (ev: MessageEvent) => {
-      if (typeof ev.data !== "string") return; // server → client binary kinds: none known yet
+      if (ev.data instanceof ArrayBuffer) {
+        this.events.onBinary?.(binaryKind(ev.data), ev.data); // a kind nobody handles is ignored
+        return;
+      }
+      if (typeof ev.data !== "string") return;
       const msg = parseServerMessage(ev.data);
       if (msg) this.events.onMessage(msg);
     };

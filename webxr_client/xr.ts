@@ -22,6 +22,7 @@ import {
 } from "./protocol";
 import { handLook, type ClientState } from "./state";
 import type { Transport } from "./transport";
+import type { Twin } from "./twin";
 
 const SIDES: readonly Side[] = ["left", "right"];
 
@@ -70,11 +71,15 @@ export class XrApp {
   };
   private windowGapMaxMs = 0;
   private windowWorkMaxMs = 0;
+  // The twin: pinch state per hand (two-hand drag) and the teleop state at the last frame.
+  private readonly pinching: Record<Side, boolean> = { left: false, right: false };
+  private lastTeleop = "";
 
   constructor(
     private readonly state: ClientState,
     private readonly transport: Transport,
     private readonly actions: Actions,
+    readonly twin: Twin | null = null,
   ) {
     this.renderer = new THREE.WebGLRenderer({ antialias: false, alpha: true });
     this.renderer.setClearColor(0x000000, 0);
@@ -88,6 +93,7 @@ export class XrApp {
     this.hud = new Hud((id) => this.actions.press(id));
     this.scene.add(this.hands.group, this.hud.mesh);
     this.scene.add(new THREE.HemisphereLight(0xffffff, 0x444444, 1.5));
+    if (twin) this.scene.add(twin.group);
   }
 
   get active(): boolean {
@@ -151,7 +157,10 @@ export class XrApp {
     const opaque = session.environmentBlendMode === "opaque" || session.environmentBlendMode === undefined;
     this.scene.background = opaque ? new THREE.Color(0x1a202c) : null; // null + clear alpha 0 = passthrough
     session.addEventListener("selectstart", (ev) => this.onSelectStart(ev));
-    session.addEventListener("selectend", (ev) => this.hud.selectEnd(ev.inputSource));
+    session.addEventListener("selectend", (ev) => {
+      this.hud.selectEnd(ev.inputSource);
+      this.setPinching(ev.inputSource, false);
+    });
     session.addEventListener("end", () => this.onEnd());
     session.addEventListener("inputsourceschange", () => this.checkInputs());
     this.renderer.setAnimationLoop((time, frame) => {
@@ -209,7 +218,12 @@ export class XrApp {
     return this.ray;
   }
 
+  private setPinching(source: XRInputSource, on: boolean): void {
+    if (source.handedness === "left" || source.handedness === "right") this.pinching[source.handedness] = on;
+  }
+
   private onSelectStart(ev: XRInputSourceEvent): void {
+    this.setPinching(ev.inputSource, true);
     const ray = this.rayOf(ev.inputSource, ev.frame);
     if (!ray) return;
     // While engaged, the right hand's pinch (or trigger) is the gripper: it presses no HUD button.
@@ -301,8 +315,37 @@ export class XrApp {
     this.hud.updateDrag((source) => this.rayOf(source, frame), this.headPos);
     const progress = Math.max(this.gestures.progress("toggle_engage", now), this.gestures.progress("toggle_precision", now));
     this.hud.draw(hudView(this.state, now, progress), now);
+    this.updateTwin();
     this.renderer.render(this.scene, this.camera);
     this.windowWorkMaxMs = Math.max(this.windowWorkMaxMs, performance.now() - now);
+  }
+
+  /** The twin: placed at load and at engage (unless moved by hand), two-hand drag, newest poses. */
+  private updateTwin(): void {
+    const twin = this.twin;
+    if (!twin) return;
+    const head: [number, number, number] = [this.headPos.x, this.headPos.y, this.headPos.z];
+    const quat: [number, number, number, number] = [this.headQuat.x, this.headQuat.y, this.headQuat.z, this.headQuat.w];
+    const engagedNow = this.state.teleop === "engaged" && this.lastTeleop !== "engaged";
+    this.lastTeleop = this.state.teleop;
+    if (twin.loaded && (!twin.placed || engagedNow)) twin.placeDefault(head, quat);
+    // Both hands pinching while not engaged (engaged, the right pinch is the gripper) drags it.
+    const both = this.pinching.left && this.pinching.right && this.state.teleop !== "engaged" && !this.hud.dragging;
+    const l = this.lastRays.left;
+    const r = this.lastRays.right;
+    twin.twoHand(
+      both && l.valid ? [l.origin[0]!, l.origin[1]!, l.origin[2]!] : null,
+      both && r.valid ? [r.origin[0]!, r.origin[1]!, r.origin[2]!] : null,
+    );
+    twin.update();
+  }
+
+  /** Head position and orientation at the last frame (local-floor). */
+  headPose(): { position: [number, number, number]; quaternion: [number, number, number, number] } {
+    return {
+      position: [this.headPos.x, this.headPos.y, this.headPos.z],
+      quaternion: [this.headQuat.x, this.headQuat.y, this.headQuat.z, this.headQuat.w],
+    };
   }
 
   /** xr-standard gamepad → trigger, squeeze, thumbstick x, y, A/X, B/Y, thumbstick press, 0. */

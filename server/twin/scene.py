@@ -69,7 +69,8 @@ class SceneInfo:
         for b in ids:
             raw = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}"
             name = safe_name(raw)
-            if name in names or name == "world_root":
+            # "world" is the GLB writer's own root frame (trimesh): the world body needs another name.
+            if name in names or name == "world":
                 name = f"{name}_{b}"
             names.append(name)
         self.names = names

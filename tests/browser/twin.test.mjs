@@ -1,0 +1,122 @@
+// The robot twin in the page: the scene GLB loads under the emulated Quest 3, the XRP1 poses move
+// it, and after a short teleop the end effector the page draws matches /api/status within 5 mm.
+import { after, before, test } from "node:test";
+import assert from "node:assert/strict";
+
+import {
+  artifactPath,
+  getStatus,
+  launchBrowser,
+  missingPrerequisite,
+  post,
+  sleep,
+  startServer,
+  TOKEN,
+  waitFor,
+} from "./harness.mjs";
+
+const skip = missingPrerequisite();
+let server;
+let browser;
+let page;
+const consoleLines = [];
+
+before(async () => {
+  if (skip) return;
+  server = await startServer();
+  browser = await launchBrowser();
+  page = await browser.context.newPage();
+  page.on("console", (m) => consoleLines.push(`${m.type()}: ${m.text()}`));
+  page.on("pageerror", (e) => consoleLines.push(`pageerror: ${e.message}`));
+});
+
+after(async () => {
+  await browser?.close();
+  await server?.stop();
+});
+
+const dist = (a, b) => Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]);
+
+test("the twin loads, follows the sim and its end effector matches /api/status within 5 mm", { skip: skip ?? false, timeout: 60000 }, async (t) => {
+  try {
+    await page.goto(`${server.base}/?emulate=1&devui=0&token=${TOKEN}`);
+    const scene = await (await fetch(`${server.base}/api/scene`)).json();
+    await waitFor("Enter XR to be enabled", () => page.locator("#enter-xr").isEnabled());
+    await page.click("#enter-xr");
+    await waitFor("the XR session", () => page.evaluate(() => window.xrteach.state.xr.active));
+    const loaded = await waitFor(
+      "the twin to load and show poses",
+      async () => {
+        const info = await page.evaluate(() => window.xrteach.debug.twin());
+        return info.loaded && info.posesApplied > 0 && info.visible ? info : null;
+      },
+      20000,
+    );
+    assert.equal(loaded.error, null);
+    assert.equal(loaded.sceneId, scene.scene_id);
+    assert.equal(loaded.bodies, scene.bodies.length);
+    assert.equal(loaded.nodesFound, scene.bodies.length, "every body of /api/scene is a node of the GLB");
+    // Default placement: ahead of the head (the emulator looks along −Z), on the floor.
+    assert.ok(loaded.anchor.z < -0.3 && Math.abs(loaded.anchor.y) < 1e-3, JSON.stringify(loaded.anchor));
+
+    // Short synthetic teleop: hand at rest, engage, 8 cm forward.
+    const start = [0.2, 1.3, -0.35];
+    await page.evaluate(([x, y, z]) => window.xrteachEmulator.device.hands.right.position.set(x, y, z), start);
+    await sleep(500);
+    assert.equal((await post(server.base, "/api/teleop/engage")).status, 200);
+    await waitFor("engaged", async () => (await getStatus(server.base)).teleop.state === "engaged", 5000);
+    await sleep(300);
+    const messagesBeforeMove = (await page.evaluate(() => window.xrteach.debug.twin())).messages;
+    const moveStart = Date.now();
+    await page.evaluate(async ([x, y, z]) => {
+      const hand = window.xrteachEmulator.device.hands.right;
+      const t0 = performance.now();
+      for (;;) {
+        const a = Math.min(1, (performance.now() - t0) / 800);
+        hand.position.set(x, y, z - 0.08 * a * a * (3 - 2 * a));
+        if (a >= 1) break;
+        await new Promise((r) => setTimeout(r, 16));
+      }
+    }, start);
+    const ghost = await page.evaluate(() => window.xrteach.debug.twin().ghostVisible);
+    assert.deepEqual(ghost, [true], "the IK target's ghost shows while engaged");
+    const messagesAfterMove = (await page.evaluate(() => window.xrteach.debug.twin())).messages;
+    const moveMs = Date.now() - moveStart;
+    // Compare once the arm has settled (the page's poses are at most a few frames behind).
+    await waitFor(
+      "the end effector to settle",
+      async () => {
+        const a = (await getStatus(server.base)).robot.end_effectors.right.position;
+        await sleep(300);
+        const b = (await getStatus(server.base)).robot.end_effectors.right.position;
+        return dist(a, b) < 0.0005;
+      },
+      8000,
+    );
+    let last = null;
+    const match = await waitFor(
+      "the page's end effector to match /api/status",
+      async () => {
+        const s = (await getStatus(server.base)).robot.end_effectors.right.position;
+        const drawn = (await page.evaluate(() => window.xrteach.debug.twinEe())).right;
+        last = { status: s, drawn, d: dist(s, drawn) };
+        return last.d < 0.005 ? last : null;
+      },
+      8000,
+      150,
+    );
+    t.diagnostic(`end effector: status ${match.status.map((v) => v.toFixed(4))}, drawn ${match.drawn.map((v) => v.toFixed(4))}, ${(match.d * 1000).toFixed(2)} mm`);
+    const moved = (await getStatus(server.base)).robot.end_effectors.right.position;
+    const info = await page.evaluate(() => ({ twin: window.xrteach.debug.twin(), workMs: window.xrteach.state.frameWorkMaxMs }));
+    const rate = ((messagesAfterMove - messagesBeforeMove) * 1000) / moveMs;
+    t.diagnostic(`pose messages while moving: ${rate.toFixed(0)} Hz`);
+    t.diagnostic(`twin: ${info.twin.messages} pose messages, GLB loaded in ${info.twin.loadMs.toFixed(0)} ms; frame work max ${info.workMs.toFixed(1)} ms`);
+    assert.ok(moved[0] > 0.3, "the arm is in front of its base");
+    await page.screenshot({ path: artifactPath("twin.png") });
+  } catch (err) {
+    await page.screenshot({ path: artifactPath("twin-failure.png") }).catch(() => {});
+    console.log(consoleLines.slice(-30).join("\n"));
+    console.log(server.log().slice(-3000));
+    throw err;
+  }
+});
