@@ -13,17 +13,9 @@ from websockets.sync.client import connect
 
 from retarget.synthetic_hand import head_pose, synthetic_hand
 from server.auth import origin_allowed, redact
-from server.client import HandStreamer
+from server.client import HandStreamer, recv_json
 from server.launch import RunningServer
 from server.protocol import encode_frame
-
-
-def recv_type(ws, kind: str, timeout: float = 3.0) -> dict:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while True:
-        msg = json.loads(ws.recv(timeout=max(0.01, deadline - time.monotonic())))
-        if msg.get("type") == kind:
-            return msg
 
 
 def frame(seq: int) -> bytes:
@@ -54,7 +46,7 @@ def test_socket_without_token_is_refused_and_moves_nothing(server: RunningServer
     before = server.status()["input"]["frames_accepted"]
     for url in (base, base + "?token=wrong"):
         with connect(url) as ws:
-            assert recv_type(ws, "error")["code"] == "unauthorized"
+            assert recv_json(ws, "error")["code"] == "unauthorized"
             with pytest.raises(ConnectionClosed):  # closed with 1008
                 ws.send(frame(1))
                 ws.recv(timeout=2)
@@ -70,7 +62,7 @@ def test_socket_from_another_origin_is_refused(server: RunningServer) -> None:
     assert err.value.response.status_code == 403
     host = server.base_url.split("://")[1]
     with connect(server.ws_url, origin=f"http://{host}") as ws:  # type: ignore[arg-type]
-        assert recv_type(ws, "hello")["protocol"] == 1
+        assert recv_json(ws, "hello")["protocol"] == 1
 
 
 def test_origin_rule() -> None:
@@ -86,11 +78,11 @@ def test_viewer_cannot_drive_until_it_takes_over(server: RunningServer) -> None:
         time.sleep(0.3)
         assert server.post("/api/teleop/engage").status_code == 200
         with connect(server.ws_url) as viewer:
-            assert recv_type(viewer, "hello")["role"] == "viewer"
+            assert recv_json(viewer, "hello")["role"] == "viewer"
             viewer.send(json.dumps({"type": "pause"}))
-            assert recv_type(viewer, "error")["code"] == "not_operator"
+            assert recv_json(viewer, "error")["code"] == "not_operator"
             viewer.send(json.dumps({"type": "take_over"}))
-            assert recv_type(viewer, "ack")["request"] == "take_over"
+            assert recv_json(viewer, "ack")["request"] == "take_over"
             status = server.status()
             assert status["teleop"]["state"] == "paused"  # nothing jumps at a hand-over
             assert "taken over" in status["teleop"]["reason"]
@@ -102,7 +94,7 @@ def test_viewer_cannot_drive_until_it_takes_over(server: RunningServer) -> None:
             assert any(e["code"] == "not_operator" for e in operator.errors())
             viewer.send(frame(1))
             viewer.send(json.dumps({"type": "engage"}))
-            assert recv_type(viewer, "ack")["state"] == "engaged"
+            assert recv_json(viewer, "ack")["state"] == "engaged"
             viewer.send(json.dumps({"type": "pause"}))
 
 

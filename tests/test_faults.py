@@ -15,7 +15,7 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 from robots.registry import get_setup
-from server.client import HandStreamer
+from server.client import HandStreamer, recv_json
 from server.launch import RunningServer
 from server.protocol import FRAME_BYTES, MAGIC, FrameError, decode_frame
 
@@ -111,9 +111,7 @@ def test_megabyte_messages_are_rejected_and_the_server_stays_up(server: RunningS
         codes = set()
         deadline = time.monotonic() + 3
         while codes != {"bad_size", "too_large"} and time.monotonic() < deadline:
-            msg = json.loads(ws.recv(timeout=3))
-            if msg.get("type") == "error":
-                codes.add(msg["code"])
+            codes.add(recv_json(ws, "error", timeout=3)["code"])
     assert codes == {"bad_size", "too_large"}
     assert server.get("/api/status").status_code == 200
     assert np.linalg.norm(ee(server) - p0) < 0.001
@@ -202,8 +200,7 @@ def test_fuzzed_control_messages_never_crash_or_move(server: RunningServer) -> N
         ws = socket()
         try:
             ws.send(json.dumps({"type": "ping"}))
-            while json.loads(ws.recv(timeout=5)).get("type") != "pong":
-                pass
+            recv_json(ws, "pong", timeout=5)
         except ConnectionClosed as exc:
             closed_by_server(exc)
 

@@ -11,18 +11,9 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 from retarget.synthetic_hand import head_pose, synthetic_hand
-from server.client import HandStreamer
+from server.client import HandStreamer, recv_json
 from server.protocol import encode_frame
 from tests.conftest import RunningServer
-
-
-def recv_json(ws, timeout: float = 2.0, want: str | None = None) -> dict:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        msg = json.loads(ws.recv(timeout=deadline - time.monotonic()))
-        if want is None or msg.get("type") == want:
-            return msg
-    raise TimeoutError(want)
 
 
 def test_rejected_frames_get_error_messages_and_counters_and_no_motion(
@@ -65,12 +56,12 @@ def test_garbage_only_connection_is_closed_with_1008(server: RunningServer) -> N
                 time.sleep(0.005)
                 while True:
                     try:
-                        msg = json.loads(ws.recv(timeout=0))
+                        msg = recv_json(ws, timeout=0.001)
                     except TimeoutError:
                         break
                     if msg.get("type") == "error":
                         codes.add(msg["code"])
-            ws.recv(timeout=2)
+            recv_json(ws, timeout=2)  # only the close can end this (a TimeoutError fails)
             raise AssertionError("the server kept a garbage-only connection open")
         except ConnectionClosed as exc:
             assert exc.rcvd is not None and exc.rcvd.code == 1008
