@@ -17,23 +17,12 @@ from typing import Any
 
 import numpy as np
 
-from server.client import HandStreamer
 from server.dashboard.headless import HeadlessTab, missing
-from server.launch import RunningServer, start_server
+from server.launch import engaged_operator, start_server
 
 PHASE_S = 12.0
 CIRCLE_RADIUS_M = 0.08
 CIRCLE_PERIOD_S = 4.0
-
-
-def _engage(server: RunningServer) -> HandStreamer:
-    streamer = HandStreamer(server.ws_url, rate_hz=90.0).start()
-    deadline = time.monotonic() + 10
-    while server.post("/api/teleop/engage").status_code != 200:
-        if time.monotonic() > deadline:
-            raise RuntimeError("could not engage: " + server.log()[-2000:])
-        time.sleep(0.1)
-    return streamer
 
 
 def _phase(mode: str, duration_s: float) -> dict[str, Any]:
@@ -45,7 +34,7 @@ def _phase(mode: str, duration_s: float) -> dict[str, Any]:
                 tab = HeadlessTab(server.status()["dashboard"]["url"])
             with tab:
                 time.sleep(1.0)
-                streamer = _engage(server)
+                streamer = engaged_operator(server)
                 center = streamer.right_wrist.copy()
                 t0 = time.monotonic()
                 re_engaged = 0

@@ -16,20 +16,10 @@ import numpy as np
 from retarget.ik import ArmIK
 from robots import panda
 from server.client import HandStreamer
-from server.launch import RunningServer, start_server
+from server.launch import engaged_operator, start_server
 
 CIRCLE_RADIUS_M = 0.08
 CIRCLE_PERIOD_S = 4.0
-
-
-def _engaged_streamer(server: RunningServer, rate_hz: float | None) -> HandStreamer:
-    streamer = HandStreamer(server.ws_url, rate_hz=rate_hz).start()
-    deadline = time.monotonic() + 10
-    while server.post("/api/teleop/engage").status_code != 200:
-        if time.monotonic() > deadline:
-            raise RuntimeError("could not engage: " + server.log()[-2000:])
-        time.sleep(0.1)
-    return streamer
 
 
 def _circle(streamer: HandStreamer, center: np.ndarray, duration_s: float) -> None:
@@ -45,7 +35,7 @@ def pipeline_at_90hz(frames: int = 3200) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as tmp:
         server = start_server(Path(tmp))
         try:
-            streamer = _engaged_streamer(server, 90.0)
+            streamer = engaged_operator(server, 90.0)
             center = streamer.right_wrist.copy()
             _circle(streamer, center, frames / 90.0)
             telemetry = server.get("/api/telemetry").json()
@@ -69,7 +59,7 @@ def flood(duration_s: float = 6.0) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as tmp:
         server = start_server(Path(tmp))
         try:
-            streamer = _engaged_streamer(server, None)
+            streamer = engaged_operator(server, None)
             time.sleep(0.5)
             before = server.get("/api/telemetry").json()["control"]
             accepted0 = server.status()["input"]["frames_accepted"]

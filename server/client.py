@@ -6,7 +6,7 @@ import json
 import threading
 import time
 from collections import deque
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -157,7 +157,9 @@ class HandStreamer:
         self._ws.send(json.dumps(message))
 
     def start(self) -> HandStreamer:
-        self._ws = connect(self.url, open_timeout=10, max_size=2**22).__enter__()
+        self._ws = cast(
+            ClientConnection, connect(self.url, open_timeout=10, max_size=2**22).__enter__()
+        )
         self._thread = threading.Thread(target=self._run, name="hand-streamer", daemon=True)
         self._thread.start()
         return self

@@ -14,6 +14,7 @@ from typing import Any
 import httpx
 
 from server.auth import new_token
+from server.client import HandStreamer
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -110,3 +111,15 @@ def start_server(
         time.sleep(0.2)
     proc.kill()
     raise RuntimeError(f"server did not answer within {timeout_s:.0f} s:\n{server.log()}")
+
+
+def engaged_operator(server: RunningServer, rate_hz: float | None = 90.0) -> HandStreamer:
+    """A scripted operator streaming to `server`, engaged (retries while the first frames land)."""
+    streamer = HandStreamer(server.ws_url, rate_hz=rate_hz).start()
+    deadline = time.monotonic() + 10
+    while server.post("/api/teleop/engage").status_code != 200:
+        if time.monotonic() > deadline:
+            streamer.stop()
+            raise RuntimeError("could not engage: " + server.log()[-2000:])
+        time.sleep(0.05)
+    return streamer

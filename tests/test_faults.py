@@ -16,7 +16,7 @@ from websockets.sync.client import connect
 
 from robots.registry import get_setup
 from server.client import HandStreamer, recv_json
-from server.launch import RunningServer
+from server.launch import RunningServer, engaged_operator
 from server.protocol import FRAME_BYTES, MAGIC, FrameError, decode_frame
 
 FORWARD = np.array([0.0, 0.0, -0.10])
@@ -43,11 +43,7 @@ def wait_state(server: RunningServer, state: str, timeout: float = 2.0) -> bool:
 def engaged(server: RunningServer) -> Iterator[HandStreamer]:
     server.post("/api/estop/clear")
     server.post("/api/sim/reset")
-    streamer = HandStreamer(server.ws_url).start()
-    deadline = time.monotonic() + 5
-    while server.post("/api/teleop/engage").status_code != 200:
-        assert time.monotonic() < deadline, "could not engage"
-        time.sleep(0.05)
+    streamer = engaged_operator(server)
     time.sleep(0.3)
     yield streamer
     streamer.stop()
