@@ -15,8 +15,8 @@ from retarget.filters import OneEuroFilter
 from retarget.gripper import PinchGripper
 from retarget.hand import pinch_distance, wrist_pose
 from retarget.ik import ArmIK, IKFailed
-from retarget.stretch import StretchMapper
 from retarget.safety import JumpGuard, limit_pose_step
+from retarget.stretch import StretchMapper
 from retarget.transforms import quat_to_mat, yaw_about_y
 from robots.base import Robot
 from robots.spec import RobotCommand
