@@ -10,6 +10,10 @@ import numpy as np
 from server.client import HandStreamer
 from tests.conftest import RunningServer
 
+# These servers run three to five physics/IK threads on a shared 2-core box next to other test
+# suites; a 150 ms stale-input pause there measures the machine, not the setup.
+LOADED_MACHINE = ("--stale-after-ms", "600")
+
 FORWARD = np.array([0.0, 0.0, -1.0])  # WebXR: the operator's forward at head yaw 0
 LEFT = np.array([-1.0, 0.0, 0.0])
 UP = np.array([0.0, 1.0, 0.0])

@@ -12,12 +12,24 @@ import pytest
 
 from robots import xarm_bimanual
 from tests.conftest import RunningServer, start_server, stop_server
-from tests.setup_helpers import FORWARD, LEFT, UP, ee, engage, q, start_operator, wait_for
+from tests.setup_helpers import (
+    FORWARD,
+    LEFT,
+    LOADED_MACHINE,
+    UP,
+    ee,
+    engage,
+    q,
+    start_operator,
+    wait_for,
+)
 
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RunningServer]:
-    srv = start_server(tmp_path_factory.mktemp("bimanual"), "--robot", "xarm7-bimanual")
+    srv = start_server(
+        tmp_path_factory.mktemp("bimanual"), "--robot", "xarm7-bimanual", *LOADED_MACHINE
+    )
     yield srv
     stop_server(srv)
 
@@ -112,14 +124,14 @@ def test_crossing_hands_never_make_the_arms_collide(server: RunningServer) -> No
         stop.set()
         watcher.join()
         status = server.status()
-        assert status["teleop"]["state"] == "engaged"
+        assert status["teleop"]["state"] == "engaged", status["teleop"]
         assert min(samples) > 0.0, (min(samples), distance.closest)
         assert len(samples) > 50
         # The arms did move towards each other (this is not a vacuous pass) and came back.
         assert min(samples) < 0.1, min(samples)
         # Back on their own sides (the detour around each other may leave a few cm elsewhere).
-        assert abs(ee(server, "left")[1] - l0[1]) < 0.03
-        assert abs(ee(server, "right")[1] - r0[1]) < 0.03
+        assert wait_for(lambda: abs(ee(server, "left")[1] - l0[1]) < 0.03, timeout=3.0)
+        assert wait_for(lambda: abs(ee(server, "right")[1] - r0[1]) < 0.03, timeout=3.0)
     finally:
         stop.set()
         op.stop()

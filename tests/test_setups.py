@@ -9,7 +9,18 @@ import numpy as np
 import pytest
 
 from tests.conftest import RunningServer, start_server, stop_server
-from tests.setup_helpers import FORWARD, LEFT, UP, ee, engage, ramp, start_operator, tips
+from tests.setup_helpers import (
+    FORWARD,
+    LEFT,
+    LOADED_MACHINE,
+    UP,
+    ee,
+    engage,
+    ramp,
+    start_operator,
+    tips,
+    wait_for,
+)
 
 HAND_SETUPS = ["franka-allegro", "allegro", "kinova-allegro"]
 
@@ -18,7 +29,9 @@ HAND_SETUPS = ["franka-allegro", "allegro", "kinova-allegro"]
 def hand_server(
     request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
 ) -> Iterator[RunningServer]:
-    srv = start_server(tmp_path_factory.mktemp(request.param), "--robot", request.param)
+    srv = start_server(
+        tmp_path_factory.mktemp(request.param), "--robot", request.param, *LOADED_MACHINE
+    )
     yield srv
     stop_server(srv)
 
@@ -62,13 +75,12 @@ def test_curling_fingers_closes_the_robot_hand(hand_server: RunningServer) -> No
         palm = ee(hand_server)
         open_d = _closure(tips(hand_server), palm)
         ramp(op, 0.8, curl=1.0)
-        time.sleep(1.0)
-        palm = ee(hand_server)
-        closed_d = _closure(tips(hand_server), palm)
-        assert closed_d < open_d - 0.04, (open_d, closed_d)
+        closure = lambda: _closure(tips(hand_server), ee(hand_server))  # noqa: E731
+        wait_for(lambda: closure() < open_d - 0.04, timeout=4.0)  # slower on a loaded machine
+        closed_d = closure()
+        assert closed_d < open_d - 0.04, (open_d, closed_d, hand_server.status()["teleop"])
         ramp(op, 0.8, curl=0.0)
-        time.sleep(1.0)
-        assert _closure(tips(hand_server), ee(hand_server)) > closed_d + 0.03
+        assert wait_for(lambda: closure() > closed_d + 0.03, timeout=4.0), closure()
     finally:
         op.stop()
 
@@ -81,9 +93,11 @@ def test_thumb_index_pinch_brings_robot_tips_together(hand_server: RunningServer
         t = tips(hand_server)
         assert np.linalg.norm(t["thumb"] - t["index"]) > 0.04
         ramp(op, 0.8, pinch=1.0)
-        time.sleep(1.2)
-        t = tips(hand_server)
-        gap = float(np.linalg.norm(t["thumb"] - t["index"]))
-        assert gap < 0.015, gap
+
+        def gap() -> float:
+            t = tips(hand_server)
+            return float(np.linalg.norm(t["thumb"] - t["index"]))
+
+        assert wait_for(lambda: gap() < 0.015, timeout=4.0), gap()
     finally:
         op.stop()

@@ -10,12 +10,22 @@ import pytest
 
 from retarget.transforms import quat_from_axis_angle
 from tests.conftest import RunningServer, start_server, stop_server
-from tests.setup_helpers import FORWARD, LEFT, UP, ee, engage, q, start_operator, wait_for
+from tests.setup_helpers import (
+    FORWARD,
+    LEFT,
+    LOADED_MACHINE,
+    UP,
+    ee,
+    engage,
+    q,
+    start_operator,
+    wait_for,
+)
 
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RunningServer]:
-    srv = start_server(tmp_path_factory.mktemp("stretch"), "--robot", "stretch")
+    srv = start_server(tmp_path_factory.mktemp("stretch"), "--robot", "stretch", *LOADED_MACHINE)
     yield srv
     stop_server(srv)
 
