@@ -66,6 +66,7 @@ test("the twin loads, follows the sim and its end effector matches /api/status w
     assert.equal((await post(server.base, "/api/teleop/engage")).status, 200);
     await waitFor("engaged", async () => (await getStatus(server.base)).teleop.state === "engaged", 5000);
     await sleep(300);
+    const eeBefore = (await getStatus(server.base)).robot.end_effectors.right.position;
     const messagesBeforeMove = (await page.evaluate(() => window.xrteach.debug.twin())).messages;
     const moveStart = Date.now();
     await page.evaluate(async ([x, y, z]) => {
@@ -111,7 +112,7 @@ test("the twin loads, follows the sim and its end effector matches /api/status w
     const rate = ((messagesAfterMove - messagesBeforeMove) * 1000) / moveMs;
     t.diagnostic(`pose messages while moving: ${rate.toFixed(0)} Hz`);
     t.diagnostic(`twin: ${info.twin.messages} pose messages, GLB loaded in ${info.twin.loadMs.toFixed(0)} ms; frame work max ${info.workMs.toFixed(1)} ms`);
-    assert.ok(moved[0] > 0.3, "the arm is in front of its base");
+    assert.ok(moved[0] - eeBefore[0] > 0.04, `the arm moved forward: ${eeBefore} → ${moved}`);
     await page.screenshot({ path: artifactPath("twin.png") });
   } catch (err) {
     await page.screenshot({ path: artifactPath("twin-failure.png") }).catch(() => {});
@@ -119,4 +120,48 @@ test("the twin loads, follows the sim and its end effector matches /api/status w
     console.log(server.log().slice(-3000));
     throw err;
   }
+});
+
+test("a two-hand pinch-drag moves the twin, and the HUD toggle goes miniature, hidden, life-size", { skip: skip ?? false, timeout: 30000 }, async () => {
+  assert.equal((await post(server.base, "/api/teleop/pause")).status, 200);
+  await waitFor("paused", async () => (await page.evaluate(() => window.xrteach.state.teleop)) === "paused", 3000);
+  const twin = () => page.evaluate(() => window.xrteach.debug.twin());
+  const hands = (l, r) =>
+    page.evaluate(([l, r]) => {
+      const d = window.xrteachEmulator.device;
+      d.hands.left.position.set(...l);
+      d.hands.right.position.set(...r);
+    }, [l, r]);
+  const pinch = (v) =>
+    page.evaluate((v) => {
+      const d = window.xrteachEmulator.device;
+      d.hands.left.updatePinchValue(v);
+      d.hands.right.updatePinchValue(v);
+    }, v);
+  await hands([-0.2, 1.2, -0.4], [0.2, 1.2, -0.4]);
+  await sleep(300);
+  const before = (await twin()).anchor;
+  const presses = (await page.evaluate(() => window.xrteach.hud.presses)).length;
+  await pinch(1);
+  await waitFor("the two-hand drag", async () => (await twin()).dragging, 3000);
+  for (let k = 1; k <= 10; k++) {
+    await hands([-0.2 + 0.02 * k, 1.2, -0.4], [0.2 + 0.02 * k, 1.2, -0.4]);
+    await sleep(40);
+  }
+  await sleep(300);
+  await pinch(0);
+  await waitFor("the drag to end", async () => !(await twin()).dragging, 3000);
+  const after = (await twin()).anchor;
+  assert.ok(Math.abs(after.x - before.x - 0.2) < 0.01, `moved ${after.x - before.x} m along x`);
+  assert.ok(Math.abs(after.z - before.z) < 0.01 && Math.abs(after.yaw - before.yaw) < 0.02, JSON.stringify({ before, after }));
+  assert.equal((await page.evaluate(() => window.xrteach.hud.presses)).length, presses, "the pinches pressed no HUD button");
+
+  const modes = [];
+  for (let k = 0; k < 3; k++) {
+    await page.evaluate(() => window.xrteach.press("twin"));
+    await sleep(150);
+    const info = await twin();
+    modes.push([info.mode, info.visible]);
+  }
+  assert.deepEqual(modes, [["mini", true], ["hidden", false], ["life", true]]);
 });
