@@ -120,3 +120,16 @@ def test_sim_camera_streams_over_webrtc_and_silent_viewer_is_reaped() -> None:
     assert video["cameras"]["scene"]["latency_ms"]["p95"] is not None  # as the viewer reported
     assert result["viewers_while_watched"] == 1
     assert result["reaped_after_s"] is not None and result["reaped_after_s"] <= 10.0, detail
+
+
+async def test_no_cameras_answers_video_none_and_bad_answers_are_refused() -> None:
+    from server.cameras.webrtc import VideoError, VideoService
+    from server.config import Settings
+
+    service = VideoService({}, Settings())
+    assert (await service.offer(1))["type"] == "video_none"
+    with pytest.raises(VideoError) as err:
+        await service.answer(1, "v=0")
+    assert err.value.code == "no_offer"
+    assert service.summary()["viewers"] == 0
+    await service.close()

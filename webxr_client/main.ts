@@ -11,6 +11,8 @@ import { explainNoXr, Overlay } from "./overlay";
 import { applyMessage, connectionChanged, handLook, initialState, type ClientState, type HandLook } from "./state";
 import { socketUrl, Transport } from "./transport";
 import { Twin } from "./twin";
+import { VideoClient } from "./video";
+import { exposeVideoApi, VideoPanels } from "./video_panels";
 import { XrApp } from "./xr";
 
 interface XrteachWindowApi {
@@ -58,6 +60,8 @@ if (params.get("emulate") === "1") {
 }
 
 const state = initialState();
+// Camera feeds over WebRTC (video.ts), shown as panels in the XR scene (video_panels.ts).
+const video = new VideoClient((msg) => transport.send(msg));
 function tokenStore(): Storage | null {
   try {
     return window.localStorage;
@@ -68,8 +72,14 @@ function tokenStore(): Storage | null {
 
 const twin = new Twin();
 const transport = new Transport(socketUrl(location, tokenStore()), {
-  onMessage: (msg) => applyMessage(state, msg, performance.now()),
-  onConnection: (c) => connectionChanged(state, c),
+  onMessage: (msg) => {
+    applyMessage(state, msg, performance.now());
+    video.message(msg);
+  },
+  onConnection: (c) => {
+    connectionChanged(state, c);
+    video.connection(c);
+  },
   onBinary: (kind, data) => {
     if (kind === "XRP1") twin.onMessage(data);
   },
@@ -165,6 +175,10 @@ setInterval(() => {
   overlay.render(performance.now());
   enterButton.textContent = app.active ? "Exit XR" : mode === "immersive-vr" ? "Enter VR" : "Enter XR";
 }, 100);
+const videoPanels = new VideoPanels();
+app.addLayer(videoPanels);
+video.onFeedsChanged = (feeds) => videoPanels.setFeeds(feeds);
+exposeVideoApi(video, videoPanels);
 transport.start();
 void twin.load();
 void detect();

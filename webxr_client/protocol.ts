@@ -231,7 +231,10 @@ export type ClientMessage =
   | { type: "estop_clear" }
   | { type: "record_start"; task: string }
   | { type: "record_stop"; keep: boolean }
-  | { type: "ping"; t_ms: number };
+  | { type: "ping"; t_ms: number }
+  | { type: "video_request" }
+  | { type: "webrtc_answer"; sdp: string }
+  | { type: "video_stats"; cameras: Record<string, unknown> };
 
 /** Rejection codes of the binary frame (docs/protocol.md); an `error` with one means frames are refused. */
 export const FRAME_REJECTION_CODES: ReadonlySet<string> = new Set([

@@ -22,6 +22,7 @@ import {
 } from "./protocol";
 import { handLook, type ClientState } from "./state";
 import type { Transport } from "./transport";
+import type { XrLayer } from "./xr_layer";
 import type { Twin } from "./twin";
 
 const SIDES: readonly Side[] = ["left", "right"];
@@ -100,6 +101,14 @@ export class XrApp {
     return this.session !== null;
   }
 
+  private readonly layers: XrLayer[] = [];
+
+  /** Add scene content that handles its own selects and updates each frame (video panels). */
+  addLayer(layer: XrLayer): void {
+    this.layers.push(layer);
+    this.scene.add(layer.object);
+  }
+
   /** Which immersive mode this browser offers: AR (passthrough) first, else VR, else null. */
   static async supportedMode(): Promise<XRSessionMode | null> {
     if (!navigator.xr) return null;
@@ -162,6 +171,7 @@ export class XrApp {
       this.setPinching(ev.inputSource, false);
     });
     session.addEventListener("end", () => this.onEnd());
+    session.addEventListener("selectend", (ev) => this.layers.forEach((l) => l.selectEnd?.(ev.inputSource)));
     session.addEventListener("inputsourceschange", () => this.checkInputs());
     this.renderer.setAnimationLoop((time, frame) => {
       if (frame) this.onFrame(time, frame);
@@ -178,6 +188,7 @@ export class XrApp {
     this.refSpace = null;
     this.state.xr.active = false;
     this.hud.reset();
+    for (const layer of this.layers) layer.reset?.();
     this.hands.update("left", null, null);
     this.hands.update("right", null, null);
   }
@@ -228,6 +239,7 @@ export class XrApp {
     if (!ray) return;
     // While engaged, the right hand's pinch (or trigger) is the gripper: it presses no HUD button.
     const buttonsAllowed = !(this.state.teleop === "engaged" && ev.inputSource.handedness === "right");
+    if (buttonsAllowed && this.layers.some((l) => l.selectStart?.(ev.inputSource, ray))) return;
     this.hud.selectStart(ev.inputSource, ray, buttonsAllowed);
   }
 
@@ -316,6 +328,7 @@ export class XrApp {
     const progress = Math.max(this.gestures.progress("toggle_engage", now), this.gestures.progress("toggle_precision", now));
     this.hud.draw(hudView(this.state, now, progress), now);
     this.updateTwin();
+    for (const layer of this.layers) layer.update?.(now, this.headPos, this.headQuat, (source) => this.rayOf(source, frame));
     this.renderer.render(this.scene, this.camera);
     this.windowWorkMaxMs = Math.max(this.windowWorkMaxMs, performance.now() - now);
   }

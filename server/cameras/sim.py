@@ -25,6 +25,7 @@ from server.slots import LatestSlot
 log = logging.getLogger(__name__)
 
 DEMAND_WINDOW_S = 1.0  # a camera nobody read for this long is not rendered
+STILL_TOLERANCE = 1e-5  # [rad or m] qpos closer than this to the last rendered one: not rendered
 
 
 class SimCamera:
@@ -73,6 +74,8 @@ class SimRenderThread:
         self.fps = fps
         self.quality = quality
         self.always_on = always_on
+        self.reuse_still = True  # benchmarks turn this off to measure rendering itself
+        self.rendered = 0  # frames actually rendered (the rest were a still scene re-published)
         self.cameras: list[SimCamera] = []
         self._stop = threading.Event()
         self._wake = threading.Event()
@@ -144,6 +147,8 @@ class SimRenderThread:
         busy_s = 0.0
         renders = 0
         window_t = time.monotonic()
+        last_qpos: np.ndarray | None = None
+        last_rgb: dict[str, np.ndarray] = {}
         try:
             while not self._stop.is_set():
                 now = time.monotonic()
@@ -154,9 +159,26 @@ class SimRenderThread:
                     next_t = time.monotonic()
                     continue
                 t_capture = time.monotonic_ns()
-                data.qpos[:] = self._qpos()
-                mujoco.mj_kinematics(model, data)
-                mujoco.mj_camlight(model, data)
+                qpos = self._qpos()
+                # A scene that did not move looks the same: publish the last image again with
+                # the new capture time instead of rendering it (a resting robot costs nothing).
+                still = (
+                    self.reuse_still
+                    and last_qpos is not None
+                    and float(np.max(np.abs(qpos - last_qpos), initial=0.0)) < STILL_TOLERANCE
+                )
+                if still:
+                    for c in wanted:
+                        last = last_rgb.get(c.name)
+                        if last is not None:
+                            c.slot.put(CameraFrame(last, t_capture))
+                            c.stats.frame(t_capture)
+                    wanted = [c for c in wanted if c.name not in last_rgb]
+                else:
+                    last_qpos = qpos
+                    data.qpos[:] = qpos
+                    mujoco.mj_kinematics(model, data)
+                    mujoco.mj_camlight(model, data)
                 for c in wanted:
                     r = renderers[(c.width, c.height)]
                     t0 = time.perf_counter()
@@ -167,8 +189,10 @@ class SimRenderThread:
                     rgb = r.render()
                     busy_s += time.perf_counter() - t0
                     renders += 1
+                    self.rendered += 1
                     c.slot.put(CameraFrame(rgb, t_capture))
                     c.stats.frame(t_capture)
+                    last_rgb[c.name] = rgb
                 if now - window_t >= 1.0:
                     self.render_ms = 1000.0 * busy_s / max(1, renders)
                     busy_s, renders, window_t = 0.0, 0, now

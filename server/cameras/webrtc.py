@@ -178,9 +178,10 @@ class VideoService:
         return track
 
     async def offer(self, conn_id: int) -> dict[str, Any]:
-        """A new peer for this connection (replacing its old one) and the offer to send."""
-        if not self.cameras:
-            raise VideoError("no_cameras", "this server streams no cameras (see --cameras)")
+        """A new peer for this connection (replacing its old one) and the offer to send (or a
+        `video_none` message when there are no cameras)."""
+        if not self.cameras:  # not an error: the page just shows no panels
+            return {"type": "video_none", "message": "this server streams no cameras (--cameras)"}
         await self.drop(conn_id, None)
         if self._relay is None:
             self._relay = MediaRelay()

@@ -114,7 +114,8 @@ export async function startServer(port) {
   };
 }
 
-export async function launchBrowser() {
+/** `extraArgs`: more Chromium flags (the video test's WebRTC-on-loopback ones). */
+export async function launchBrowser({ extraArgs = [] } = {}) {
   const userDataDir = mkdtempSync(join(tmpdir(), "xrteach-chromium-"));
   const context = await chromium.launchPersistentContext(userDataDir, {
     executablePath: CHROMIUM,
@@ -129,6 +130,7 @@ export async function launchBrowser() {
       "--disable-sync",
       "--no-first-run",
       "--disable-quic",
+      ...extraArgs,
     ],
   });
   return {

@@ -1,0 +1,214 @@
+// Camera panels end to end: the real server streams the sim Panda's scene and wrist cameras over
+// WebRTC to the headset page under the emulated Quest 3; inside the XR session every panel's
+// <video> must decode frames at >= 10 fps (counted with requestVideoFrameCallback), the panels must
+// be in the XR scene, movable by a pinch-drag and hideable, and the page's latency must reach
+// /api/status. Everything runs inside a loopback-only network namespace (`unshare -n`, only `lo`
+// up), so no packet can leave 127.0.0.1: this file re-runs itself there.
+import { spawn, spawnSync } from "node:child_process";
+import { existsSync } from "node:fs";
+import { after, before, test } from "node:test";
+import assert from "node:assert/strict";
+import { fileURLToPath } from "node:url";
+
+import { artifactPath, getStatus, launchBrowser, missingPrerequisite, sleep, startServer, TOKEN, waitFor } from "./harness.mjs";
+
+const IN_CI = process.env.CI === "true";
+const INSIDE = process.env.XRTEACH_IN_NETNS === "1";
+const IP = existsSync("/usr/sbin/ip") ? "/usr/sbin/ip" : "ip";
+
+/** Can this machine make a loopback-only namespace? (root, or user namespaces) */
+function netnsPrefix() {
+  for (const prefix of [["unshare", "-n"], ["unshare", "-rn"]]) {
+    const probe = spawnSync(prefix[0], [...prefix.slice(1), IP, "link", "set", "lo", "up"], { stdio: "ignore" });
+    if (probe.status === 0) return prefix;
+  }
+  return null;
+}
+
+/** The environment of the inner run: marked as inside, and not a sub-run of this test runner. */
+function childEnv() {
+  const env = { ...process.env, XRTEACH_IN_NETNS: "1" };
+  delete env.NODE_TEST_CONTEXT;
+  return env;
+}
+
+if (!INSIDE) {
+  const skipBase = missingPrerequisite();
+  const prefix = skipBase ? null : netnsPrefix();
+  let skip = skipBase;
+  if (!skip && !prefix) {
+    const why = "the video browser test needs a loopback-only network namespace (unshare -n as root)";
+    if (IN_CI) throw new Error(`${why}; CI=true, so this is a failure`);
+    console.log(`# SKIP: ${why}`);
+    skip = why;
+  }
+  test("camera panels decode >= 10 fps inside XR (in a loopback-only namespace)", { skip: skip ?? false, timeout: 150000 }, async () => {
+    const self = fileURLToPath(import.meta.url);
+    const child = spawn(
+      prefix[0],
+      [...prefix.slice(1), "sh", "-c", `${IP} link set lo up && exec "$0" "$@"`, process.execPath, "--test", "--test-reporter=spec", self],
+      { env: childEnv(), stdio: ["ignore", "pipe", "pipe"] },
+    );
+    let out = "";
+    child.stdout.on("data", (d) => (out += d));
+    child.stderr.on("data", (d) => (out += d));
+    const code = await new Promise((r) => child.on("exit", r));
+    console.log(out.split("\n").map((l) => `  | ${l}`).join("\n"));
+    assert.equal(code, 0, "the test inside the namespace failed (output above)");
+    assert.match(out, /ℹ pass 1\b/, "the test inside the namespace did not run");
+  });
+} else {
+  let server;
+  let browser;
+  let page;
+  const consoleLines = [];
+
+  before(async () => {
+    process.env.XRTEACH_CAMERAS = "all";
+    process.env.XRTEACH_CAMERA_SIZE = "256x192";
+    process.env.XRTEACH_CAMERA_FPS = "20";
+    process.env.XRTEACH_WEBRTC_LOOPBACK = "true";
+    server = await startServer();
+    browser = await launchBrowser({
+      extraArgs: [
+        "--allow-loopback-in-peer-connection",
+        "--disable-features=WebRtcHideLocalIpsWithMdns",
+        "--autoplay-policy=no-user-gesture-required",
+      ],
+    });
+    page = await browser.context.newPage();
+    page.on("console", (m) => consoleLines.push(`${m.type()}: ${m.text()}`));
+    page.on("pageerror", (e) => consoleLines.push(`pageerror: ${e.message}`));
+  });
+
+  after(async () => {
+    await browser?.close();
+    await server?.stop();
+  });
+
+  /** Decoded frames per panel over `ms`, counted by requestVideoFrameCallback in the page. */
+  function countFrames(ms) {
+    return page.evaluate(async (ms) => {
+      // presentedFrames counts every frame handed to the compositor, also those between two
+      // callbacks (a busy page runs fewer callbacks than the video has frames).
+      const videos = [...document.querySelectorAll("video.xrteach-video")];
+      const first = {};
+      const last = {};
+      const callbacks = {};
+      let stop = false;
+      for (const v of videos) {
+        const name = v.dataset.camera;
+        callbacks[name] = 0;
+        const cb = (now, meta) => {
+          callbacks[name]++;
+          if (first[name] === undefined) first[name] = { t: now, n: meta.presentedFrames };
+          last[name] = { t: now, n: meta.presentedFrames };
+          if (!stop) v.requestVideoFrameCallback(cb);
+        };
+        v.requestVideoFrameCallback(cb);
+      }
+      await new Promise((r) => setTimeout(r, ms));
+      stop = true;
+      const fps = {};
+      for (const v of videos) {
+        const name = v.dataset.camera;
+        const a = first[name];
+        const b = last[name];
+        fps[name] = a && b && b.t > a.t ? ((b.n - a.n) * 1000) / (b.t - a.t) : 0;
+      }
+      return { fps, callbacks };
+    }, ms);
+  }
+
+  test("every camera panel decodes >= 10 fps in the XR session; drag, hide, latency in status", { timeout: 120000 }, async () => {
+    try {
+      await page.goto(`${server.base}/?emulate=1&devui=0&token=${TOKEN}`);
+      await waitFor("the socket to open", () => page.evaluate(() => window.xrteach?.hud.connected));
+      await waitFor("Enter XR to be enabled", () => page.locator("#enter-xr").isEnabled());
+      await page.click("#enter-xr");
+      await waitFor("the XR session", () => page.evaluate(() => window.xrteach.state.xr.active));
+      const names = await waitFor(
+        "two video panels with frames",
+        async () => {
+          const panels = await page.evaluate(() => window.xrteachVideo?.panels() ?? []);
+          return panels.length === 2 && panels.every((p) => p.frames > 5 && p.visible) ? panels.map((p) => p.name) : null;
+        },
+        30000,
+        250,
+      );
+      assert.deepEqual([...names].sort(), ["scene", "wrist"]);
+      assert.equal(await page.locator("video.xrteach-video").count(), 2);
+
+      // Inside the XR session: count decoded frames of every panel for 3 s.
+      const { fps, callbacks } = await countFrames(3000);
+      console.log(`decoded fps per panel: ${JSON.stringify(fps)}, callbacks in 3 s: ${JSON.stringify(callbacks)}`);
+      console.log(`server video status: ${JSON.stringify((await getStatus(server.base)).video)}`);
+      console.log(`xr: ${JSON.stringify({ sendHz: await page.evaluate(() => window.xrteach.hud.sendHz) })}`);
+      for (const name of names) assert.ok(fps[name] >= 10, `${name}: ${fps[name]} fps < 10 (${JSON.stringify(fps)})`);
+      const panels = await page.evaluate(() => window.xrteachVideo.panels());
+      for (const p of panels) {
+        assert.equal(p.noSignal, false, `${p.name} shows no signal`);
+        assert.ok(Number.isFinite(p.latencyP95) && p.latencyP95 > 0 && p.latencyP95 < 1000, `${p.name} latency ${p.latencyP95}`);
+      }
+      assert.match(await page.evaluate(() => window.xrteachVideo.hudLine()), /scene \d+ fps \d+\/\d+ ms/);
+
+      // The page's report reaches /api/status.
+      const video = await waitFor(
+        "page-reported latency in /api/status",
+        async () => {
+          const v = (await getStatus(server.base)).video;
+          const ok = v?.viewers === 1 && names.every((n) => v.cameras[n].latency_ms?.p95 > 0 && v.cameras[n].viewers === 1);
+          return ok ? v : null;
+        },
+        8000,
+      );
+      for (const n of names) assert.ok(video.cameras[n].fps >= 10, `${n} source fps ${video.cameras[n].fps}`);
+
+      // Pinch-drag the scene panel's bar with the right hand's ray: it follows the hand.
+      const moved = await page.evaluate(async () => {
+        const api = window.xrteachVideo;
+        const dev = window.xrteachEmulator.device;
+        const hand = dev.hands.right;
+        const wait = (ms) => new Promise((r) => setTimeout(r, ms));
+        const before = api.panels().find((p) => p.name === "scene").position;
+        const target = api.partPoint("scene", "bar", 0.3, 0.5);
+        const ray = window.xrteach.debug.targetRay("right");
+        // Aim: turn the hand so its target ray passes through the bar point.
+        const dir = [target[0] - ray.origin[0], target[1] - ray.origin[1], target[2] - ray.origin[2]];
+        const n = Math.hypot(...dir);
+        const d = dir.map((x) => x / n);
+        const q = quatFromTo([0, 0, -1], d);
+        hand.quaternion.set(q[0], q[1], q[2], q[3]);
+        await wait(300);
+        hand.updatePinchValue(1);
+        await wait(300);
+        hand.position.set(hand.position.x, hand.position.y + 0.1, hand.position.z);
+        await wait(500);
+        hand.updatePinchValue(0);
+        await wait(300);
+        const after = api.panels().find((p) => p.name === "scene").position;
+        return { before, after };
+
+        function quatFromTo(a, b) {
+          const c = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+          const w = 1 + a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+          const l = Math.hypot(c[0], c[1], c[2], w);
+          return [c[0] / l, c[1] / l, c[2] / l, w / l];
+        }
+      });
+      console.log(`drag: ${JSON.stringify(moved)}`);
+      assert.ok(moved.after[1] - moved.before[1] > 0.05, `the panel did not follow the drag: ${JSON.stringify(moved)}`);
+
+      // Hide and show again.
+      await page.evaluate(() => window.xrteachVideo.setShown("wrist", false));
+      assert.equal((await page.evaluate(() => window.xrteachVideo.panels())).find((p) => p.name === "wrist").visible, false);
+      await page.evaluate(() => window.xrteachVideo.setShown("wrist", true));
+      await page.screenshot({ path: artifactPath("video-panels.png") });
+    } catch (err) {
+      await page.screenshot({ path: artifactPath("video-failure.png") }).catch(() => {});
+      console.log(consoleLines.slice(-40).join("\n"));
+      console.log(server.log().slice(-4000));
+      throw err;
+    }
+  });
+}
