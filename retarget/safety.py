@@ -78,7 +78,11 @@ def limit_pose_step(
         return p, R_new
     # Rodrigues on the rotation axis, shortened to the allowed angle.
     axis = np.array(
-        [R_delta[2, 1] - R_delta[1, 2], R_delta[0, 2] - R_delta[2, 0], R_delta[1, 0] - R_delta[0, 1]]
+        [
+            R_delta[2, 1] - R_delta[1, 2],
+            R_delta[0, 2] - R_delta[2, 0],
+            R_delta[1, 0] - R_delta[0, 1],
+        ]
     )
     norm = np.linalg.norm(axis)
     if norm < 1e-9:  # angle ≈ π: any perpendicular axis is as good; keep the previous orientation

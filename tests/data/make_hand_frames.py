@@ -47,12 +47,21 @@ def vector(name: str, seq: int, t_ms: float, **sections: np.ndarray | None) -> d
     )
     assert len(data) == FRAME_BYTES
     flags = int.from_bytes(data[16:20], "little")
-    return {"name": name, "seq": seq, "t_ms": t_ms, "flags": flags, **wire_sections, "hex": data.hex()}
+    return {
+        "name": name,
+        "seq": seq,
+        "t_ms": t_ms,
+        "flags": flags,
+        **wire_sections,
+        "hex": data.hex(),
+    }
 
 
 def main() -> None:
     q_tilt = quat_from_axis_angle([1.0, 0.2, 0.0], 0.4)
-    controller = np.concatenate([[0.2, 1.1, -0.3], q_tilt, [1.0, 0.5, -0.25, 0.75, 1.0, 0.0, 0.0, 0.0]])
+    controller = np.concatenate(
+        [[0.2, 1.1, -0.3], q_tilt, [1.0, 0.5, -0.25, 0.75, 1.0, 0.0, 0.0, 0.0]]
+    )
     vectors = [
         vector(
             "both_hands_and_head",
