@@ -28,6 +28,7 @@ SUITES = [
     "bench.bench_setups",
     "bench.bench_recording",
     "bench.bench_dashboard",
+    "bench.bench_video",
     "bench.bench_twin",
 ]
 RESULTS = REPO / "bench" / "results.json"

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from server.cameras.base import CameraStats
+from server.cameras.sim import lower_priority
 from server.recording.cameras import CameraFrame
 from server.slots import LatestSlot
 
@@ -73,6 +74,7 @@ class OpenCVCamera:
         return cap
 
     def _run(self) -> None:
+        lower_priority()
         try:
             import cv2
         except ImportError:

@@ -19,6 +19,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -176,14 +177,57 @@ def in_loopback_netns() -> list[str] | None:
     return None
 
 
+class Operator:
+    """A scripted operator (thread): engaged, the right hand on a 8 cm circle at 90 Hz, so the
+    robot moves (the sim cameras then really render every frame) and the control loop works."""
+
+    def __init__(self, server: Any) -> None:
+        from server.client import HandStreamer
+
+        self.server = server
+        self.streamer = HandStreamer(server.ws_url, rate_hz=90.0).start()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="probe-operator", daemon=True)
+
+    def start(self) -> Operator:
+        deadline = time.monotonic() + 10
+        while self.server.post("/api/teleop/engage").status_code != 200:
+            if time.monotonic() > deadline:
+                raise RuntimeError("could not engage the operator")
+            time.sleep(0.1)
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        center = self.streamer.right_wrist.copy()
+        t0 = time.monotonic()
+        while not self._stop.is_set():
+            t = time.monotonic() - t0
+            a = 2 * np.pi * t / 4.0
+            self.streamer.set_right(center + 0.08 * np.array([np.cos(a) - 1, np.sin(a), 0.0]))
+            if int(t * 4) != int((t - 1 / 180) * 4):  # 4 Hz: keep it engaged
+                with contextlib.suppress(Exception):
+                    if self.server.status()["teleop"]["state"] != "engaged":
+                        self.server.post("/api/teleop/engage")
+            time.sleep(1 / 180)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2)
+        self.streamer.stop()
+
+
 async def _watch(args: argparse.Namespace, server_args: list[str]) -> dict[str, Any]:
     from server.launch import start_server
 
     use_loopback_only()
     with tempfile.TemporaryDirectory() as tmp:
         server = start_server(Path(tmp), "--webrtc-loopback", *server_args)
+        operator = Operator(server).start() if args.drive else None
         try:
             result: dict[str, Any] = {}
+            if operator is not None:
+                await asyncio.sleep(1.0)
             viewers = [Viewer(server.ws_url) for _ in range(args.viewers)]
 
             async def status_while_watched() -> dict[str, Any]:
@@ -213,9 +257,14 @@ async def _watch(args: argparse.Namespace, server_args: list[str]) -> dict[str, 
                     await task
             if args.telemetry:
                 result["telemetry"] = server.get("/api/telemetry").json()
+            if operator is not None:
+                operator.stop()
+                operator = None
             result["log_tail"] = server.log()[-3000:]
             return result
         finally:
+            if operator is not None:
+                operator.stop()
             server.stop()
 
 
@@ -225,6 +274,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--viewers", type=int, default=1)
     parser.add_argument("--reap", action="store_true", help="also check a silent viewer is reaped")
     parser.add_argument("--telemetry", action="store_true")
+    parser.add_argument("--drive", action="store_true", help="an engaged operator moves the arm")
     args, server_args = parser.parse_known_args(argv)
     result = asyncio.run(_watch(args, server_args))
     print(json.dumps(result))

@@ -9,8 +9,10 @@ track or the recorder), so an idle server renders nothing.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import logging
+import os
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -26,6 +28,15 @@ log = logging.getLogger(__name__)
 
 DEMAND_WINDOW_S = 1.0  # a camera nobody read for this long is not rendered
 STILL_TOLERANCE = 1e-5  # [rad or m] qpos closer than this to the last rendered one: not rendered
+
+
+RENDER_NICE = 10  # the render thread yields the CPU to the control loop and physics
+
+
+def lower_priority(nice: int = RENDER_NICE) -> None:
+    """Make the calling thread (and threads it starts) nicer (Linux: nice is per thread)."""
+    with contextlib.suppress(AttributeError, OSError):  # not Linux / not allowed: as it is
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
 
 
 class SimCamera:
@@ -129,6 +140,7 @@ class SimRenderThread:
         return model, data, renderers
 
     def _run(self) -> None:
+        lower_priority()  # before the GL context: llvmpipe's own threads inherit it
         try:
             model, data, renderers = self._setup()
         except Exception as exc:  # no GL: cameras show "no signal", the rest goes on
