@@ -372,6 +372,8 @@ export interface XrteachVideoApi {
   partPoint(name: string, part: "bar" | "toggle" | "resize" | "video", u?: number, v?: number): [number, number, number] | null;
   setShown(name: string, shown: boolean): void;
   hudLine(): string;
+  /** Diagnostics: the clock's best RTT and each feed's recent latencies [ms]. */
+  debug(): { bestRttMs: number; latencies: Record<string, number[]> };
 }
 
 declare global {
@@ -390,5 +392,9 @@ export function exposeVideoApi(video: VideoClient, panels: VideoPanels): void {
     partPoint: (name, part, u, v) => panels.partPoint(name, part, u, v),
     setShown: (name, shown) => panels.setShown(name, shown),
     hudLine: () => video.hudLine(performance.now()),
+    debug: () => ({
+      bestRttMs: video.clock.bestRttMs,
+      latencies: Object.fromEntries([...video.feeds].map(([name, f]) => [name, f.latencies.slice(-20)])),
+    }),
   };
 }

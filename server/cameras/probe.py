@@ -14,7 +14,6 @@ import argparse
 import asyncio
 import contextlib
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -31,6 +30,8 @@ from aiortc.mediastreams import MediaStreamError, MediaStreamTrack
 
 from server.cameras.stamp import read_stamp, unwrap_ms
 from server.cameras.webrtc import loopback_candidates_only, offered_codecs, use_loopback_only
+
+_REPO = Path(__file__).resolve().parent.parent.parent
 
 
 def percentile(values: list[float], q: float) -> float | None:
@@ -163,17 +164,18 @@ class Viewer:
 
 
 def in_loopback_netns() -> list[str] | None:
-    """The command prefix that runs a program in a new network namespace with only `lo` up,
-    or None when this machine cannot make one (needs root or user namespaces, and `ip`)."""
-    unshare, ip = shutil.which("unshare"), shutil.which("ip") or "/usr/sbin/ip"
-    if unshare is None or not os.path.exists(ip):
+    """The command prefix that runs a program in a new network namespace with only `lo` up
+    (server/cameras/netns.py), or None when this machine cannot make one (root or user
+    namespaces needed)."""
+    unshare = shutil.which("unshare")
+    if unshare is None:
         return None
-    for prefix in ([unshare, "-n"], [unshare, "-rn"]):
-        probe = subprocess.run(
-            [*prefix, ip, "link", "set", "lo", "up"], capture_output=True, timeout=10
-        )
+    helper = [sys.executable, "-m", "server.cameras.netns"]
+    for flags in (["-n"], ["-rn"]):
+        prefix = [unshare, *flags, *helper]
+        probe = subprocess.run([*prefix, "true"], capture_output=True, timeout=20, cwd=_REPO)
         if probe.returncode == 0:
-            return [*prefix, "sh", "-c", f'{ip} link set lo up && exec "$0" "$@"']
+            return prefix
     return None
 
 

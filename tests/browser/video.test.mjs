@@ -5,21 +5,22 @@
 // /api/status. Everything runs inside a loopback-only network namespace (`unshare -n`, only `lo`
 // up), so no packet can leave 127.0.0.1: this file re-runs itself there.
 import { spawn, spawnSync } from "node:child_process";
-import { existsSync } from "node:fs";
+import { join } from "node:path";
 import { after, before, test } from "node:test";
 import assert from "node:assert/strict";
 import { fileURLToPath } from "node:url";
 
-import { artifactPath, getStatus, launchBrowser, missingPrerequisite, sleep, startServer, TOKEN, waitFor } from "./harness.mjs";
+import { artifactPath, getStatus, launchBrowser, missingPrerequisite, ROOT, startServer, TOKEN, waitFor } from "./harness.mjs";
 
 const IN_CI = process.env.CI === "true";
 const INSIDE = process.env.XRTEACH_IN_NETNS === "1";
-const IP = existsSync("/usr/sbin/ip") ? "/usr/sbin/ip" : "ip";
+const PYTHON = join(ROOT, ".venv/bin/python");
 
-/** Can this machine make a loopback-only namespace? (root, or user namespaces) */
+/** `unshare -n python -m server.cameras.netns` (sets lo up, then execs), or null if impossible. */
 function netnsPrefix() {
-  for (const prefix of [["unshare", "-n"], ["unshare", "-rn"]]) {
-    const probe = spawnSync(prefix[0], [...prefix.slice(1), IP, "link", "set", "lo", "up"], { stdio: "ignore" });
+  for (const flags of [["-n"], ["-rn"]]) {
+    const prefix = ["unshare", ...flags, PYTHON, "-m", "server.cameras.netns"];
+    const probe = spawnSync(prefix[0], [...prefix.slice(1), "true"], { cwd: ROOT, stdio: "ignore" });
     if (probe.status === 0) return prefix;
   }
   return null;
@@ -46,8 +47,8 @@ if (!INSIDE) {
     const self = fileURLToPath(import.meta.url);
     const child = spawn(
       prefix[0],
-      [...prefix.slice(1), "sh", "-c", `${IP} link set lo up && exec "$0" "$@"`, process.execPath, "--test", "--test-reporter=spec", self],
-      { env: childEnv(), stdio: ["ignore", "pipe", "pipe"] },
+      [...prefix.slice(1), process.execPath, "--test", "--test-reporter=spec", self],
+      { cwd: ROOT, env: childEnv(), stdio: ["ignore", "pipe", "pipe"] },
     );
     let out = "";
     child.stdout.on("data", (d) => (out += d));
@@ -142,6 +143,7 @@ if (!INSIDE) {
       // Inside the XR session: count decoded frames of every panel for 3 s.
       const { fps, callbacks } = await countFrames(3000);
       console.log(`decoded fps per panel: ${JSON.stringify(fps)}, callbacks in 3 s: ${JSON.stringify(callbacks)}`);
+      console.log(`latency debug: ${JSON.stringify(await page.evaluate(() => window.xrteachVideo.debug()))}`);
       console.log(`server video status: ${JSON.stringify((await getStatus(server.base)).video)}`);
       console.log(`xr: ${JSON.stringify({ sendHz: await page.evaluate(() => window.xrteach.hud.sendHz) })}`);
       for (const name of names) assert.ok(fps[name] >= 10, `${name}: ${fps[name]} fps < 10 (${JSON.stringify(fps)})`);
