@@ -44,7 +44,7 @@ export function hudView(s: ClientState, nowMs: number, gestureProgress: number):
       `input: ${s.serverRateHz.toFixed(0)} Hz at server, ${s.sendRateHz.toFixed(0)} Hz sent, ${s.framesDropped} dropped`,
       `latency p50 ${s.latencyP50.toFixed(1)} ms  p99 ${s.latencyP99.toFixed(1)} ms`,
       rec,
-      s.lastError && nowMs - s.lastError.atMs < 5000 ? `error ${s.lastError.code}: ${s.lastError.message}` : "",
+      s.lastError && nowMs - s.lastError.atMs < 5000 ? `error ${s.lastError.code}: ${s.lastError.message}` : s.videoLine,
     ],
     labels: {
       engage: s.teleop === "engaged" ? "Pause" : "Engage",

@@ -61,7 +61,10 @@ if (params.get("emulate") === "1") {
 
 const state = initialState();
 // Camera feeds over WebRTC (video.ts), shown as panels in the XR scene (video_panels.ts).
-const video = new VideoClient((msg) => transport.send(msg));
+const video = new VideoClient(
+  (msg) => transport.send(msg),
+  (line) => (state.videoLine = line),
+);
 function tokenStore(): Storage | null {
   try {
     return window.localStorage;

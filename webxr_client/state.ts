@@ -44,6 +44,8 @@ export interface ClientState {
   twinMode: "life" | "mini" | "hidden";
   /** Longest time spent in our own frame callback in the last full second [ms]. */
   frameWorkMaxMs: number;
+  /** The camera feeds in one line (video.ts): fps and capture→display p50/p95 per camera. */
+  videoLine: string;
   /** XR session facts. */
   xr: { active: boolean; mode: string | null; handTracking: boolean | null; referenceSpace: string | null };
   message: string | null;
@@ -75,6 +77,7 @@ export function initialState(): ClientState {
     lastFlags: 0,
     twinMode: "life",
     frameWorkMaxMs: 0,
+    videoLine: "",
     xr: { active: false, mode: null, handTracking: null, referenceSpace: null },
     message: null,
   };

@@ -145,7 +145,11 @@ export class VideoClient {
   /** Called when the set of feeds changes (panels are made or removed). */
   onFeedsChanged: (feeds: Feed[]) => void = () => {};
 
-  constructor(private readonly send: VideoSend) {
+  constructor(
+    private readonly send: VideoSend,
+    /** Gets the HUD's video line (4 times a second while there is video, "" when it ends). */
+    private readonly onHudLine: (line: string) => void = () => {},
+  ) {
     this.container = document.createElement("div");
     this.container.id = "xrteach-videos";
     // Small previews outside XR (bottom-left of the page); in XR the panels show them.
@@ -253,6 +257,7 @@ export class VideoClient {
   /** 4 Hz: clock pings (a burst first, then every 5 s) and, every second, the stats report. */
   private tick(): void {
     this.ticks++;
+    this.onHudLine(this.hudLine(performance.now()));
     if (this.pings < 8 || this.ticks % 20 === 0) {
       this.pings++;
       this.send({ type: "ping", t_ms: performance.now() });
@@ -290,6 +295,7 @@ export class VideoClient {
       this.onFeedsChanged([]);
     }
     if (reason !== null) this.status = reason;
+    this.onHudLine("");
   }
 
   /** One line per camera for the HUD: fps and capture→display p50/p95. */

@@ -153,6 +153,8 @@ if (!INSIDE) {
         assert.ok(Number.isFinite(p.latencyP95) && p.latencyP95 > 0 && p.latencyP95 < 1000, `${p.name} latency ${p.latencyP95}`);
       }
       assert.match(await page.evaluate(() => window.xrteachVideo.hudLine()), /scene \d+ fps \d+\/\d+ ms/);
+      // The in-XR HUD shows the same line (its last line, while no error is shown).
+      await waitFor("the HUD's video line", () => page.evaluate(() => window.xrteach.hud.lines.some((l) => /^video: .*scene \d+ fps/.test(l))), 3000);
 
       // The page's report reaches /api/status.
       const video = await waitFor(
