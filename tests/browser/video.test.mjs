@@ -203,6 +203,34 @@ if (!INSIDE) {
       console.log(`drag: ${JSON.stringify(moved)}`);
       assert.ok(moved.after[1] - moved.before[1] > 0.05, `the panel did not follow the drag: ${JSON.stringify(moved)}`);
 
+      // Pinch-drag the resize handle: the width follows the hand.
+      const resized = await page.evaluate(async () => {
+        const api = window.xrteachVideo;
+        const hand = window.xrteachEmulator.device.hands.right;
+        const wait = (ms) => new Promise((r) => setTimeout(r, ms));
+        const before = api.panels().find((p) => p.name === "scene").width;
+        const target = api.partPoint("scene", "resize");
+        const ray = window.xrteach.debug.targetRay("right");
+        const d = [target[0] - ray.origin[0], target[1] - ray.origin[1], target[2] - ray.origin[2]];
+        const n = Math.hypot(...d);
+        const b = d.map((x) => x / n);
+        const a = [0, 0, -1];
+        const c = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+        const w = 1 + a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+        const l = Math.hypot(c[0], c[1], c[2], w);
+        hand.quaternion.set(c[0] / l, c[1] / l, c[2] / l, w / l);
+        await wait(300);
+        hand.updatePinchValue(1);
+        await wait(300);
+        hand.position.set(hand.position.x + 0.08, hand.position.y, hand.position.z);
+        await wait(500);
+        hand.updatePinchValue(0);
+        await wait(300);
+        return { before, after: api.panels().find((p) => p.name === "scene").width };
+      });
+      console.log(`resize: ${JSON.stringify(resized)}`);
+      assert.ok(resized.after - resized.before > 0.05, `the panel did not resize: ${JSON.stringify(resized)}`);
+
       // Hide and show again.
       await page.evaluate(() => window.xrteachVideo.setShown("wrist", false));
       assert.equal((await page.evaluate(() => window.xrteachVideo.panels())).find((p) => p.name === "wrist").visible, false);
