@@ -9,6 +9,7 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -133,3 +134,30 @@ async def test_no_cameras_answers_video_none_and_bad_answers_are_refused() -> No
     assert err.value.code == "no_offer"
     assert service.summary()["viewers"] == 0
     await service.close()
+
+
+def test_recorder_records_the_sim_camera(tmp_path: Path) -> None:
+    """The same camera object feeds the recorder: --cameras scene adds observation.images.scene."""
+    from server.client import HandStreamer
+    from server.launch import start_server
+
+    dataset = tmp_path / "ds"
+    srv = start_server(
+        tmp_path, "--dataset", str(dataset), "--cameras", "scene", "--camera-size", "160x120"
+    )
+    try:
+        with HandStreamer(srv.ws_url) as op:
+            time.sleep(0.5)
+            assert srv.post("/api/teleop/engage").status_code == 200
+            r = srv.post("/api/recording/start", {"task": "camera check"})
+            assert r.status_code == 200, r.text
+            op.move_right([0.0, 0.0, -0.08], 1.5)  # the arm moves: frames are really rendered
+            stop = srv.post("/api/recording/stop", {"keep": True})
+        assert stop.status_code == 200, stop.text
+        assert stop.json()["episode"]["cameras"] == ["scene"]
+        video = srv.status()["video"]["cameras"]["scene"]
+        assert video["kind"] == "sim" and video["frames"] > 10
+    finally:
+        srv.stop()
+    videos = list((dataset / "videos" / "observation.images.scene").rglob("*.mp4"))
+    assert videos and videos[0].stat().st_size > 0
