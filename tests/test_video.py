@@ -161,3 +161,21 @@ def test_recorder_records_the_sim_camera(tmp_path: Path) -> None:
         srv.stop()
     videos = list((dataset / "videos" / "observation.images.scene").rglob("*.mp4"))
     assert videos and videos[0].stat().st_size > 0
+
+
+def test_h264_when_preferred() -> None:
+    """--stream-codec h264: H.264 constrained baseline first in the offer, and it flows."""
+    prefix = _netns_or_skip()
+    args = ["--seconds", "3", "--cameras", "scene", "--camera-size", "320x240"]
+    proc = subprocess.run(
+        [*prefix, sys.executable, "-m", "server.cameras.probe", *args, "--stream-codec", "h264"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl")),
+    )
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    viewer = json.loads(proc.stdout.strip().splitlines()[-1])["viewers"][0]
+    assert viewer["offered_codecs"][0] == "H264"
+    assert viewer["cameras"]["scene"]["fps"] >= 15.0, viewer
