@@ -3,17 +3,23 @@
 Per registered setup: the scene GLB built from scratch (seconds, MB), the `XRP1` message size, and
 the pose stream sampled for a few seconds while the sim arm sweeps its joints (so every message is
 sent): messages per second, bytes per second to one page, and the `twin-poses` thread's CPU time
-as a share of one core. The page's frame time with the twin under SwiftShader is measured by the
-browser test (tests/browser/twin.test.mjs prints it), not here: it needs Chromium for ~20 s.
+as a share of one core. Then the page's XR frame rate and frame gaps under headless Chromium +
+SwiftShader without and with the Panda twin (bench/twin_frame_time.mjs, ~25 s; skipped without
+Chromium or a built page). SwiftShader renders on the CPU, so this is a worst case, not a headset.
 """
 
 from __future__ import annotations
 
+import io
+import json
+import subprocess
 import time
+from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
+import trimesh
 
 from robots.registry import get_setup, setup_names
 from robots.spec import RobotCommand
@@ -22,7 +28,14 @@ from server.twin.scene import SceneInfo
 from server.twin.stream import PoseSource
 
 SAMPLE_S = 3.0
+FRAME_TIME_SCRIPT = Path(__file__).with_name("twin_frame_time.mjs")
 SWEEP_RAD = 0.3
+
+
+def _triangles(glb: bytes) -> int:
+    scene = trimesh.load(io.BytesIO(glb), file_type="glb", force="scene")
+    assert isinstance(scene, trimesh.Scene)
+    return int(sum(len(g.faces) for g in scene.geometry.values() if isinstance(g, trimesh.Trimesh)))
 
 
 def _setup(name: str, sample_s: float) -> dict[str, Any]:
@@ -59,6 +72,7 @@ def _setup(name: str, sample_s: float) -> dict[str, Any]:
         "arms": len(info.arms),
         "glb_mb": round(len(glb) / 1e6, 2),
         "glb_build_s": round(build_s, 2),
+        "triangles": _triangles(glb),
         "skipped_geoms": len(info.skipped),
         "message_bytes": source.encoder.size,
         "messages_per_s": round(rate, 1),
@@ -68,10 +82,25 @@ def _setup(name: str, sample_s: float) -> dict[str, Any]:
     }
 
 
+def _page_frame_time() -> dict[str, Any]:
+    try:
+        done = subprocess.run(
+            ["node", str(FRAME_TIME_SCRIPT)],
+            cwd=FRAME_TIME_SCRIPT.parent.parent,
+            capture_output=True,
+            text=True,
+            timeout=180,
+        )
+        return dict(json.loads(done.stdout.strip().splitlines()[-1]))
+    except (OSError, subprocess.SubprocessError, ValueError, IndexError) as exc:
+        return {"skipped": f"{type(exc).__name__}: {exc}"}
+
+
 def run(sample_s: float = SAMPLE_S) -> dict[str, Any]:
     return {
         "sample_s": sample_s,
         "setups": {name: _setup(name, sample_s) for name in setup_names()},
+        "page_swiftshader_panda": _page_frame_time(),
     }
 
 

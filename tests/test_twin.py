@@ -136,6 +136,8 @@ def test_panda_glb_has_every_visual_body_with_its_mesh_extents() -> None:
     glb = build_glb(info)
     scene = _load(glb)
     assert set(info.names) <= _gltf_node_names(glb)
+    faces = sum(len(g.faces) for g in scene.geometry.values())
+    assert faces < 60_000, f"{faces} triangles: the meshes were not decimated"
     with_visuals = {
         int(model.geom_bodyid[g])
         for g in range(model.ngeom)
@@ -166,8 +168,9 @@ def test_panda_glb_has_every_visual_body_with_its_mesh_extents() -> None:
                 continue
             ref = np.vstack(pts)
             bounds = _body_frame_bounds(scene, node)
-            np.testing.assert_allclose(bounds[0], ref.min(axis=0), atol=1e-4, err_msg=node)
-            np.testing.assert_allclose(bounds[1], ref.max(axis=0), atol=1e-4, err_msg=node)
+            # Meshes are decimated (MAX_MESH_FACES): the silhouette moves by at most millimetres.
+            np.testing.assert_allclose(bounds[0], ref.min(axis=0), atol=3e-3, err_msg=node)
+            np.testing.assert_allclose(bounds[1], ref.max(axis=0), atol=3e-3, err_msg=node)
     # The world body (table) must not collide with the writer's root frame.
     assert {"world_0", "link1", "link7", "hand", "left_finger"} <= set(info.names)
 
@@ -226,9 +229,12 @@ def test_limit_proximity_tints_only_links_near_an_arm_joint_limit() -> None:
 
 def test_socket_streams_poses_of_the_scene_and_the_ee_matches_status(server: RunningServer) -> None:
     scene = server.get("/api/scene").json()
-    glb = server.get("/api/scene.glb")
+    glb = server.get("/api/scene.glb")  # httpx asks for gzip and decodes it
     assert glb.status_code == 200 and glb.headers["content-type"] == "model/gltf-binary"
+    assert glb.headers["content-encoding"] == "gzip"
+    assert int(glb.headers["content-length"]) < 0.75 * len(glb.content)
     assert glb.content[:4] == b"glTF"
+    assert int.from_bytes(glb.content[8:12], "little") == len(glb.content)  # the GLB's own length
     assert server.get("/api/scene").json()["ready"] is True
     names = scene["bodies"]
     arm = scene["arms"][0]

@@ -183,5 +183,6 @@ app.addLayer(videoPanels);
 video.onFeedsChanged = (feeds) => videoPanels.setFeeds(feeds);
 exposeVideoApi(video, videoPanels);
 transport.start();
-void twin.load();
+// ?twin=0: no robot twin at all (nothing fetched or drawn), e.g. for a real robot on a slow headset.
+if (params.get("twin") !== "0") void twin.load();
 void detect();

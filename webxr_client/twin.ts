@@ -49,7 +49,7 @@ export class Twin {
   private readonly robot = new THREE.Group(); // the robot frame, under the anchor
   private desc: SceneDescription | null = null;
   private nodes: (THREE.Object3D | null)[] = [];
-  private tintable: THREE.MeshStandardMaterial[][] = [];
+  private tintable: THREE.MeshLambertMaterial[][] = [];
   private ghosts: Ghost[] = [];
   private workspace: THREE.LineSegments | null = null;
   private latest: PoseMessage | null = null;
@@ -101,14 +101,23 @@ export class Twin {
     this.robot.clear();
     this.robot.add(root);
     this.nodes = desc.bodies.map((b) => root.getObjectByName(b.name) ?? null);
+    // Lambert instead of the GLB's PBR materials: far cheaper per pixel (a headset's GPU budget, and
+    // SwiftShader in the tests), and one material per link so a tint stays on that link.
     this.tintable = this.nodes.map((node) => {
-      const mats: THREE.MeshStandardMaterial[] = [];
+      const mats: THREE.MeshLambertMaterial[] = [];
       node?.children.forEach((child) => {
         const mesh = child as THREE.Mesh;
-        if (mesh.isMesh && (mesh.material as THREE.MeshStandardMaterial).isMeshStandardMaterial) {
-          mesh.material = (mesh.material as THREE.MeshStandardMaterial).clone(); // tint this link only
-          mats.push(mesh.material as THREE.MeshStandardMaterial);
-        }
+        const pbr = mesh.material as THREE.MeshStandardMaterial;
+        if (!mesh.isMesh || !pbr.isMeshStandardMaterial) return;
+        const mat = new THREE.MeshLambertMaterial({
+          color: pbr.color,
+          opacity: pbr.opacity,
+          transparent: pbr.transparent,
+          depthWrite: pbr.depthWrite,
+        });
+        pbr.dispose();
+        mesh.material = mat;
+        mats.push(mat);
       });
       return mats;
     });

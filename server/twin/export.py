@@ -19,7 +19,7 @@ import numpy.typing as npt
 import trimesh
 
 from server.geometry import BodyVisual
-from server.twin.scene import SceneInfo
+from server.twin.scene import MAX_MESH_FACES, SceneInfo
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +58,17 @@ def _material(rgba: npt.NDArray[np.float64]) -> trimesh.visual.material.PBRMater
     )
 
 
+def _decimated(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """At most MAX_MESH_FACES triangles (quadric decimation); the mesh itself if it fails."""
+    if len(mesh.faces) <= MAX_MESH_FACES:
+        return mesh
+    try:
+        return mesh.simplify_quadric_decimation(face_count=MAX_MESH_FACES)
+    except Exception as exc:  # e.g. fast-simplification missing: full detail, slower to draw
+        log.debug("twin: mesh not decimated (%s)", exc)
+        return mesh
+
+
 def _body_meshes(visual: BodyVisual, info: SceneInfo) -> list[trimesh.Trimesh]:
     """The body's geoms in its frame, merged per colour."""
     by_color: dict[tuple[int, ...], list[trimesh.Trimesh]] = {}
@@ -65,6 +76,8 @@ def _body_meshes(visual: BodyVisual, info: SceneInfo) -> list[trimesh.Trimesh]:
         for k in range(len(batch.positions)):
             try:
                 mesh = trimesh.Trimesh(batch.vertices * batch.scales[k], batch.faces, process=False)
+                if batch.key.startswith("mesh"):
+                    mesh = _decimated(mesh)
                 if batch.key in FLAT_SHADED:
                     mesh.unmerge_vertices()
                 mesh.apply_transform(_matrix(batch.positions[k], batch.wxyzs[k]))

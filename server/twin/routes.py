@@ -27,8 +27,9 @@ async def scene_glb(request: Request) -> Response:
     twin = _twin(request)
     if twin is None:
         return _unavailable("the twin is not running")
+    gzipped = "gzip" in request.headers.get("accept-encoding", "")
     try:
-        glb = await twin.glb()
+        glb = await twin.glb(gzipped=gzipped)
     except Exception as exc:
         return _unavailable(f"the scene could not be built: {type(exc).__name__}: {exc}")
     etag = f'"{twin.info.digest[:16]}"'
@@ -37,7 +38,12 @@ async def scene_glb(request: Request) -> Response:
     return Response(
         glb,
         media_type="model/gltf-binary",
-        headers={"ETag": etag, "Cache-Control": "no-cache"},
+        headers={
+            "ETag": etag,
+            "Cache-Control": "no-cache",
+            "Vary": "Accept-Encoding",
+            **({"Content-Encoding": "gzip"} if gzipped else {}),
+        },
     )
 
 

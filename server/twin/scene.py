@@ -20,7 +20,11 @@ from server.geometry import BodyVisual, descendants, geom_label, visual_bodies
 
 log = logging.getLogger(__name__)
 
-EXPORT_VERSION = 1  # bump when the GLB's content changes for the same model (invalidates caches)
+EXPORT_VERSION = 2  # bump when the GLB's content changes for the same model (invalidates caches)
+# Menagerie's visual meshes run to 15 000 triangles each (the Panda: 135 000 in all). A headset, and
+# SwiftShader in the tests, draw the twin far faster with each mesh decimated to this many (the
+# Panda: ~31 000, 1.8 MB); the silhouette stays within a few millimetres. Part of the cache key.
+MAX_MESH_FACES = 1000
 LIMIT_MARGIN = 0.1  # a joint within this fraction of its range of a limit tints its link
 
 
@@ -105,7 +109,9 @@ class SceneInfo:
 
     def _digest(self) -> str:
         """A hash of everything the GLB is made of (the cache key, and `scene_id`)."""
-        h = hashlib.sha256(f"xrteach-twin-{EXPORT_VERSION}:{self.spec.setup}".encode())
+        h = hashlib.sha256(
+            f"xrteach-twin-{EXPORT_VERSION}-{MAX_MESH_FACES}:{self.spec.setup}".encode()
+        )
         for name, visual in zip(self.names, self.visuals, strict=True):
             h.update(name.encode())
             for batch in visual.batches if visual is not None else ():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import gzip
 import logging
 import threading
 import time
@@ -26,7 +27,7 @@ class Twin:
             model = runtime.spec.kinematic_model()
         self.info = SceneInfo(model, runtime.spec)
         self.poses = PoseSource(runtime, self.info)
-        self._glb: Future[bytes] = Future()
+        self._glb: Future[tuple[bytes, bytes]] = Future()  # (GLB, its gzip)
         self._builder: threading.Thread | None = None
         self.build_s: float | None = None
 
@@ -43,6 +44,8 @@ class Twin:
         t0 = time.monotonic()
         try:
             glb = load_or_build(self.info)
+            # Meshes compress ~3:1 (Panda: 11 → 3.9 MB): worth it over a headset's Wi-Fi.
+            glb_gz = gzip.compress(glb, compresslevel=6, mtime=0)
         except Exception as exc:  # the page shows no twin; teleoperation is unaffected
             log.exception("twin (%s): the scene GLB could not be built", self.info.spec.setup)
             self._glb.set_exception(exc)
@@ -52,11 +55,12 @@ class Twin:
             "twin (%s): scene GLB ready, %d bodies, %.1f MB, %.2f s",
             self.info.spec.setup, len(self.info.names), len(glb) / 1e6, self.build_s,
         )  # fmt: skip
-        self._glb.set_result(glb)
+        self._glb.set_result((glb, glb_gz))
 
-    async def glb(self) -> bytes:
-        """The GLB bytes (waits for the build; raises if it failed)."""
-        return await asyncio.wrap_future(self._glb)
+    async def glb(self, *, gzipped: bool = False) -> bytes:
+        """The GLB bytes, or their gzip (waits for the build; raises if it failed)."""
+        glb, glb_gz = await asyncio.wrap_future(self._glb)
+        return glb_gz if gzipped else glb
 
     def describe(self) -> dict[str, Any]:
         out = self.info.describe()
