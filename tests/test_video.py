@@ -179,3 +179,57 @@ def test_h264_when_preferred() -> None:
     viewer = json.loads(proc.stdout.strip().splitlines()[-1])["viewers"][0]
     assert viewer["offered_codecs"][0] == "H264"
     assert viewer["cameras"]["scene"]["fps"] >= 15.0, viewer
+
+
+def _red_clip(path: Path, frames: int = 20) -> None:
+    import av
+
+    with av.open(str(path), "w") as out:
+        stream = out.add_stream("mpeg4", rate=30)
+        stream.width, stream.height, stream.pix_fmt = 160, 120, "yuv420p"
+        rgb = np.zeros((120, 160, 3), np.uint8)
+        rgb[..., 0] = 230  # red
+        for _ in range(frames):
+            for packet in stream.encode(av.VideoFrame.from_ndarray(rgb, format="rgb24")):
+                out.mux(packet)
+        for packet in stream.encode():
+            out.mux(packet)
+
+
+def test_opencv_camera_freshest_frames_then_no_signal_then_recovers(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A real camera through OpenCV (a clip stands in for the device): RGB frames arrive, the
+    end of the clip is a device that stopped delivering (one log line, no signal), and it is
+    reopened and delivers again."""
+    if not IN_CI:  # in CI it is a test dependency: a missing cv2 fails
+        pytest.importorskip("cv2")
+    import server.cameras.opencv as ocv
+
+    monkeypatch.setattr(ocv, "REOPEN_AFTER_S", 0.5)
+    clip = tmp_path / "clip.mp4"
+    _red_clip(clip)
+    cam = OpenCVCamera("front", str(clip), width=160, height=120, fps=30)
+    caplog.set_level("INFO", logger="server.cameras.opencv")
+    cam.start()
+    try:
+        deadline = time.monotonic() + 5
+        while cam.latest() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        frame = cam.latest()
+        assert frame is not None and frame.rgb.shape == (120, 160, 3)
+        r, g, b = (float(frame.rgb[..., i].mean()) for i in range(3))
+        assert r > 180 and g < 60 and b < 60, (r, g, b)  # RGB, not OpenCV's BGR
+        while cam.stats.summary()["state"] != "no_signal" and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert cam.stats.summary()["state"] == "no_signal"
+        first = cam.stats.frames
+        deadline = time.monotonic() + 5
+        while cam.stats.frames <= first and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert cam.stats.frames > first  # reopened, delivering again
+    finally:
+        cam.stop()
+    messages = [r.getMessage() for r in caplog.records if r.name == "server.cameras.opencv"]
+    assert any("stopped delivering" in m for m in messages)
+    assert any("delivering again" in m for m in messages)
