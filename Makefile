@@ -46,7 +46,7 @@ typecheck: install
 	npm run --silent typecheck
 
 pytest: install
-	$(BIN)/pytest -q tests
+	$(BIN)/pytest -q --durations=12 tests
 
 client-test: install
 	npm test --silent
