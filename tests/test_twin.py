@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import itertools
 import json
 import logging
 import time
@@ -256,3 +257,60 @@ def test_socket_streams_poses_of_the_scene_and_the_ee_matches_status(server: Run
     site = p + R.reshape(3, 3) @ np.array(arm["site"]["position"])
     ee = np.array(server.status()["robot"]["end_effectors"][arm["name"]]["position"])
     np.testing.assert_allclose(site, ee, atol=1e-3)
+
+
+def test_a_slow_socket_gets_the_newest_poses_not_a_backlog() -> None:
+    """pose_loop with a socket that takes 100 ms per send, against a 60 Hz source."""
+    import asyncio
+
+    from starlette.websockets import WebSocketState
+
+    from server.ws import Connection
+
+    t0 = time.monotonic()
+
+    def version_now() -> int:
+        return 1 + int((time.monotonic() - t0) * 60)
+
+    class Source:
+        listeners = 0
+
+        def subscribe(self) -> None:
+            self.listeners += 1
+
+        def unsubscribe(self) -> None:
+            self.listeners -= 1
+
+        def latest(self) -> tuple[bytes, int]:
+            v = version_now()
+            return v.to_bytes(4, "little"), v
+
+    class SlowSocket:
+        application_state = WebSocketState.CONNECTED
+
+        def __init__(self) -> None:
+            self.sent: list[tuple[int, int]] = []  # (version sent, newest when the send began)
+
+        async def send_bytes(self, data: bytes) -> None:
+            self.sent.append((int.from_bytes(data, "little"), version_now()))
+            await asyncio.sleep(0.1)
+
+    source = Source()
+    ws = SlowSocket()
+    conn = Connection(ws, None)  # type: ignore[arg-type]
+
+    async def run() -> None:
+        task = asyncio.create_task(conn.pose_loop(type("Twin", (), {"poses": source})()))
+        await asyncio.sleep(1.0)
+        task.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await task
+
+    asyncio.run(run())
+    assert source.listeners == 0, "the socket unsubscribes when its loop ends"
+    versions = [v for v, _ in ws.sent]
+    assert 5 <= len(versions) <= 11  # one per 100 ms send, not 60
+    # Skipped, not queued: consecutive sends are about six versions apart.
+    assert all(b - a >= 5 for a, b in itertools.pairwise(versions))
+    # Each send starts with the newest message (the loop looks at 120 Hz: at most 1 behind).
+    assert all(newest - v <= 1 for v, newest in ws.sent)
