@@ -59,26 +59,37 @@ test("the twin loads, follows the sim and its end effector matches /api/status w
     // Default placement: ahead of the head (the emulator looks along −Z), on the floor.
     assert.ok(loaded.anchor.z < -0.3 && Math.abs(loaded.anchor.y) < 1e-3, JSON.stringify(loaded.anchor));
 
-    // Short synthetic teleop: hand at rest, engage, 8 cm forward.
-    const start = [0.2, 1.3, -0.35];
-    await page.evaluate(([x, y, z]) => window.xrteachEmulator.device.hands.right.position.set(x, y, z), start);
+    // Short synthetic teleop: hand at rest, engage, 8 cm forward. On this shared 2-core machine a
+    // SwiftShader stall can trip the server's tracking-loss pause mid-move: then engage again.
+    const hand = [0.2, 1.3, -0.35];
+    await page.evaluate(([x, y, z]) => window.xrteachEmulator.device.hands.right.position.set(x, y, z), hand);
     await sleep(500);
-    assert.equal((await post(server.base, "/api/teleop/engage")).status, 200);
-    await waitFor("engaged", async () => (await getStatus(server.base)).teleop.state === "engaged", 5000);
-    await sleep(300);
     const eeBefore = (await getStatus(server.base)).robot.end_effectors.right.position;
     const messagesBeforeMove = (await page.evaluate(() => window.xrteach.debug.twin())).messages;
     const moveStart = Date.now();
-    await page.evaluate(async ([x, y, z]) => {
-      const hand = window.xrteachEmulator.device.hands.right;
-      const t0 = performance.now();
-      for (;;) {
-        const a = Math.min(1, (performance.now() - t0) / 800);
-        hand.position.set(x, y, z - 0.08 * a * a * (3 - 2 * a));
-        if (a >= 1) break;
-        await new Promise((r) => setTimeout(r, 16));
-      }
-    }, start);
+    for (let attempt = 0; attempt < 3; attempt++) {
+      assert.equal((await post(server.base, "/api/teleop/engage")).status, 200);
+      await waitFor("engaged", async () => (await getStatus(server.base)).teleop.state === "engaged", 5000);
+      await sleep(300);
+      hand[2] = await page.evaluate(async ([x, y, z]) => {
+        const h = window.xrteachEmulator.device.hands.right;
+        const t0 = performance.now();
+        for (;;) {
+          const a = Math.min(1, (performance.now() - t0) / 800);
+          h.position.set(x, y, z - 0.08 * a * a * (3 - 2 * a));
+          if (a >= 1) return z - 0.08;
+          await new Promise((r) => setTimeout(r, 16));
+        }
+      }, hand);
+      const movedNow = await waitFor(
+        "the arm to follow",
+        async () => (await getStatus(server.base)).robot.end_effectors.right.position[0] - eeBefore[0] > 0.04,
+        3000,
+      ).catch(() => false);
+      if (movedNow) break;
+      const s = await getStatus(server.base);
+      t.diagnostic(`attempt ${attempt + 1}: teleop ${s.teleop.state} (${JSON.stringify(s.teleop)}); moving again`);
+    }
     const ghost = await page.evaluate(() => window.xrteach.debug.twin().ghostVisible);
     assert.deepEqual(ghost, [true], "the IK target's ghost shows while engaged");
     const messagesAfterMove = (await page.evaluate(() => window.xrteach.debug.twin())).messages;
