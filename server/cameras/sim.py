@@ -161,10 +161,13 @@ class SimRenderThread:
         window_t = time.monotonic()
         last_qpos: np.ndarray | None = None
         last_rgb: dict[str, np.ndarray] = {}
+        primed = False
         try:
             while not self._stop.is_set():
                 now = time.monotonic()
                 wanted = [c for c in self.cameras if c.wanted(now)]
+                if not primed:  # one frame of every camera at start: no reader ever gets None
+                    wanted, primed = list(self.cameras), True
                 if not wanted:
                     self._wake.clear()
                     self._wake.wait(0.5)
