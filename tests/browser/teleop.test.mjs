@@ -66,7 +66,7 @@ async function pokeHudButton(id) {
 
 test("emulated hands stream, engage, move the end effector 10 cm and pinch the gripper", { skip: skip ?? false, timeout: 90000 }, async (t) => {
   try {
-    await page.goto(`${server.base}/?emulate=1&devui=0&token=${TOKEN}`);
+    await page.goto(`${server.base}/?emulate=1&devui=0&twin=0&token=${TOKEN}`);
     await waitFor("the socket to open", () => page.evaluate(() => window.xrteach?.hud.connected));
     await waitFor("Enter XR to be enabled", () => page.locator("#enter-xr").isEnabled());
     await page.click("#enter-xr");
@@ -349,7 +349,7 @@ test("the page reconnects by itself when the server restarts (no reload)", { ski
 test("with controllers instead of hands, frames carry the controller sections", { skip: skip ?? false, timeout: 30000 }, async () => {
   await page.close();
   page = await browser.context.newPage();
-  await page.goto(`${server.base}/?emulate=1&devui=0&input=controller&token=${TOKEN}`);
+  await page.goto(`${server.base}/?emulate=1&devui=0&twin=0&input=controller&token=${TOKEN}`);
   await waitFor("the socket to open", () => page.evaluate(() => window.xrteach?.hud.connected), 10000);
   await page.evaluate(() => window.xrteach.enter());
   await waitFor("controller frames", () => page.evaluate(() => window.xrteach.state.framesSent > 10), 10000);
