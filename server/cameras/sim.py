@@ -131,6 +131,10 @@ class SimRenderThread:
         if self.quality == "fast":
             model.vis.quality.offsamples = 0
             model.vis.quality.shadowsize = 0
+        if model.nlight == 0:  # a scene without lights (stretch) would render nearly black
+            model.vis.headlight.active = 1
+            model.vis.headlight.ambient[:] = 0.35
+            model.vis.headlight.diffuse[:] = 0.65
         data = mujoco.MjData(model)
         renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         for c in self.cameras:
