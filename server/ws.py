@@ -199,7 +199,7 @@ class Connection:
         video = self.runtime.video
         try:
             if kind == "video_request":
-                await self.send_json(await video.offer(self.id))
+                await self.send_json(await video.offer(self.id, self.send_json))
             elif kind == "webrtc_answer":
                 await video.answer(self.id, message.get("sdp"))
             else:

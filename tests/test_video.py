@@ -121,6 +121,7 @@ def test_sim_camera_streams_over_webrtc_and_silent_viewer_is_reaped() -> None:
     assert video["cameras"]["scene"]["latency_ms"]["p95"] is not None  # as the viewer reported
     assert result["viewers_while_watched"] == 1
     assert result["reaped_after_s"] is not None and result["reaped_after_s"] <= 10.0, detail
+    assert "video_stats" in (result["reaped_viewer_told"] or ""), detail  # `video_closed` sent
 
 
 async def test_no_cameras_answers_video_none_and_bad_answers_are_refused() -> None:

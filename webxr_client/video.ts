@@ -186,6 +186,10 @@ export class VideoClient {
         }
         break;
       }
+      case "video_closed": // the server closed our peer (e.g. no video_stats for a while): ask again
+        this.close(`video closed by the server (${String(msg.reason)})`);
+        this.scheduleRetry();
+        break;
       case "video_none":
         this.status = "the server streams no cameras";
         break;

@@ -76,6 +76,7 @@ class Viewer:
         self.offer: dict[str, Any] | None = None
         self.pc: RTCPeerConnection | None = None
         self.errors: list[dict[str, Any]] = []
+        self.closed_by_server: str | None = None
         self._t_start = 0.0
 
     async def _consume(self, track: MediaStreamTrack, stats: TrackStats) -> None:
@@ -131,6 +132,8 @@ class Viewer:
                     msg = json.loads(raw) if isinstance(raw, str) else {}
                     if msg.get("type") == "error":
                         self.errors.append(msg)
+                    elif msg.get("type") == "video_closed":
+                        self.closed_by_server = str(msg.get("reason"))
                 if time.monotonic() >= next_report:
                     next_report += 1.0
                     elapsed = time.monotonic() - self._t_start
@@ -254,6 +257,8 @@ async def _watch(args: argparse.Namespace, server_args: list[str]) -> dict[str, 
                         reaped_after = round(time.monotonic() - t_silent + 1.0, 2)
                         break
                 result["reaped_after_s"] = reaped_after
+                await asyncio.sleep(0.5)
+                result["reaped_viewer_told"] = vanishing.closed_by_server
                 task.cancel()
                 with contextlib.suppress(BaseException):
                     await task

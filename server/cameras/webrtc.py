@@ -12,10 +12,12 @@ sending `video_stats` for `REAP_AFTER_S`, when ICE fails, and at shutdown.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import fractions
 import logging
 import re
 import time
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -126,6 +128,9 @@ class CameraTrack(MediaStreamTrack):
         return video
 
 
+Notify = Callable[[dict[str, Any]], Awaitable[None]]
+
+
 @dataclass
 class Peer:
     conn_id: int
@@ -134,6 +139,7 @@ class Peer:
     last_seen: float = field(default_factory=time.monotonic)
     answered: bool = False
     report: dict[str, dict[str, float]] = field(default_factory=dict)  # from the page
+    notify: Notify | None = None  # tells the page its peer was closed (`video_closed`)
 
 
 class VideoError(Exception):
@@ -177,7 +183,7 @@ class VideoService:
             self._tracks[name] = track
         return track
 
-    async def offer(self, conn_id: int) -> dict[str, Any]:
+    async def offer(self, conn_id: int, notify: Notify | None = None) -> dict[str, Any]:
         """A new peer for this connection (replacing its old one) and the offer to send (or a
         `video_none` message when there are no cameras)."""
         if not self.cameras:  # not an error: the page just shows no panels
@@ -197,7 +203,7 @@ class VideoService:
             )
             transceiver.setCodecPreferences(prefs)
             transceivers.append((transceiver, name))
-        peer = Peer(conn_id, pc, {})
+        peer = Peer(conn_id, pc, {}, notify=notify)
         self.peers[conn_id] = peer
 
         @pc.on("connectionstatechange")
@@ -269,6 +275,9 @@ class VideoService:
             return
         if reason is not None:
             log.info("video: viewer %d closed (%s)", conn_id, reason)
+            if peer.notify is not None:  # the page may still be there (a throttled tab): tell it
+                with contextlib.suppress(Exception):
+                    await peer.notify({"type": "video_closed", "reason": reason})
         try:
             await peer.pc.close()
         except Exception:  # closing must not fail the caller (disconnect, shutdown)
