@@ -295,8 +295,11 @@ class FingertipTasks:
         for finger in self.pinch_tasks:
             cores = [sites[f].replace("_site", "_core") for f in ("thumb", finger)]
             if all(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, c) >= 0 for c in cores):
-                d = float(np.linalg.norm(_site_local(model, sites[finger], cores[1])))
-                self.core_tasks[finger] = CoreDistanceTask(model, cores[0], cores[1], 2.0 * d)
+                # Touching capsules (plus the self-collision limit's margin): 2·pad offset would
+                # ask the cores into each other, a target the collision limit keeps unreachable,
+                # which left the pads stuck ~15 mm apart instead of facing each other.
+                d = sum(_tip_radius(model, c) for c in cores) + hand.self_collision_distance
+                self.core_tasks[finger] = CoreDistanceTask(model, cores[0], cores[1], d)
         self._active = False
 
     @property
@@ -331,6 +334,16 @@ class FingertipTasks:
             ).translation()
             for finger, task in self.tip_tasks.items()
         }
+
+
+def _tip_radius(model: mujoco.MjModel, site: str) -> float:
+    """Radius [m] of the largest colliding geom on a site's body (the fingertip capsule)."""
+    body = model.site_bodyid[model.site(site).id]
+    return max(
+        float(model.geom_size[g][0])
+        for g in range(model.ngeom)
+        if model.geom_bodyid[g] == body and (model.geom_contype[g] or model.geom_conaffinity[g])
+    )
 
 
 def _site_local(model: mujoco.MjModel, site: str, other: str) -> Array:
