@@ -83,8 +83,16 @@ def _netns_or_skip() -> list[str]:
     return prefix
 
 
-def test_sim_camera_streams_over_webrtc_and_silent_viewer_is_reaped() -> None:
+def test_sim_and_real_cameras_stream_over_webrtc_and_silent_viewer_is_reaped(
+    tmp_path: Path,
+) -> None:
+    """The sim scene camera and a real camera (OpenCV; a clip stands in for the device) through
+    the same path."""
     prefix = _netns_or_skip()
+    if not IN_CI:
+        pytest.importorskip("cv2")
+    clip = tmp_path / "front.mp4"
+    _red_clip(clip, frames=600)
     cmd = [
         *prefix,
         sys.executable,
@@ -97,6 +105,8 @@ def test_sim_camera_streams_over_webrtc_and_silent_viewer_is_reaped() -> None:
         "scene",
         "--camera-size",
         "320x240",
+        "--camera-devices",
+        f"front={clip}",
     ]
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120, env=env)
@@ -108,6 +118,9 @@ def test_sim_camera_streams_over_webrtc_and_silent_viewer_is_reaped() -> None:
     assert scene["fps"] >= 15.0, detail
     assert scene["size"] == [320, 240]
     assert scene["unstamped"] == 0 and scene["latency_p95_ms"] is not None, detail
+    front = viewer["cameras"]["front"]
+    assert front["fps"] >= 15.0 and front["size"] == [320, 240], detail
+    assert result["status"]["video"]["cameras"]["front"]["kind"] == "opencv"
     # VP8 first, H.264 offered too; only loopback candidates leave the server.
     assert viewer["offered_codecs"][0] == "VP8" and "H264" in viewer["offered_codecs"]
     assert viewer["offer_candidates"]
@@ -117,6 +130,7 @@ def test_sim_camera_streams_over_webrtc_and_silent_viewer_is_reaped() -> None:
     assert video["cameras"]["scene"]["kind"] == "sim"
     assert video["cameras"]["scene"]["frames"] > 0
     assert video["viewers"] == 1 and video["cameras"]["scene"]["viewers"] == 1
+    assert video["cameras"]["front"]["state"] == "ok", video
     assert video["cameras"]["scene"]["state"] == "ok"
     assert video["cameras"]["scene"]["latency_ms"]["p95"] is not None  # as the viewer reported
     assert result["viewers_while_watched"] == 1

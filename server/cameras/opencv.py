@@ -1,7 +1,8 @@
 """Real cameras through OpenCV (optional: `pip install opencv-python-headless`).
 
 Thread `camera-<name>` reads the device as fast as it delivers, so the slot always holds the
-freshest frame (OpenCV's own buffer is set to one frame where the backend allows it). A device
+freshest frame (OpenCV's own buffer is set to one frame where the backend allows it). A video
+file in place of a device is read at `fps` and started again after its end. A device
 that fails to open, or stops delivering, gives one log line and the camera shows "no signal";
 the thread retries opening it every few seconds.
 """
@@ -9,6 +10,7 @@ the thread retries opening it every few seconds.
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 from typing import Any
@@ -95,8 +97,14 @@ class OpenCVCamera:
             if reported:
                 log.info("camera %s: device %r is delivering again", self.name, self.device)
             reported = False
+            # A video file stands in for a device (demos, tests): read it at `fps`, not at once.
+            paced = isinstance(self.device, str) and os.path.isfile(self.device)
+            next_t = time.monotonic()
             try:
                 while not self._stop.is_set():
+                    if paced:
+                        next_t += 1.0 / self.fps
+                        self._stop.wait(max(0.0, next_t - time.monotonic()))
                     ok, bgr = cap.read()
                     t = time.monotonic_ns()
                     if not ok or bgr is None:
