@@ -66,6 +66,14 @@ export class Feed {
     void this.video.play().catch(() => {
       // autoplay of a muted video is allowed; a refusal shows as "no signal"
     });
+    if (typeof this.video.requestVideoFrameCallback !== "function") {
+      // No rVFC (an old browser): the panel still plays; frames are counted by time, no latency.
+      const timer = setInterval(() => {
+        if (!this.video.srcObject) clearInterval(timer);
+        else if (this.video.readyState >= 2) this.onFrame({ presentedFrames: this.frames + 1 } as VideoFrameCallbackMetadata);
+      }, 1000 / 30);
+      return;
+    }
     const onFrame = (_now: number, meta: VideoFrameCallbackMetadata): void => {
       this.onFrame(meta);
       if (this.video.srcObject) this.video.requestVideoFrameCallback(onFrame);
