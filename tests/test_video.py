@@ -248,3 +248,37 @@ def test_opencv_camera_freshest_frames_then_no_signal_then_recovers(
     messages = [r.getMessage() for r in caplog.records if r.name == "server.cameras.opencv"]
     assert any("stopped delivering" in m for m in messages)
     assert any("delivering again" in m for m in messages)
+
+
+def test_sim_cameras_without_gl_are_no_signal_with_one_log_line(
+    caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import mujoco
+
+    import server.cameras.sim as sim
+
+    model = mujoco.MjModel.from_xml_string(
+        '<mujoco><worldbody><camera name="scene" pos="1 0 1"/><geom size=".1"/></worldbody></mujoco>'
+    )
+
+    def no_gl(*args: object, **kwargs: object) -> None:
+        raise RuntimeError("an OpenGL platform library has not been loaded")
+
+    monkeypatch.setattr(sim.mujoco, "Renderer", no_gl)
+    thread = sim.SimRenderThread(model, lambda: np.zeros(model.nq), fps=30.0)
+    cam = thread.add("scene", width=64, height=48)
+    with pytest.raises(ValueError, match="no camera named"):
+        thread.add("wrist", width=64, height=48)
+    cam.start()
+    try:
+        deadline = time.monotonic() + 3
+        while cam.stats.error is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert cam.stats.summary()["state"] == "no_signal"
+        assert cam.latest() is None
+    finally:
+        cam.stop()
+    errors = [
+        r for r in caplog.records if r.levelname == "ERROR" and "GL context" in r.getMessage()
+    ]
+    assert len(errors) == 1
