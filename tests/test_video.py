@@ -130,6 +130,7 @@ def test_sim_and_real_cameras_stream_over_webrtc_and_silent_viewer_is_reaped(
     assert video["cameras"]["scene"]["kind"] == "sim"
     assert video["cameras"]["scene"]["frames"] > 0
     assert video["viewers"] == 1 and video["cameras"]["scene"]["viewers"] == 1
+    assert video["viewer_codecs"] == ["VP8"]
     assert video["cameras"]["front"]["state"] == "ok", video
     assert video["cameras"]["scene"]["state"] == "ok"
     assert video["cameras"]["scene"]["latency_ms"]["p95"] is not None  # as the viewer reported

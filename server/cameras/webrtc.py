@@ -140,6 +140,7 @@ class Peer:
     answered: bool = False
     report: dict[str, dict[str, float]] = field(default_factory=dict)  # from the page
     notify: Notify | None = None  # tells the page its peer was closed (`video_closed`)
+    codec: str | None = None  # what the answer chose (its first codec)
 
 
 class VideoError(Exception):
@@ -246,6 +247,8 @@ class VideoService:
             await self.drop(conn_id, None)
             raise VideoError("bad_sdp", f"the answer was refused: {exc}") from exc
         peer.answered = True
+        chosen = [c for c in offered_codecs(sdp) if c.lower() != "rtx"]
+        peer.codec = chosen[0] if chosen else None
         peer.last_seen = time.monotonic()
         log.info("video: viewer %d connected (%d cameras)", conn_id, len(peer.cameras))
 
@@ -327,6 +330,7 @@ class VideoService:
             "cameras": cameras,
             "viewers": sum(1 for p in self.peers.values() if p.answered),
             "codec": self.settings.stream_codec,
+            "viewer_codecs": [p.codec for p in self.peers.values() if p.answered],
             "reaped": self.reaped,
         }
 

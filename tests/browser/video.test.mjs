@@ -167,6 +167,7 @@ if (!INSIDE) {
         8000,
       );
       for (const n of names) assert.ok(video.cameras[n].fps >= 10, `${n} source fps ${video.cameras[n].fps}`);
+      assert.deepEqual(video.viewer_codecs, [process.env.XRTEACH_STREAM_CODEC === "h264" ? "H264" : "VP8"]);
 
       // Pinch-drag the scene panel's bar with the right hand's ray: it follows the hand.
       const moved = await page.evaluate(async () => {
