@@ -310,6 +310,27 @@ export class VideoClient {
     this.onHudLine("");
   }
 
+  /** Per camera from `getStats` (inbound-rtp): jitter-buffer and decode times [ms per frame]. */
+  async receiverStats(): Promise<Record<string, Record<string, number>>> {
+    const out: Record<string, Record<string, number>> = {};
+    const pc = this.pc;
+    if (!pc) return out;
+    const byMid = new Map([...this.feeds.values()].map((f) => [f.camera.mid, f.camera.name]));
+    const report = await pc.getStats();
+    report.forEach((s: Record<string, unknown>) => {
+      if (s.type !== "inbound-rtp" || s.kind !== "video") return;
+      const name = byMid.get(String(s.mid)) ?? String(s.mid);
+      const n = Number(s.jitterBufferEmittedCount) || 1;
+      out[name] = {
+        jitterBufferMs: (1000 * Number(s.jitterBufferDelay)) / n,
+        decodeMs: (1000 * Number(s.totalDecodeTime)) / Math.max(1, Number(s.framesDecoded)),
+        framesDecoded: Number(s.framesDecoded),
+        framesDropped: Number(s.framesDropped ?? 0),
+      };
+    });
+    return out;
+  }
+
   /** One line per camera for the HUD: fps and capture→display p50/p95. */
   hudLine(nowMs: number): string {
     const parts: string[] = [];

@@ -374,6 +374,8 @@ export interface XrteachVideoApi {
   hudLine(): string;
   /** Diagnostics: the clock's best RTT and each feed's recent latencies [ms]. */
   debug(): { bestRttMs: number; latencies: Record<string, number[]> };
+  /** Per camera from the peer connection's getStats: jitter buffer and decode time per frame. */
+  receiverStats(): Promise<Record<string, Record<string, number>>>;
 }
 
 declare global {
@@ -392,6 +394,7 @@ export function exposeVideoApi(video: VideoClient, panels: VideoPanels): void {
     partPoint: (name, part, u, v) => panels.partPoint(name, part, u, v),
     setShown: (name, shown) => panels.setShown(name, shown),
     hudLine: () => video.hudLine(performance.now()),
+    receiverStats: () => video.receiverStats(),
     debug: () => ({
       bestRttMs: video.clock.bestRttMs,
       latencies: Object.fromEntries([...video.feeds].map(([name, f]) => [name, f.latencies.slice(-20)])),

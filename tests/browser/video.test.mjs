@@ -143,6 +143,7 @@ if (!INSIDE) {
       // Inside the XR session: count decoded frames of every panel for 3 s.
       const { fps, callbacks } = await countFrames(3000);
       console.log(`decoded fps per panel: ${JSON.stringify(fps)}, callbacks in 3 s: ${JSON.stringify(callbacks)}`);
+      console.log(`receiver stats: ${JSON.stringify(await page.evaluate(() => window.xrteachVideo.receiverStats()))}`);
       console.log(`latency debug: ${JSON.stringify(await page.evaluate(() => window.xrteachVideo.debug()))}`);
       console.log(`server video status: ${JSON.stringify((await getStatus(server.base)).video)}`);
       console.log(`xr: ${JSON.stringify({ sendHz: await page.evaluate(() => window.xrteach.hud.sendHz) })}`);
