@@ -283,3 +283,44 @@ def test_sim_cameras_without_gl_are_no_signal_with_one_log_line(
         r for r in caplog.records if r.levelname == "ERROR" and "GL context" in r.getMessage()
     ]
     assert len(errors) == 1
+
+
+async def test_page_reports_are_sanitized_and_summarized() -> None:
+    from aiortc import RTCPeerConnection
+
+    from server.cameras.webrtc import Peer, VideoService
+    from server.config import Settings
+
+    class FakeCamera:
+        name, width, height, kind = "scene", 64, 48, "sim"
+
+        def __init__(self) -> None:
+            from server.cameras import CameraStats
+
+            self.stats = CameraStats()
+
+        def wanted(self, now: float) -> bool:
+            return True
+
+    service = VideoService({"scene": FakeCamera()}, Settings())  # type: ignore[dict-item]
+    peer = Peer(7, RTCPeerConnection(), {"0": "scene"}, answered=True, codec="VP8")
+    service.peers[7] = peer
+    service.report(
+        7,
+        {
+            "type": "video_stats",
+            "cameras": {
+                "scene": {"fps": 29.5, "latency_p50_ms": 40, "latency_p95_ms": float("nan")},
+                "ghost": {"fps": 1},
+                "bad": "x",
+            },
+        },
+    )
+    service.report(8, {"cameras": {"scene": {"fps": 1}}})  # no such peer: ignored
+    assert peer.report == {"scene": {"fps": 29.5, "latency_p50_ms": 40.0}}
+    cam = service.summary()["cameras"]["scene"]
+    assert cam["viewers"] == 1 and cam["displayed_fps"] == [29.5]
+    assert cam["latency_ms"] == {"p50": 40.0, "p95": None}
+    assert service.summary()["viewer_codecs"] == ["VP8"]
+    await service.close()
+    assert service.peers == {}
