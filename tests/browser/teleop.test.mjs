@@ -8,6 +8,7 @@ import {
   getStatus,
   launchBrowser,
   missingPrerequisite,
+  post,
   sleep,
   startServer,
   waitFor,
@@ -199,6 +200,11 @@ async function holdLeftPinch(finger, ms) {
 const teleop = async () => (await getStatus(server.base)).teleop;
 
 test("left-hand gestures pause, re-engage and toggle precision; the HUD E-stop holds the robot", { skip: skip ?? false, timeout: 60000 }, async () => {
+  // Start engaged. The previous test leaves it so, but on a loaded machine a long gap between
+  // emulated XR frames can trip the stale-input pause in between; engaging is not what this tests.
+  if ((await teleop()).state !== "engaged") {
+    await waitFor("engaged before the gestures", async () => (await post(server.base, "/api/teleop/engage")).status === 200, 5000);
+  }
   assert.equal((await teleop()).state, "engaged");
   await holdLeftPinch("middle", 900);
   await waitFor("paused by the thumb–middle gesture", async () => (await teleop()).state === "paused", 3000);
