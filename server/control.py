@@ -28,6 +28,8 @@ from server.telemetry import Telemetry
 
 log = logging.getLogger(__name__)
 
+MAX_FRAME_RATE_FACTOR = 4
+
 
 @dataclass(frozen=True)
 class ReceivedFrame:
@@ -42,7 +44,7 @@ class ControlLoop:
     """Thread `control-loop`: runs at the setup's rate, woken early by each new frame.
 
     A new frame is processed as soon as it arrives (so the pipeline latency is the work, not the
-    wait for a tick), but never more often than twice the control rate; with no new frame the loop
+    wait for a tick), but never more often than four times the control rate; with no new frame the loop
     still ticks at its rate for the watchdog. The robot is commanded only while engaged.
     """
 
@@ -256,18 +258,22 @@ class ControlLoop:
 
     def _run(self) -> None:
         period_ns = int(self.period_s * 1e9)
-        min_gap_ns = period_ns // 2
-        last_tick = time.monotonic_ns()
+        # New frames are handled at most 4× the control rate (a flood must not eat the CPU); the
+        # watchdog ticks in between do not count, or a frame landing just after one would wait.
+        min_gap_ns = period_ns // MAX_FRAME_RATE_FACTOR
+        last_tick = last_frame_tick = time.monotonic_ns()
         next_deadline = last_tick + period_ns
         while not self._stop.is_set():
             timeout = max(0.0, (next_deadline - time.monotonic_ns()) / 1e9)
             received, version = self.frames.wait_newer(self._last_version, timeout)
             now = time.monotonic_ns()
             is_new = version != self._last_version
-            if is_new and now - last_tick < min_gap_ns:
-                time.sleep((min_gap_ns - (now - last_tick)) / 1e9)
+            if is_new and now - last_frame_tick < min_gap_ns:
+                time.sleep((min_gap_ns - (now - last_frame_tick)) / 1e9)
                 received, version = self.frames.get()
                 now = time.monotonic_ns()
+            if is_new:
+                last_frame_tick = now
             if self._stop.is_set():
                 break
             self._last_version = version

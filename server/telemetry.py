@@ -74,6 +74,7 @@ class Telemetry:
         self.input_rate = RateMeter()
         self.frames_accepted = 0
         self.frames_rejected = 0
+        self.frames_skipped = 0  # arrived < 1 ms after an accepted frame: not decoded
         self.rejected_by_code: dict[str, int] = {}
         self.control_ticks = 0
         self.deadline_misses = 0
@@ -84,6 +85,10 @@ class Telemetry:
         with self._lock:
             self.frames_accepted += 1
             self.input_rate.tick(t_ns)
+
+    def frame_skipped(self) -> None:
+        with self._lock:
+            self.frames_skipped += 1
 
     def frame_rejected(self, code: str) -> None:
         with self._lock:
@@ -125,6 +130,7 @@ class Telemetry:
             return {
                 "frames_accepted": self.frames_accepted,
                 "frames_rejected": self.frames_rejected,
+                "frames_skipped": self.frames_skipped,
                 "rejected_by_code": dict(self.rejected_by_code),
                 "rate_hz": round(self.input_rate.rate(), 2),
             }

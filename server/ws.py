@@ -25,6 +25,9 @@ MAX_TEXT_BYTES = 64 * 1024
 GARBAGE_CLOSE_AFTER_NS = 1_000_000_000
 ERROR_INTERVAL_NS = 1_000_000_000  # at most one error message per code per second
 STATUS_INTERVAL_S = 0.1
+# Frames closer together than this are skipped undecoded (counted): no headset renders above
+# 1 kHz, and a flooding client must not turn the event loop into a decoder that starves the rest.
+MIN_FRAME_GAP_NS = 1_000_000
 # The twin's pose messages (60 Hz at the source): look twice per period, so polling does not
 # beat against the producer and halve the rate.
 POSE_POLL_S = 1 / 120
@@ -40,6 +43,7 @@ class Connection:
         self.runtime = runtime
         self.id = next(_conn_ids)
         self.newest_seq: int | None = None
+        self.last_accepted_ns = 0
         self.bad_since_ns: int | None = None
         self._last_error_ns: dict[str, int] = {}
         self.closed = False
@@ -88,12 +92,16 @@ class Connection:
                 "not_operator", "another client is the operator; frames from this one are ignored"
             )
             return
+        if t_recv - self.last_accepted_ns < MIN_FRAME_GAP_NS:
+            self.runtime.telemetry.frame_skipped()
+            return
         try:
             frame = decode_frame(data, self.newest_seq)
         except FrameError as exc:
             await self.rejected(exc.code, exc.message, t_recv)
             return
         self.newest_seq = frame.seq
+        self.last_accepted_ns = t_recv
         self.bad_since_ns = None
         self.runtime.submit_frame(ReceivedFrame(frame, t_recv, time.monotonic_ns()))
 
