@@ -96,6 +96,7 @@ def run(
             dataset=Path(tmp) / "ds",
             fps=fps,
             synthetic_cameras=cameras,
+            cameras="none",  # only the synthetic ones: this measures the recorder, not rendering
             synthetic_camera_size=camera_size,
         )
         runtime = Runtime(settings)

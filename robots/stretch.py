@@ -66,6 +66,26 @@ def _stretch(*, scene: bool) -> mujoco.MjSpec:
         add_cube(spec, pos=(0.0, -0.6, TABLE_TOP + 0.025))
         add_cube(spec, name="cube2", pos=(0.2, -0.7, TABLE_TOP + 0.025), edge=0.04)
         add_scene_camera(spec, name="scene", pos=(1.6, -1.4, 1.4), target=(0.0, -0.5, 0.5))
+        # Menagerie's stretch.xml comes without floor or lights. The floor is only drawn (the base
+        # rides on its slide joint); the lights let the cameras see something.
+        spec.worldbody.add_geom(
+            name="floor",
+            type=mujoco.mjtGeom.mjGEOM_PLANE,
+            size=[4.0, 4.0, 0.05],
+            rgba=[0.35, 0.37, 0.4, 1.0],
+            contype=0,
+            conaffinity=0,
+        )
+        spec.worldbody.add_light(
+            name="overhead",
+            pos=[0.0, -0.5, 2.5],
+            dir=[0.0, 0.0, -1.0],
+            type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+            diffuse=[0.7, 0.7, 0.7],
+        )
+        spec.worldbody.add_light(
+            name="fill", pos=[1.5, -1.5, 2.0], dir=[-0.5, 0.5, -0.7], diffuse=[0.4, 0.4, 0.4]
+        )
         spec.visual.global_.offwidth = 1280
         spec.visual.global_.offheight = 960
     return spec

@@ -224,6 +224,11 @@ def robots_cmd(_: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    # Headless rendering by default, set before anything imports MuJoCo or PyOpenGL; PyOpenGL
+    # must agree with MuJoCo, or the GL context fails with "no platform library".
+    gl = os.environ.setdefault("MUJOCO_GL", "egl")
+    if gl in ("egl", "osmesa"):
+        os.environ.setdefault("PYOPENGL_PLATFORM", gl)
     parser = argparse.ArgumentParser(prog="xrteach", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     p_serve = sub.add_parser("serve", help="run the teleoperation server")
@@ -235,7 +240,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     add_commands(sub)  # episodes list|check, replay
     args = parser.parse_args(argv)
-    os.environ.setdefault("MUJOCO_GL", "egl")
     result: int = args.func(args)
     return result
 

@@ -37,7 +37,7 @@ class Settings(BaseSettings):
     )
     # Camera feeds (docs/video.md): sim cameras of the setup and/or OpenCV devices, over WebRTC.
     cameras: str = Field(
-        "none",
+        "scene",
         pattern=r"^[A-Za-z0-9_,\-]*$",
         description="sim cameras to stream and record: 'all' (the setup's), 'none', or names a,b",
     )

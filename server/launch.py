@@ -84,6 +84,8 @@ def start_server(
     args += list(extra)
     if "--token" not in extra:
         args += ["--token", token]
+    if "--cameras" not in extra:  # rendering is the costliest thing here: only when asked for
+        args += ["--cameras", "none"]
     if "--dataset" not in extra:  # recordings of a test or benchmark stay in its own folder
         args += ["--dataset", str(workdir / "dataset")]
     if not https:

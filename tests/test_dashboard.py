@@ -65,7 +65,12 @@ class _App:
 
         self.port = free_port()
         settings = Settings(
-            http=True, host="127.0.0.1", port=self.port, dashboard_port=0, dataset=tmp / "data"
+            http=True,
+            host="127.0.0.1",
+            port=self.port,
+            dashboard_port=0,
+            dataset=tmp / "data",
+            cameras="none",
         )
         self.app = create_app(settings)
         self.token: str = self.app.state.token

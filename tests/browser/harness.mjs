@@ -60,6 +60,7 @@ export async function startServer(port) {
     XRTEACH_STALE_AFTER_MS: "400",
     XRTEACH_DATASET: datasetDir,
     XRTEACH_TOKEN: TOKEN,
+    XRTEACH_CAMERAS: "none", // only the video test (which sets it) renders cameras
     MUJOCO_GL: "egl",
     ...process.env,
   };
