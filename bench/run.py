@@ -116,6 +116,129 @@ def _pipeline_rows(r: dict[str, Any]) -> list[str]:
     return rows
 
 
+def _pp(d: dict[str, Any] | None, a: str = "p50", b: str = "p99", unit: str = "ms") -> str:
+    if not d:
+        return "—"
+    return f"{a} {d.get(a, 0):.2f} / {b} {d.get(b, 0):.2f} {unit}"
+
+
+def _setups_rows(r: dict[str, Any]) -> list[str]:
+    rows = ["| setup | rate | control step (retarget + IK + command) | IK failures |", "|---|---|---|---|"]
+    for name, p in r.get("pipeline", {}).items():
+        rows.append(
+            f"| `{name}` | {p['rate_hz']:.0f} Hz | {_pp(p['step_ms'])} | {p['ik_failures']} |"
+        )
+    dex = r.get("dexterous", {})
+    if dex:
+        ours = dex["fingertip_error_mm_mean"]["ours"]
+        base = dex["fingertip_error_mm_mean"]["reference_baseline"]
+        rows += [
+            "",
+            f"Allegro retargeting per frame: {_pp(dex['allegro_retarget_ms'])} (goal p99 ≤ 1 ms).",
+            "",
+            "| fingertip error, mean [mm] | " + " | ".join(ours) + " |",
+            "|---|" + "---|" * len(ours),
+            "| ours (mink) | " + " | ".join(f"{v:.1f}" for v in ours.values()) + " |",
+            "| reference baseline | " + " | ".join(f"{base[k]:.1f}" for k in ours) + " |",
+            "",
+            f"Ratio ours / baseline: {dex['error_ratio_ours_over_baseline']:.2f} (goal ≤ 0.5).",
+        ]
+    return rows
+
+
+def _recording_rows(r: dict[str, Any]) -> list[str]:
+    off, on = r.get("recording_off", {}), r.get("recording_on", {})
+    return [
+        f"{r.get('cameras')} cameras {r.get('camera_size')} at {r.get('fps')} fps, operator at "
+        f"{r.get('operator_rate_hz')} Hz, {r.get('seconds_recorded')} s.",
+        "",
+        "| what | measured | goal |",
+        "|---|---|---|",
+        f"| dropped samples | {r.get('dropped_samples')} of {r.get('frames')} | 0 |",
+        f"| control tick work p99, recording off → on | {off.get('control_tick_work_p99_ms')} → "
+        f"{on.get('control_tick_work_p99_ms')} ms | no measurable change |",
+        f"| pipeline p99, recording off → on | {off.get('pipeline_p99_ms')} → "
+        f"{on.get('pipeline_p99_ms')} ms | |",
+        f"| recorder CPU (its threads / whole process increase) | "
+        f"{r.get('recorder_threads_cpu_percent')} % / {r.get('recorder_process_cpu_percent')} % of a core | |",
+        f"| writer time per sample | p50 {r.get('writer_sample_p50_ms')} / p99 "
+        f"{r.get('writer_sample_p99_ms')} ms | |",
+        f"| episode commit | {r.get('episode_commit_s')} s | |",
+        f"| dataset size | {r.get('dataset_mb_per_min')} MB/min | |",
+    ]
+
+
+def _dashboard_rows(r: dict[str, Any]) -> list[str]:
+    rows = [
+        "| dashboard | control period | pipeline | missed deadlines |",
+        "|---|---|---|---|",
+    ]
+    for mode in ("off", "idle", "watched"):
+        p = r.get(mode)
+        if p:
+            rows.append(
+                f"| {mode} | {_pp(p['control_period_ms'])} | {_pp(p['pipeline_ms'])} | "
+                f"{p['deadline_misses']} |"
+            )
+    return rows
+
+
+def _video_rows(r: dict[str, Any]) -> list[str]:
+    rows = ["| what | measured |", "|---|---|"]
+    for size, v in r.get("render", {}).items():
+        rows.append(f"| sim camera render {size} | {v['fps']:.1f} fps ({v['render_ms']:.1f} ms) |")
+    for codec, v in r.get("encode_ms", {}).items():
+        rows.append(
+            f"| encode {codec} 640×480 | p50 {v['ms_p50']:.2f} / p95 {v['ms_p95']:.2f} ms, "
+            f"{v['kib_per_frame']:.1f} KiB/frame |"
+        )
+    c = r.get("capture_to_decode_ms")
+    if c:
+        rows.append(
+            f"| capture → decode, loopback | p50 {c['p50']:.0f} / p95 {c['p95']:.0f} ms at "
+            f"{c['fps_received']:.0f} fps (goal p95 ≤ 80 ms) |"
+        )
+    for n in (0, 1, 2):
+        p = r.get(f"viewers_{n}")
+        if p:
+            rows.append(
+                f"| {n} viewer(s): control period, pipeline | {_pp(p['control_period_ms'])}; "
+                f"{_pp(p['pipeline_ms'])}; {p['deadline_misses']} missed |"
+            )
+    return rows
+
+
+def _twin_rows(r: dict[str, Any]) -> list[str]:
+    rows = [
+        "| setup | bodies | triangles | GLB | build | pose stream | server CPU |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, t in r.get("setups", {}).items():
+        rows.append(
+            f"| `{name}` | {t['bodies']} | {t['triangles']} | {t['glb_mb']} MB | "
+            f"{t['glb_build_s']} s | {t['bytes_per_s'] / 1000:.1f} kB/s at "
+            f"{t['messages_per_s']:.0f} Hz | {t['cpu_percent_of_core']} % of a core |"
+        )
+    page = r.get("page_swiftshader_panda")
+    if page:
+        rows += [
+            "",
+            f"Headset page under SwiftShader (Panda): {page['without_twin']['frames_per_s']} "
+            f"frames/s without the twin, {page['with_twin']['frames_per_s']} with it; the "
+            f"page's own work per frame ≤ {page['with_twin']['frame_work_max_ms']} ms.",
+        ]
+    return rows
+
+
+SECTIONS = {
+    "setups": ("Robot setups and dexterous retargeting", _setups_rows),
+    "recording": ("Recording (LeRobot v3)", _recording_rows),
+    "dashboard": ("Dashboard (viser): control loop with it off, idle and watched", _dashboard_rows),
+    "video": ("Camera feeds over WebRTC", _video_rows),
+    "twin": ("Robot twin in the headset", _twin_rows),
+}
+
+
 def write_doc(all_results: dict[str, Any]) -> None:
     m = all_results["machine"]
     lines = [
@@ -134,11 +257,24 @@ def write_doc(all_results: dict[str, Any]) -> None:
         "|---|---|---|",
         *_pipeline_rows(all_results["suites"].get("pipeline", {})),
         "",
+        "Every number here comes from a run on the machine above; `bench/results.json` has the",
+        "rest (per-stage percentiles, maxima, counts).",
+        "",
     ]
     for name, result in all_results["suites"].items():
         if name == "pipeline":
             continue
-        lines += [f"## {name}", "", "```json", json.dumps(result, indent=1), "```", ""]
+        title, rows = SECTIONS.get(name, (name, None))
+        lines += [f"## {title}", ""]
+        if isinstance(result, dict) and "error" in result:
+            lines += ["The suite failed:", "", "```", result["error"], "```", ""]
+            continue
+        try:
+            lines += [*(rows(result) if rows else []), ""]
+        except (KeyError, TypeError):
+            rows = None
+        if rows is None:
+            lines += ["```json", json.dumps(result, indent=1), "```", ""]
     DOC.write_text("\n".join(lines))
 
 

@@ -20,7 +20,9 @@ _TOKEN_IN_TEXT = re.compile(r"(token=)[^&\s\"']+")
 
 
 def new_token() -> str:
-    return secrets.token_urlsafe(12)
+    """16 URL-safe characters; never a leading '-', which a command line would read as a flag."""
+    token = secrets.token_urlsafe(12)
+    return token if token[0] != "-" else "x" + token[1:]
 
 
 def token_matches(given: str | None, expected: str) -> bool:

@@ -77,13 +77,16 @@ def start_server(
     The certificate (for https) goes under `workdir/config`, so a user's own is never touched.
     """
     port = free_port()
-    token = extra[extra.index("--token") + 1] if "--token" in extra else new_token()
+    token = new_token()
     log_path = workdir / f"server-{port}.log"
     args = [sys.executable, "-m", "server.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
     args += ["--dashboard-port", str(free_port())] if dashboard else ["--no-dashboard"]
     args += list(extra)
-    if "--token" not in extra:
-        args += ["--token", token]
+    given = [a for a in extra if a.startswith("--token=")]
+    if given:
+        token = given[-1].split("=", 1)[1]
+    else:
+        args.append(f"--token={token}")  # `=`: a token is never mistaken for a flag
     if "--cameras" not in extra:  # rendering is the costliest thing here: only when asked for
         args += ["--cameras", "none"]
     if "--dataset" not in extra:  # recordings of a test or benchmark stay in its own folder

@@ -105,3 +105,12 @@ def test_the_token_never_reaches_the_log(server: RunningServer) -> None:
     assert "WebSocket /ws?token=***" in after_banner
     assert server.token not in after_banner
     assert redact("GET /ws?token=abc123&x=1") == "GET /ws?token=***&x=1"
+
+
+def test_generated_tokens_never_look_like_a_flag() -> None:
+    from server.auth import new_token
+
+    tokens = {new_token() for _ in range(2000)}
+    assert len(tokens) == 2000
+    assert not any(t.startswith("-") for t in tokens)
+    assert all(len(t) == 16 for t in tokens)
