@@ -123,7 +123,10 @@ def _pp(d: dict[str, Any] | None, a: str = "p50", b: str = "p99", unit: str = "m
 
 
 def _setups_rows(r: dict[str, Any]) -> list[str]:
-    rows = ["| setup | rate | control step (retarget + IK + command) | IK failures |", "|---|---|---|---|"]
+    rows = [
+        "| setup | rate | control step (retarget + IK + command) | IK failures |",
+        "|---|---|---|---|",
+    ]
     for name, p in r.get("pipeline", {}).items():
         rows.append(
             f"| `{name}` | {p['rate_hz']:.0f} Hz | {_pp(p['step_ms'])} | {p['ik_failures']} |"
