@@ -85,7 +85,5 @@ def estop_clear(request: Request) -> StateReply:
 @router.post("/sim/reset", summary="Put the simulated robot and objects back home (pauses)")
 def sim_reset(request: Request) -> StateReply:
     runtime = _runtime(request)
-    runtime.session.pause("simulation reset")
-    runtime.robot.reset()
-    runtime.control.last_command = None  # the robot holds home now, not the old command
+    runtime.reset_sim()
     return _reply(runtime)

@@ -115,6 +115,12 @@ class Runtime:
                 self._operator = None
                 self.session.operator_changed(False)
 
+    def reset_sim(self) -> None:
+        """Pause, put robot and objects home; the old command is forgotten (REST and dashboard)."""
+        self.session.pause("simulation reset")
+        self.robot.reset()
+        self.control.last_command = None  # the robot holds home now, not the old command
+
     def take_over(self, conn_id: int) -> None:
         """Hand the lease to `conn_id`; an engaged session pauses so nothing jumps."""
         with self._operator_lock:

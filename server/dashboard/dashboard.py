@@ -156,11 +156,7 @@ class Dashboard:
         return self._act(f"scale {scale:.2f}", lambda: self.runtime.session.set_scale(scale))
 
     def reset_sim(self) -> str:
-        def reset() -> None:
-            self.runtime.session.pause("simulation reset")
-            self.runtime.robot.reset()
-
-        return self._act("sim reset", reset)
+        return self._act("sim reset", self.runtime.reset_sim)
 
     @property
     def recorder(self) -> Any:
