@@ -182,7 +182,10 @@ class Runtime:
         return {
             "protocol": PROTOCOL_VERSION,
             "robot": robot,
-            "teleop": self.session.snapshot(),
+            "teleop": {
+                **self.session.snapshot(),
+                "precision_scale": self.settings.precision_scale,  # the HUD's Precision toggle
+            },
             "input": self.telemetry.input_summary(),
             "latency_ms": self.telemetry.latency_summary(),
             "recording": self.recorder.summary(),

@@ -147,5 +147,6 @@ def test_status_reports_input_rate_and_pipeline_latency(
     time.sleep(1.5)
     status = server.status()
     assert 70.0 <= status["input"]["rate_hz"] <= 100.0, status["input"]
+    assert status["teleop"]["precision_scale"] == 0.3  # --precision-scale, for the HUD toggle
     lat = status["latency_ms"]
     assert 0.0 < lat["pipeline_p50"] <= lat["pipeline_p99"] < 50.0, lat

@@ -7,7 +7,6 @@ import type { ClientState } from "./state";
 
 /** After an e-stop, its button cannot clear it for this long (no double-poke release) [ms]. */
 export const ESTOP_CLEAR_LOCKOUT_MS = 1000;
-export const PRECISION_SCALE = 0.3;
 
 export class Actions {
   private estopAtMs = -Infinity;
@@ -33,7 +32,7 @@ export class Actions {
         msg = s.teleop === "engaged" ? { type: "pause" } : { type: "engage" };
         break;
       case "precision":
-        msg = { type: "scale", scale: s.scale < 0.99 ? 1.0 : PRECISION_SCALE };
+        msg = { type: "scale", scale: s.scale < 0.99 ? 1.0 : s.precisionScale };
         break;
       case "record":
         msg = s.recording ? { type: "record_stop", keep: true } : { type: "record_start", task: this.taskName() };

@@ -210,7 +210,13 @@ export interface ServerStatus {
     end_effectors: Record<string, { position: number[]; wxyz: number[] }>;
     grippers: Record<string, number>;
   };
-  teleop: { state: TeleopState; scale: number; operator_connected: boolean };
+  teleop: {
+    state: TeleopState;
+    scale: number;
+    operator_connected: boolean;
+    /** The server's --precision-scale: what the Precision toggle switches to. */
+    precision_scale?: number;
+  };
   input: { frames_accepted: number; frames_rejected: number; rate_hz: number };
   latency_ms: { pipeline_p50: number; pipeline_p99: number };
   recording: { active: boolean; episode_index: number | null; frames: number };

@@ -5,6 +5,9 @@
 
 import { FRAME_REJECTION_CODES, type ServerMessage, type ServerStatus, type TeleopState } from "./protocol";
 
+/** The Precision toggle's scale until the server's status says its `--precision-scale`. */
+export const PRECISION_SCALE = 0.3;
+
 export type ConnectionState = "connecting" | "open" | "closed";
 export type HandLook = "engaged" | "idle" | "rejected" | "estopped";
 
@@ -21,6 +24,7 @@ export interface ClientState {
   setup: string | null;
   teleop: TeleopState | "unknown";
   scale: number;
+  precisionScale: number;
   serverRateHz: number;
   framesAccepted: number;
   framesRejected: number;
@@ -59,6 +63,7 @@ export function initialState(): ClientState {
     setup: null,
     teleop: "unknown",
     scale: 1.0,
+    precisionScale: PRECISION_SCALE,
     serverRateHz: 0,
     framesAccepted: 0,
     framesRejected: 0,
@@ -86,6 +91,7 @@ export function initialState(): ClientState {
 function applyStatus(s: ClientState, st: ServerStatus, nowMs: number): void {
   s.teleop = st.teleop?.state ?? s.teleop;
   s.scale = st.teleop?.scale ?? s.scale;
+  s.precisionScale = st.teleop?.precision_scale ?? s.precisionScale;
   s.serverRateHz = st.input?.rate_hz ?? 0;
   s.framesAccepted = st.input?.frames_accepted ?? 0;
   s.framesRejected = st.input?.frames_rejected ?? 0;

@@ -4,7 +4,7 @@ import assert from "node:assert/strict";
 
 import { Actions, ESTOP_CLEAR_LOCKOUT_MS } from "../actions";
 import type { ClientMessage } from "../protocol";
-import { initialState } from "../state";
+import { applyMessage, initialState } from "../state";
 
 function setup(connected = true) {
   const state = initialState();
@@ -37,6 +37,13 @@ test("engage toggles with the server's teleop state; precision toggles the scale
     { type: "scale", scale: 0.3 },
     { type: "scale", scale: 1.0 },
   ]);
+});
+
+test("precision switches to the server's --precision-scale once status reports it", () => {
+  const { state, sent, actions } = setup();
+  applyMessage(state, { type: "status", teleop: { state: "engaged", scale: 1.0, operator_connected: true, precision_scale: 0.2 } } as never, 0);
+  actions.press("precision");
+  assert.deepEqual(sent, [{ type: "scale", scale: 0.2 }]);
 });
 
 test("record starts with the task name, then keeps or discards", () => {
