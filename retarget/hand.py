@@ -42,9 +42,6 @@ class Joint(IntEnum):
     PINKY_TIP = 24
 
 
-FINGERTIPS = (Joint.THUMB_TIP, Joint.INDEX_TIP, Joint.MIDDLE_TIP, Joint.RING_TIP, Joint.PINKY_TIP)
-
-
 def wrist_pose(joints: Array) -> tuple[Array, Array]:
     """(position [m], rotation matrix) of the wrist from a (25, 7) wxyz joint array."""
     return joints[Joint.WRIST, :3].copy(), quat_to_mat(joints[Joint.WRIST, 3:7])

@@ -45,20 +45,6 @@ def mat_to_quat(R: npt.ArrayLike) -> Array:
     return out if out[0] >= 0 else -out
 
 
-def quat_mul(a_wxyz: npt.ArrayLike, b_wxyz: npt.ArrayLike) -> Array:
-    """Hamilton product a ⊗ b (wxyz)."""
-    aw, ax, ay, az = np.asarray(a_wxyz, dtype=np.float64)
-    bw, bx, by, bz = np.asarray(b_wxyz, dtype=np.float64)
-    return np.array(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
-    )
-
-
 def quat_from_axis_angle(axis: npt.ArrayLike, angle_rad: float) -> Array:
     a = np.asarray(axis, dtype=np.float64)
     a = a / np.linalg.norm(a)
@@ -85,10 +71,3 @@ def rot_y(angle_rad: float) -> Array:
 def rot_z(angle_rad: float) -> Array:
     c, s = np.cos(angle_rad), np.sin(angle_rad)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def orthonormalize(R: npt.ArrayLike) -> Array:
-    """Nearest rotation matrix (SVD projection onto SO(3))."""
-    u, _, vt = np.linalg.svd(np.asarray(R, dtype=np.float64))
-    d = np.sign(np.linalg.det(u @ vt))
-    return u @ np.diag([1.0, 1.0, d]) @ vt

@@ -41,7 +41,6 @@ class Session:
         self.reason = "waiting for the operator to engage"
         self.operator_connected = False
         self._last_input_ns = 0  # newest valid (tracked-hand) frame
-        self.changed_at_ns = time.monotonic_ns()
 
     # -- read ----------------------------------------------------------------------------------------
     @property
@@ -69,7 +68,6 @@ class Session:
     def _set(self, state: TeleopState, reason: str) -> None:
         self._state = state
         self.reason = reason
-        self.changed_at_ns = time.monotonic_ns()
 
     def engage(self, now_ns: int | None = None) -> TeleopState:
         now = time.monotonic_ns() if now_ns is None else now_ns
