@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from robots.base import RobotHealth, SimAccess
 from robots.spec import EndEffectorPose, RobotCommand, RobotSpec, RobotState
 
 log = logging.getLogger(__name__)
@@ -31,7 +32,10 @@ class SimulationUnstable(RuntimeError):
 
 
 class MujocoSim:
-    """A `Robot` backed by a MuJoCo scene. Thread `sim-physics` owns `data`; others use copies."""
+    """A `Robot` backed by a MuJoCo scene. Thread `sim-physics` owns `data`; others use copies.
+
+    It is its own `SimAccess` (`sim`): the model, `qpos` copies and the teleporting reset.
+    """
 
     backend = "sim"
 
@@ -51,8 +55,9 @@ class MujocoSim:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self.resets = 0
+        self.resets = 0  # the sim reset itself home after going unstable (health().faults)
         self.last_error: str | None = None
+        self.sim: SimAccess | None = self
 
         def qadr(name: str) -> int:
             return int(model.joint(name).qposadr[0])
@@ -155,6 +160,27 @@ class MujocoSim:
         with self._lock:
             self._home()
 
+    def halt(self) -> None:
+        """Hold where the robot is now: the measured joints become the targets."""
+        with self._lock:
+            q = self._coordinates()
+            offset = 0
+            for arm in self.spec.arms:
+                n = len(arm.joint_names)
+                self._ctrl[self._arm_actuators[arm.name]] = q[offset : offset + n]
+                offset += n
+            for hand in self.spec.hands:
+                n = len(hand.joint_names)
+                self._ctrl[self._hand_actuators[hand.name]] = q[offset : offset + n]
+                offset += n
+
+    def health(self) -> RobotHealth:
+        # A sim is always connected; an unstable step resets it home by itself (counted).
+        return RobotHealth(connected=True, faults=self.resets, last_error=self.last_error)
+
+    def recover(self) -> None:
+        """Nothing to clear: the sim recovers from instability itself."""
+
     def _home(self) -> None:
         """Home configuration, objects back in place, grippers open (caller holds the lock)."""
         mujoco.mj_resetData(self.model, self.data)  # also zeroes MuJoCo's warning counters
@@ -254,6 +280,7 @@ class MujocoSim:
             grippers=grippers,
             sim_time=float(d.time),
             fingertips=tips,
+            robot_time_s=float(d.time),
         )
 
     def _run(self) -> None:

@@ -116,11 +116,17 @@ class EndEffectorPose:
 class RobotState:
     """A snapshot of the robot, taken by the backend's own thread."""
 
-    t_ns: int  # time.monotonic_ns() when measured
+    t_ns: int  # time.monotonic_ns() when measured (this machine's clock)
     q: Array  # positions of `RobotSpec.joint_names` [rad or m]
-    end_effectors: dict[str, EndEffectorPose]
-    grippers: dict[str, float]  # 0 open … 1 closed
-    sim_time: float = 0.0  # [s], 0 for real robots
+    end_effectors: dict[str, EndEffectorPose]  # FK of the measured joints
+    grippers: dict[str, float]  # measured closure, 0 open … 1 closed
+    sim_time: float = 0.0  # [s] the simulation's clock; 0 for real robots
+    # Velocities of `joint_names` [rad/s or m/s]; empty where the backend cannot measure them.
+    dq: Array = field(default_factory=lambda: np.zeros(0))
+    # The robot's own timestamp of this measurement [s] (libfranka's, the SDK's, sim time).
+    robot_time_s: float = 0.0
+    # Gripper widths [m] where the gripper reports one (Franka, xArm), per gripper.
+    gripper_widths: dict[str, float] = field(default_factory=dict)
     # Fingertip positions [m] in the robot base frame, per hand and finger.
     fingertips: dict[str, dict[str, Array]] = field(default_factory=dict)
 
@@ -132,3 +138,7 @@ class RobotCommand:
     arm_q: dict[str, Array]
     grippers: dict[str, float]
     hand_q: dict[str, Array] = field(default_factory=dict)  # order of `HandSpec.joint_names`
+    # The end-effector targets the joints were solved for (drivers that stream Cartesian poses
+    # use these; every backend must accept joint targets).
+    ee_targets: dict[str, EndEffectorPose] = field(default_factory=dict)
+    t_ns: int = 0  # time.monotonic_ns() when the control loop issued it
