@@ -40,7 +40,7 @@ def _triangles(glb: bytes) -> int:
 
 def _setup(name: str, sample_s: float) -> dict[str, Any]:
     robot = get_setup(name).make_sim()
-    model = robot.model  # type: ignore[attr-defined]
+    model = robot.model
     spec = robot.spec
     info = SceneInfo(model, spec)
     t0 = time.perf_counter()

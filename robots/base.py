@@ -6,8 +6,9 @@ backend probes it for other attributes; what only a simulation can do sits behin
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
 
 import mujoco
 import numpy as np
@@ -36,6 +37,18 @@ class RobotHealth:
     @property
     def ok(self) -> bool:
         return self.connected and not self.fault
+
+
+@dataclass(frozen=True)
+class DriverRequest:
+    """What `--backend NAME` hands a driver factory: the address and every setting.
+
+    `host` is `--robot-host` ("LEFT,RIGHT" for two arms); `options` is the server's settings as a
+    flat mapping, of which each driver reads its own prefixed keys (`franka_*`, `xarm_*`, …).
+    """
+
+    host: str
+    options: Mapping[str, Any] = field(default_factory=dict)
 
 
 class RobotUnavailable(RuntimeError):

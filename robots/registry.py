@@ -2,17 +2,34 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-from robots.base import Robot
+from robots.base import DriverRequest, Robot
 from robots.spec import RobotSpec
+
+if TYPE_CHECKING:
+    from robots.sim import MujocoSim
+
+DriverFactory = Callable[[DriverRequest], Robot]
 
 
 @dataclass(frozen=True)
 class Setup:
+    """A named setup: its spec, its simulation, and the real-robot drivers that can drive it.
+
+    `drivers` maps a `--backend` name to a factory; a factory imports its SDK only when called,
+    so a missing extra is an error only for who selects that backend.
+    """
+
     spec: RobotSpec
-    make_sim: Callable[[], Robot]
+    make_sim: Callable[[], MujocoSim]
+    drivers: Mapping[str, DriverFactory] = field(default_factory=dict)
+
+    @property
+    def backends(self) -> tuple[str, ...]:
+        return ("sim", *self.drivers)
 
 
 class UnknownSetup(KeyError):
@@ -24,7 +41,7 @@ class UnknownSetup(KeyError):
         return f"unknown robot setup {self.name!r}; known setups: {', '.join(setup_names())}"
 
 
-def _panda_sim() -> Robot:
+def _panda_sim() -> MujocoSim:
     from robots import panda
     from robots.sim import GripperDriver, MujocoSim
 
@@ -39,28 +56,28 @@ def _panda_sim() -> Robot:
     return MujocoSim(panda.SPEC, panda.build_scene(), grippers)
 
 
-def _franka_allegro_sim() -> Robot:
+def _franka_allegro_sim() -> MujocoSim:
     from robots import arm_hand
     from robots.sim import MujocoSim
 
     return MujocoSim(arm_hand.FRANKA_SPEC, arm_hand.franka_scene(), {})
 
 
-def _kinova_allegro_sim() -> Robot:
+def _kinova_allegro_sim() -> MujocoSim:
     from robots import arm_hand
     from robots.sim import MujocoSim
 
     return MujocoSim(arm_hand.KINOVA_SPEC, arm_hand.kinova_scene(), {})
 
 
-def _allegro_sim() -> Robot:
+def _allegro_sim() -> MujocoSim:
     from robots import allegro
     from robots.sim import MujocoSim
 
     return MujocoSim(allegro.SPEC, allegro.build_scene(), {})
 
 
-def _xarm_bimanual_sim() -> Robot:
+def _xarm_bimanual_sim() -> MujocoSim:
     from robots import xarm_bimanual as xb
     from robots.sim import GripperDriver, MujocoSim
 
@@ -76,7 +93,7 @@ def _xarm_bimanual_sim() -> Robot:
     return MujocoSim(xb.SPEC, xb.build_scene(), grippers)
 
 
-def _stretch_sim() -> Robot:
+def _stretch_sim() -> MujocoSim:
     from robots import stretch
     from robots.sim import GripperDriver, MujocoSim
 

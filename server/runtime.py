@@ -117,8 +117,11 @@ class Runtime:
 
     def reset_sim(self) -> None:
         """Pause, put robot and objects home; the old command is forgotten (REST and dashboard)."""
+        sim = self.robot.sim
+        if sim is None:
+            raise RuntimeError("not a simulation")
         self.session.pause("simulation reset")
-        self.robot.reset()
+        sim.reset()
         self.control.last_command = None  # the robot holds home now, not the old command
 
     def take_over(self, conn_id: int) -> None:
