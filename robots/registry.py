@@ -56,6 +56,21 @@ def _panda_sim() -> MujocoSim:
     return MujocoSim(panda.SPEC, panda.build_scene(), grippers)
 
 
+def _fr3_sim() -> MujocoSim:
+    from robots import fr3, panda
+    from robots.sim import GripperDriver, MujocoSim
+
+    grippers = {
+        "right": GripperDriver(
+            actuator="actuator8",
+            to_ctrl=panda.gripper_ctrl,
+            joint="finger_joint1",
+            from_q=panda.gripper_closure,
+        )
+    }
+    return MujocoSim(fr3.SPEC, fr3.build_scene(), grippers)
+
+
 def _franka_allegro_sim() -> MujocoSim:
     from robots import arm_hand
     from robots.sim import MujocoSim
@@ -109,10 +124,11 @@ def _stretch_sim() -> MujocoSim:
 
 
 def _setups() -> dict[str, Setup]:
-    from robots import allegro, arm_hand, panda, stretch, xarm_bimanual
+    from robots import allegro, arm_hand, fr3, panda, stretch, xarm_bimanual
 
     return {
         "panda": Setup(spec=panda.SPEC, make_sim=_panda_sim),
+        "fr3": Setup(spec=fr3.SPEC, make_sim=_fr3_sim, drivers={"franka": fr3.make_franka}),
         "franka-allegro": Setup(spec=arm_hand.FRANKA_SPEC, make_sim=_franka_allegro_sim),
         "kinova-allegro": Setup(spec=arm_hand.KINOVA_SPEC, make_sim=_kinova_allegro_sim),
         "xarm7-bimanual": Setup(spec=xarm_bimanual.SPEC, make_sim=_xarm_bimanual_sim),

@@ -1,0 +1,1 @@
+"""Real-robot drivers behind `--backend NAME`; each imports its SDK only when selected."""

@@ -1,0 +1,278 @@
+"""The Franka driver against franky-sim: a MuJoCo FR3 speaking libfranka's protocol on loopback.
+
+One franky-sim process per module (it takes a few seconds to start), on a random 127.x.y.z so
+parallel runs do not collide; the kill/restart test runs last and leaves a fresh server behind.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from retarget.ik import ArmIK
+from robots import fr3
+from robots.base import DriverRequest, RobotUnavailable
+from robots.drivers.franka import FrankaDriver, FrankaOptions
+from robots.drivers.franky_sim_process import FrankySimProcess, random_loopback
+from robots.registry import get_setup
+from robots.spec import RobotCommand
+
+SIM_OPTIONS = FrankaOptions(realtime=False)  # franky-sim: no realtime kernel needed
+ARM = "right"
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float, interval: float = 0.01) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(interval)
+    return False
+
+
+@pytest.fixture(scope="module")
+def franky_sim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[FrankySimProcess]:
+    log = Path(tmp_path_factory.mktemp("franky_sim")) / "franky_sim.log"
+    sim = FrankySimProcess(log_path=log)
+    sim.start()
+    try:
+        yield sim
+    finally:
+        sim.stop()
+
+
+@pytest.fixture(scope="module")
+def driver(franky_sim: FrankySimProcess) -> Iterator[FrankaDriver]:
+    setup = get_setup("fr3")
+    robot = setup.drivers["franka"](
+        DriverRequest(host=franky_sim.host, options={"franka_realtime": False})
+    )
+    assert isinstance(robot, FrankaDriver)
+    robot.start()
+    try:
+        yield robot
+    finally:
+        robot.stop()
+
+
+def stream(
+    driver: FrankaDriver, targets: Callable[[float], np.ndarray], duration: float, closure=0.0
+) -> None:
+    """Send joint targets at the control rate, as the control loop does."""
+    dt = 1.0 / fr3.SPEC.control_rate_hz
+    t0 = time.monotonic()
+    k = 0
+    while (t := time.monotonic() - t0) < duration:
+        driver.command(
+            RobotCommand(arm_q={ARM: targets(t)}, grippers={ARM: closure}, t_ns=time.monotonic_ns())
+        )
+        k += 1
+        time.sleep(max(0.0, t0 + k * dt - time.monotonic()))
+
+
+def hold(driver: FrankaDriver, q: np.ndarray, duration: float) -> None:
+    stream(driver, lambda t: q, duration)
+
+
+def go_home(driver: FrankaDriver) -> None:
+    hold(driver, np.array(fr3.HOME_Q), 1.5)
+
+
+def test_connects_and_reports_state(driver: FrankaDriver) -> None:
+    s0 = driver.state()
+    assert s0.q.shape == (7,)
+    assert np.allclose(s0.q, fr3.HOME_Q, atol=0.02)  # franky-sim starts at its ready pose
+    assert s0.dq.shape == (7,)
+    assert wait_for(lambda: driver.state().robot_time_s > s0.robot_time_s + 0.05, 2.0)
+    assert 0.0 < driver.state().gripper_widths[ARM] <= fr3.GRIPPER_MAX_WIDTH + 1e-3
+    h = driver.health()
+    assert h.connected and not h.fault and h.faults == 0
+
+
+def test_fk_matches_the_pose_libfranka_reports(driver: FrankaDriver) -> None:
+    """Our FK (Panda model, FR3 limits) against franky's O_T_EE within 1 mm, 1°."""
+    configs = [
+        fr3.HOME_Q,
+        (0.4, -0.3, 0.2, -2.0, 0.3, 1.9, 0.2),
+        (-0.6, 0.4, -0.3, -1.2, -0.5, 2.4, 1.4),
+        (0.2, 0.8, 0.5, -1.8, 0.9, 1.2, -0.8),
+    ]
+    for q in configs:
+        hold(driver, np.array(q), 1.6)
+        s = driver.state()
+        p, wxyz = driver.franka_pose()
+        ours = s.end_effectors[ARM]
+        assert np.linalg.norm(ours.position - p) < 1e-3, (q, ours.position, p)
+        assert abs(abs(float(np.dot(ours.wxyz, wxyz))) - 1.0) < 2e-4  # ≈ 1.1°
+    go_home(driver)
+
+
+def test_fk_matches_franky_sims_own_fr3_model(driver: FrankaDriver) -> None:
+    """The kinematic model agrees with the FR3 MJCF franky-sim simulates (loaded from the
+    installed package at run time, never copied into xrteach)."""
+    assets = Path(str(importlib.resources.files("franky_sim") / "assets"))
+    spec = mujoco.MjSpec.from_file(str(assets / "fr3.xml"))
+    spec.meshdir = str(assets / "meshes")
+    spec.body("hand").add_site(name="tcp", pos=[0, 0, 0.1034])
+    theirs = spec.compile()
+    ours = fr3.kinematic_model()
+    d_theirs, d_ours = mujoco.MjData(theirs), mujoco.MjData(ours)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = rng.uniform(np.array(fr3.Q_MIN), np.array(fr3.Q_MAX))
+        for i, j in enumerate(fr3.ARM_JOINTS):
+            d_theirs.qpos[theirs.joint(f"fr3_{j}").qposadr[0]] = q[i]
+            d_ours.qpos[ours.joint(j).qposadr[0]] = q[i]
+        mujoco.mj_kinematics(theirs, d_theirs)
+        mujoco.mj_kinematics(ours, d_ours)
+        gap = d_theirs.site("tcp").xpos - d_ours.site(fr3.SPEC.arms[0].ee_site).xpos
+        assert np.linalg.norm(gap) < 1e-4
+    # Same joint limits as franky-sim's FR3.
+    for i, j in enumerate(fr3.ARM_JOINTS):
+        assert np.allclose(theirs.joint(f"fr3_{j}").range, (fr3.Q_MIN[i], fr3.Q_MAX[i]))
+
+
+def test_moves_10cm_forward_and_back(driver: FrankaDriver) -> None:
+    go_home(driver)
+    model = fr3.kinematic_model()
+    ik = ArmIK(model, fr3.SPEC.arms, dt=1.0 / fr3.SPEC.control_rate_hz)
+    ik.sync({ARM: driver.state().q})
+    p0, R0 = ik.ee_pose(ARM)
+    start, _ = driver.franka_pose()
+
+    def along(offset: Callable[[float], float]) -> Callable[[float], np.ndarray]:
+        def targets(t: float) -> np.ndarray:
+            p = p0 + np.array([offset(t), 0.0, 0.0])
+            return ik.solve({ARM: (p, R0)})[ARM]
+
+        return targets
+
+    ramp = 0.5  # 10 cm at 0.2 m/s
+    stream(driver, along(lambda t: 0.1 * min(t / ramp, 1.0)), ramp + 1.2)
+    there, _ = driver.franka_pose()
+    assert np.linalg.norm(there - (start + [0.1, 0.0, 0.0])) < 3e-3, there - start
+    stream(driver, along(lambda t: 0.1 * max(1.0 - t / ramp, 0.0)), ramp + 1.2)
+    back, _ = driver.franka_pose()
+    assert np.linalg.norm(back - start) < 3e-3, back - start
+
+
+def test_gripper_closes_and_opens(driver: FrankaDriver) -> None:
+    q = driver.state().q.copy()
+    stream(driver, lambda t: q, 2.5, closure=1.0)
+    assert driver.state().gripper_widths[ARM] < 0.005
+    assert driver.state().grippers[ARM] > 0.9
+    stream(driver, lambda t: q, 2.5, closure=0.0)
+    assert driver.state().gripper_widths[ARM] > 0.07
+
+
+def test_halt_stops_a_motion_within_100ms(driver: FrankaDriver) -> None:
+    go_home(driver)
+    q0 = np.array(fr3.HOME_Q)
+    far = q0 + np.array([0.8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    stream(driver, lambda t: far, 0.35)  # joint 1 at its 2 rad/s cap by now
+    assert driver.state().dq[0] > 0.8
+    q_halt = driver.state().q[0]
+    t0 = time.monotonic()
+    driver.halt()
+    # The travel in the commanded direction ends within 100 ms (franky-sim then settles back
+    # onto the pose where the stop arrived, as the real arm's hold does).
+    assert wait_for(lambda: driver.state().dq[0] < 0.05, 1.0, interval=0.002)
+    assert time.monotonic() - t0 < 0.1
+    assert driver.state().q[0] - q_halt < 0.1  # < 50 ms at 2 rad/s
+    assert wait_for(lambda: np.abs(driver.state().dq).max() < 0.02, 2.0)
+    q_stopped = driver.state().q.copy()
+    time.sleep(0.3)  # and it holds there
+    assert np.abs(driver.state().q - q_stopped).max() < 0.01
+    go_home(driver)
+
+
+def test_targets_beyond_joint_limits_never_reach_the_robot(driver: FrankaDriver) -> None:
+    go_home(driver)
+    bad = np.array(fr3.HOME_Q)
+    bad[3] = 0.3  # joint 4's upper limit is −0.1518
+    bad[0] = 3.5  # joint 1's is 2.7437
+    before = driver.clipped_targets
+    stream(driver, lambda t: bad, 2.5)
+    q = driver.state().q
+    margin = driver.options.limit_margin
+    assert q[3] <= fr3.Q_MAX[3] - margin + 0.01, q
+    assert q[0] <= fr3.Q_MAX[0] - margin + 0.01, q
+    assert q[3] > fr3.Q_MAX[3] - margin - 0.02  # it went as far as allowed, no further
+    assert driver.clipped_targets > before
+    assert not driver.health().fault
+    go_home(driver)
+
+
+def test_non_finite_target_is_a_fault_and_nothing_moves(driver: FrankaDriver) -> None:
+    go_home(driver)
+    faults = driver.health().faults
+    q = np.array(fr3.HOME_Q)
+    bad = q.copy()
+    bad[2] = np.nan
+    driver.command(RobotCommand(arm_q={ARM: bad}, grippers={}, t_ns=time.monotonic_ns()))
+    h = driver.health()
+    assert h.fault and h.fault_code == "bad_command" and h.faults == faults + 1
+    assert "Recover" in (h.fault_text or "")
+    # Ignored while faulted.
+    stream(driver, lambda t: q + 0.3, 0.5)
+    assert np.abs(driver.state().q - q).max() < 0.01
+    driver.recover()
+    assert driver.health().ok
+
+
+def test_killed_robot_is_a_fault_then_recover_after_restart(
+    driver: FrankaDriver, franky_sim: FrankySimProcess
+) -> None:
+    go_home(driver)
+    faults = driver.health().faults
+    far = np.array(fr3.HOME_Q) + np.array([0.6, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    stream(driver, lambda t: far, 0.2)
+    franky_sim.kill()
+    t_kill = time.monotonic()
+    stream(driver, lambda t: far, 0.6)  # the control loop keeps sending; nothing raises
+    assert wait_for(lambda: driver.health().fault, 2.0)
+    h = driver.health()
+    assert h.fault_code == "connection_lost" and not h.connected and h.faults == faults + 1
+    assert franky_sim.host in (h.fault_text or "") and "recover" in (h.fault_text or "")
+    assert time.monotonic() - t_kill < 2.0
+    with pytest.raises(Exception, match="still cannot reach"):
+        driver.recover()  # the robot is still gone
+    franky_sim.start()
+    driver.recover()
+    h = driver.health()
+    assert h.ok and h.faults == faults + 1
+    t = driver.state().robot_time_s
+    assert wait_for(lambda: driver.state().robot_time_s > t, 2.0)
+    # Motion never resumes by itself: the arm stays at franky-sim's start pose.
+    time.sleep(0.3)
+    assert np.allclose(driver.state().q, fr3.HOME_Q, atol=0.02)
+    hold(driver, np.array(fr3.HOME_Q) + 0.05, 1.2)  # and it drives again once commanded
+    assert np.allclose(driver.state().q, np.array(fr3.HOME_Q) + 0.05, atol=0.01)
+
+
+def test_unreachable_robot_names_the_flag() -> None:
+    robot = FrankaDriver(fr3.SPEC, random_loopback(), SIM_OPTIONS)
+    with pytest.raises(RobotUnavailable, match="--robot-host"):
+        robot.start()
+
+
+def test_missing_extra_names_the_install(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "franky", None)  # `import franky` raises ImportError
+    robot = FrankaDriver(fr3.SPEC, "127.0.0.1", SIM_OPTIONS)
+    with pytest.raises(RobotUnavailable, match=r"pip install 'xrteach\[franka\]'"):
+        robot.start()
+
+
+def test_options_come_from_prefixed_settings() -> None:
+    o = FrankaOptions.from_mapping(
+        {"franka_dynamics_factor": "0.3", "franka_realtime": False, "xarm_speed": 9}
+    )
+    assert o.dynamics_factor == 0.3 and o.realtime is False
+    assert o.velocity_gain == FrankaOptions().velocity_gain
