@@ -81,8 +81,41 @@ def hold(driver: FrankaDriver, q: np.ndarray, duration: float) -> None:
     stream(driver, lambda t: q, duration)
 
 
+def hold_until(
+    driver: FrankaDriver,
+    q: np.ndarray,
+    done: Callable[[], bool],
+    timeout: float = 8.0,
+    closure: float = 0.0,
+) -> bool:
+    """Stream `q` until `done()` (franky-sim runs at 0.4–1× real time on a loaded machine)."""
+    dt = 1.0 / fr3.SPEC.control_rate_hz
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        driver.command(
+            RobotCommand(arm_q={ARM: q}, grippers={ARM: closure}, t_ns=time.monotonic_ns())
+        )
+        if done():
+            return True
+        time.sleep(dt)
+    return False
+
+
+def still(driver: FrankaDriver) -> bool:
+    """Joints 1–6 at rest (franky-sim's joint 7 chatters ±0.08 rad/s within ±2 mrad at rest)."""
+    return bool(np.abs(driver.state().dq[:6]).max() < 0.01)
+
+
+def settled_at(driver: FrankaDriver, q: np.ndarray, tol: float = 0.003) -> Callable[[], bool]:
+    def done() -> bool:
+        return bool(np.abs(driver.state().q - q).max() < tol and still(driver))
+
+    return done
+
+
 def go_home(driver: FrankaDriver) -> None:
-    hold(driver, np.array(fr3.HOME_Q), 1.5)
+    home = np.array(fr3.HOME_Q)
+    assert hold_until(driver, home, settled_at(driver, home, 0.005))
 
 
 def test_connects_and_reports_state(driver: FrankaDriver) -> None:
@@ -105,7 +138,7 @@ def test_fk_matches_the_pose_libfranka_reports(driver: FrankaDriver) -> None:
         (0.2, 0.8, 0.5, -1.8, 0.9, 1.2, -0.8),
     ]
     for q in configs:
-        hold(driver, np.array(q), 1.6)
+        assert hold_until(driver, np.array(q), settled_at(driver, np.array(q)))
         s = driver.state()
         p, wxyz = driver.franka_pose()
         ours = s.end_effectors[ARM]
@@ -154,41 +187,52 @@ def test_moves_10cm_forward_and_back(driver: FrankaDriver) -> None:
 
         return targets
 
-    ramp = 0.5  # 10 cm at 0.2 m/s
-    stream(driver, along(lambda t: 0.1 * min(t / ramp, 1.0)), ramp + 1.2)
+    ramp = 0.5  # 10 cm at 0.2 m/s, then hold the last target until the arm settles
+    goal = start + np.array([0.1, 0.0, 0.0])
+
+    def near(p: np.ndarray) -> Callable[[], bool]:
+        return lambda: bool(np.linalg.norm(driver.franka_pose()[0] - p) < 2e-3 and still(driver))
+
+    stream(driver, along(lambda t: 0.1 * min(t / ramp, 1.0)), ramp)
+    q_there = along(lambda t: 0.1)(0.0)
+    assert hold_until(driver, q_there, near(goal))
+    time.sleep(0.2)  # after settling, with the stream idle, it stays
     there, _ = driver.franka_pose()
-    assert np.linalg.norm(there - (start + [0.1, 0.0, 0.0])) < 3e-3, there - start
-    stream(driver, along(lambda t: 0.1 * max(1.0 - t / ramp, 0.0)), ramp + 1.2)
+    assert np.linalg.norm(there - goal) < 3e-3, there - start
+    stream(driver, along(lambda t: 0.1 * max(1.0 - t / ramp, 0.0)), ramp)
+    q_back = along(lambda t: 0.0)(0.0)
+    assert hold_until(driver, q_back, near(start))
     back, _ = driver.franka_pose()
     assert np.linalg.norm(back - start) < 3e-3, back - start
 
 
 def test_gripper_closes_and_opens(driver: FrankaDriver) -> None:
     q = driver.state().q.copy()
-    stream(driver, lambda t: q, 2.5, closure=1.0)
-    assert driver.state().gripper_widths[ARM] < 0.005
+    width = lambda: driver.state().gripper_widths[ARM]  # noqa: E731
+    assert hold_until(driver, q, lambda: width() < 0.005, closure=1.0)
     assert driver.state().grippers[ARM] > 0.9
-    stream(driver, lambda t: q, 2.5, closure=0.0)
-    assert driver.state().gripper_widths[ARM] > 0.07
+    assert hold_until(driver, q, lambda: width() > 0.07, closure=0.0)
 
 
 def test_halt_stops_a_motion_within_100ms(driver: FrankaDriver) -> None:
     go_home(driver)
     q0 = np.array(fr3.HOME_Q)
     far = q0 + np.array([0.8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-    stream(driver, lambda t: far, 0.35)  # joint 1 at its 2 rad/s cap by now
-    assert driver.state().dq[0] > 0.8
-    q_halt = driver.state().q[0]
+    assert hold_until(driver, far, lambda: driver.state().dq[0] > 1.5)  # near its 2 rad/s cap
+    s0 = driver.state()
     t0 = time.monotonic()
     driver.halt()
-    # The travel in the commanded direction ends within 100 ms (franky-sim then settles back
-    # onto the pose where the stop arrived, as the real arm's hold does).
-    assert wait_for(lambda: driver.state().dq[0] < 0.05, 1.0, interval=0.002)
-    assert time.monotonic() - t0 < 0.1
-    assert driver.state().q[0] - q_halt < 0.1  # < 50 ms at 2 rad/s
-    assert wait_for(lambda: np.abs(driver.state().dq).max() < 0.02, 2.0)
+    assert time.monotonic() - t0 < 0.05  # libfranka's stop is sent at once
+    # The travel in the commanded direction ends within 100 ms of the robot's own clock
+    # (franky-sim may run slower than real time here; its clock is the physics').
+    assert wait_for(lambda: driver.state().dq[0] < 0.05, 2.0, interval=0.002)
+    s1 = driver.state()
+    assert s1.robot_time_s - s0.robot_time_s < 0.1 + 1.0 / fr3.SPEC.control_rate_hz
+    assert s1.q[0] - s0.q[0] < 0.1  # < 50 ms at 2 rad/s
+    # franky-sim then settles back onto the pose where the stop arrived, and holds.
+    assert wait_for(lambda: still(driver), 6.0)
     q_stopped = driver.state().q.copy()
-    time.sleep(0.3)  # and it holds there
+    time.sleep(0.3)
     assert np.abs(driver.state().q - q_stopped).max() < 0.01
     go_home(driver)
 
@@ -199,7 +243,9 @@ def test_targets_beyond_joint_limits_never_reach_the_robot(driver: FrankaDriver)
     bad[3] = 0.3  # joint 4's upper limit is −0.1518
     bad[0] = 3.5  # joint 1's is 2.7437
     before = driver.clipped_targets
-    stream(driver, lambda t: bad, 2.5)
+    edge = fr3.Q_MAX[3] - driver.options.limit_margin
+    assert hold_until(driver, bad, lambda: driver.state().q[3] > edge - 0.01 and still(driver))
+    stream(driver, lambda t: bad, 0.5)  # and pushing on changes nothing
     q = driver.state().q
     margin = driver.options.limit_margin
     assert q[3] <= fr3.Q_MAX[3] - margin + 0.01, q
@@ -253,8 +299,8 @@ def test_killed_robot_is_a_fault_then_recover_after_restart(
     # Motion never resumes by itself: the arm stays at franky-sim's start pose.
     time.sleep(0.3)
     assert np.allclose(driver.state().q, fr3.HOME_Q, atol=0.02)
-    hold(driver, np.array(fr3.HOME_Q) + 0.05, 1.2)  # and it drives again once commanded
-    assert np.allclose(driver.state().q, np.array(fr3.HOME_Q) + 0.05, atol=0.01)
+    moved = np.array(fr3.HOME_Q) + 0.05  # and it drives again once commanded
+    assert hold_until(driver, moved, settled_at(driver, moved, 0.01))
 
 
 def test_unreachable_robot_names_the_flag() -> None:

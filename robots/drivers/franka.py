@@ -20,6 +20,7 @@ import logging
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
@@ -143,6 +144,8 @@ class FrankaDriver:
         self._halting = False
         self.clipped_targets = 0  # targets moved inside the joint limits before streaming
         self.sent_motions = 0
+        self.tick_periods_s: deque[float] = deque(maxlen=20_000)  # stream tick start → start
+        self.deadline_misses = 0  # ticks that started a whole period late
 
     # -- lifecycle -------------------------------------------------------------------------------
     def start(self) -> None:
@@ -371,7 +374,12 @@ class FrankaDriver:
         next_t = time.monotonic()
         last_robot_time = -1.0
         last_advance = time.monotonic()
+        last_start: float | None = None
         while not self._stop.is_set():
+            start = time.monotonic()
+            if last_start is not None:
+                self.tick_periods_s.append(start - last_start)
+            last_start = start
             next_t += period
             try:
                 self._tick()
@@ -389,6 +397,8 @@ class FrankaDriver:
             if delay > 0:
                 self._stop.wait(delay)
             else:
+                if delay < -period:
+                    self.deadline_misses += 1
                 next_t = time.monotonic()
 
     def _lost(self, why: str) -> None:

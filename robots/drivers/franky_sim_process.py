@@ -12,9 +12,9 @@ from __future__ import annotations
 import argparse
 import os
 import random
-import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -27,14 +27,12 @@ def random_loopback() -> str:
     return f"127.{rng.randint(1, 254)}.{rng.randint(1, 254)}.{rng.randint(1, 254)}"
 
 
-def _port_open(host: str, port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.settimeout(0.2)
-        return sock.connect_ex((host, port)) == 0
-
-
 class FrankySimProcess:
-    """One franky-sim server process; `start()` waits until it accepts connections."""
+    """One franky-sim server process; `start()` waits until its simulation loop runs.
+
+    Readiness is a file the child writes once the server is bound and stepping (a probe
+    connection to port 1337 would be taken by franky-sim as its one client).
+    """
 
     def __init__(self, host: str | None = None, log_path: Path | None = None) -> None:
         self.host = host or random_loopback()
@@ -43,8 +41,22 @@ class FrankySimProcess:
 
     def start(self, timeout_s: float = 60.0) -> None:
         log = open(self.log_path, "ab") if self.log_path else subprocess.DEVNULL  # noqa: SIM115
+        fd, ready_name = tempfile.mkstemp(prefix="franky-sim-ready-")
+        os.close(fd)
+        ready = Path(ready_name)
+        ready.unlink()
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "robots.drivers.franky_sim_process", "--host", self.host],
+            [
+                sys.executable,
+                "-m",
+                "robots.drivers.franky_sim_process",
+                "--host",
+                self.host,
+                "--ready-file",
+                str(ready),
+                "--parent-pid",
+                str(os.getpid()),
+            ],
             cwd=Path(__file__).resolve().parents[2],
             stdout=log,
             stderr=subprocess.STDOUT,
@@ -56,9 +68,10 @@ class FrankySimProcess:
                     f"franky-sim exited with code {self.proc.returncode} while starting"
                     + (f"; see {self.log_path}" if self.log_path else "")
                 )
-            if _port_open(self.host, ROBOT_PORT):
+            if ready.exists():
+                ready.unlink()
                 return
-            time.sleep(0.1)
+            time.sleep(0.05)
         self.stop()
         raise TimeoutError(
             f"franky-sim did not listen on {self.host}:{ROBOT_PORT} in {timeout_s} s"
@@ -91,6 +104,10 @@ class FrankySimProcess:
 def main() -> None:
     parser = argparse.ArgumentParser(description="Run franky-sim (one FR3) on a loopback address")
     parser.add_argument("--host", default="127.0.0.2", help="loopback address to bind")
+    parser.add_argument("--ready-file", help="written once the server is bound and stepping")
+    parser.add_argument(
+        "--parent-pid", type=int, default=0, help="exit when this process is gone (tests, bench)"
+    )
     args = parser.parse_args()
 
     import signal
@@ -109,8 +126,15 @@ def main() -> None:
         sim.add_robot()
         with SimulationServer(sim, hostname_candidates=[args.host]) as server:
             print(f"franky-sim: FR3 on {args.host}", flush=True)
+            server.run_once(realtime=True)
+            if args.ready_file:
+                Path(args.ready_file).write_text("ready\n")
+            ticks = 0
             while not stop["now"]:
                 server.run_once(realtime=True)
+                ticks += 1
+                if args.parent_pid and ticks % 500 == 0 and os.getppid() != args.parent_pid:
+                    break  # whoever started us is gone: never linger as an orphan
 
 
 if __name__ == "__main__":
