@@ -30,6 +30,7 @@ SUITES = [
     "bench.bench_dashboard",
     "bench.bench_video",
     "bench.bench_twin",
+    "bench.bench_franka",
 ]
 RESULTS = REPO / "bench" / "results.json"
 DOC = REPO / "docs" / "benchmarks.md"
@@ -233,12 +234,50 @@ def _twin_rows(r: dict[str, Any]) -> list[str]:
     return rows
 
 
+def _franka_rows(r: dict[str, Any]) -> list[str]:
+    rows = [
+        "| streaming mode (0.2 rad, 0.5 Hz sine on joint 1, 90 Hz) | measured amplitude | lag | "
+        "max error |",
+        "|---|---|---|---|",
+    ]
+    for mode, m in r.get("streaming_modes", {}).items():
+        rows.append(
+            f"| `{mode}` | {m['measured_amplitude_rad']} rad | {m['lag_ms']} ms | "
+            f"{m['max_error_rad']} rad |"
+        )
+    lat = r.get("latency", {}).get("command_to_measured_motion_ms")
+    ramp = r.get("ramp_10cm_0.2mps", {})
+    s = r.get("session", {})
+    rows += ["", "| what | measured | goal |", "|---|---|---|"]
+    if lat:
+        rows.append(f"| command → measured motion (0.05 rad step) | {_pp(lat, 'p50', 'p95')} | |")
+    if ramp:
+        rows.append(
+            f"| 10 cm ramp at 0.2 m/s (franky's EE pose) | lag {ramp['lag_ms']} ms, max error "
+            f"{ramp['max_error_during_ramp_mm']} mm during, {ramp['final_error_mm']} mm after "
+            f"{ramp['settle_s_after_ramp']} s (within 3 mm {ramp['time_to_within_3mm_s']} s after "
+            "the ramp) | final ≤ 3 mm |"
+        )
+    if s:
+        rows += [
+            f"| scripted session ({s['seconds']:.0f} s figure eight + gripper) | "
+            f"{s['reflex_errors']} reflex errors, {s['faults']} faults, {s['ik_failures']} IK "
+            "failures | 0 reflex errors |",
+            f"| driver stream period at 90 Hz | {_pp(s['stream_period_ms'])}; "
+            f"{s['stream_deadline_misses']} missed deadlines | 11.1 ms |",
+            f"| command → handed to franky | {_pp(s['command_to_send_ms'])} | |",
+            f"| franky-sim speed (robot clock / wall clock) | {s['franky_sim_realtime_factor']} | 1 |",
+        ]
+    return rows
+
+
 SECTIONS = {
     "setups": ("Robot setups and dexterous retargeting", _setups_rows),
     "recording": ("Recording (LeRobot v3)", _recording_rows),
     "dashboard": ("Dashboard (viser): control loop with it off, idle and watched", _dashboard_rows),
     "video": ("Camera feeds over WebRTC", _video_rows),
     "twin": ("Robot twin in the headset", _twin_rows),
+    "franka": ("Franka FR3 through franky, against franky-sim", _franka_rows),
 }
 
 
