@@ -336,11 +336,14 @@ class FrankaDriver:
 
     def _read_state(self) -> Any:
         """Read franky's state, publish ours (FK of the measured joints); returns franky's."""
-        with self._io:
+        with self._io:  # also serializes the FK on `_data` (stream thread, recover)
             robot = self._robot
             if robot is None:
                 return None
             s = robot.state
+            return self._publish(s)
+
+    def _publish(self, s: Any) -> Any:
         q = np.array(s.q, dtype=float)
         self._data.qpos[self._qadr] = q
         mujoco.mj_kinematics(self._model, self._data)
@@ -479,7 +482,7 @@ class FrankaDriver:
             )
             robot.move(motion, asynchronous=True)
             self.sent_motions += 1
-        with self._lock:
+        with self._lock:  # command issued → handed to franky (the robot reacts within ~1 ms)
             self._latency_ms = (time.monotonic_ns() - t_ns) / 1e6
 
     def _gripper_loop(self) -> None:
