@@ -214,6 +214,32 @@ def test_gripper_closes_and_opens(driver: FrankaDriver) -> None:
     assert hold_until(driver, q, lambda: width() > 0.07, closure=0.0)
 
 
+def test_gripper_ignores_closure_jitter(driver: FrankaDriver) -> None:
+    q = driver.state().q.copy()
+    assert hold_until(driver, q, lambda: driver.state().gripper_widths[ARM] > 0.07, closure=0.0)
+    actions = driver.gripper_actions
+    stream(driver, lambda t: q, 1.0, closure=0.0)
+    for closure in (0.45, 0.55, 0.42, 0.58, 0.5) * 4:  # inside the 0.4–0.6 band
+        stream(driver, lambda t: q, 0.05, closure=closure)
+    assert driver.gripper_actions == actions
+    assert driver.state().gripper_widths[ARM] > 0.07
+
+
+def test_a_stalled_stream_stops_the_arm_by_itself(driver: FrankaDriver) -> None:
+    """The robot-side watchdog: every velocity command ramps to zero after 40 ms."""
+    go_home(driver)
+    far = np.array(fr3.HOME_Q) + np.array([0.8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    assert hold_until(driver, far, lambda: driver.state().dq[0] > 1.0)
+    with driver._io:  # the driver's stream thread hangs (a stuck process, a GIL hog)
+        r0 = driver._robot.state.time.to_sec()
+        assert wait_for(lambda: abs(driver._robot.state.dq[0]) < 0.05, 2.0, interval=0.002)
+        stopped_after = driver._robot.state.time.to_sec() - r0
+    # hold, then the ramp down at franky's acceleration limit (10 rad/s²) from ≤ 2 rad/s
+    budget = driver.options.stream_hold_ms / 1000 + 2.0 / fr3.DDQ_MAX + 0.05
+    assert stopped_after < budget, stopped_after
+    go_home(driver)
+
+
 def test_halt_stops_a_motion_within_100ms(driver: FrankaDriver) -> None:
     go_home(driver)
     q0 = np.array(fr3.HOME_Q)

@@ -146,6 +146,7 @@ class FrankaDriver:
         self.sent_motions = 0
         self.tick_periods_s: deque[float] = deque(maxlen=20_000)  # stream tick start → start
         self.deadline_misses = 0  # ticks that started a whole period late
+        self.gripper_actions = 0  # grasp/open commands sent to the Franka Hand
 
     # -- lifecycle -------------------------------------------------------------------------------
     def start(self) -> None:
@@ -515,6 +516,7 @@ class FrankaDriver:
         if gripper is None:
             return
         o = self.options
+        self.gripper_actions += 1
         if action == "grasp":
             # Wide tolerances: a grasp on any object (or nothing) counts, the force holds it.
             future = gripper.grasp_async(0.0, o.gripper_speed, o.gripper_force, 0.08, 0.08)
