@@ -262,8 +262,9 @@ class FrankaDriver:
             robot = self._robot
             if robot is not None:
                 try:
+                    # Sent at once; the "preempted" error it leaves for the stream thread's next
+                    # poll is expected and ignored there.
                     robot.stop()
-                    robot.join_motion(0.2)
                 except Exception as exc:
                     if "preempted" not in str(exc):
                         log.warning("franka: halt: %s", exc)
