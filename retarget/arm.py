@@ -45,6 +45,7 @@ class ClutchedArmMapper:
         self.workspace_min = None if workspace_min is None else np.asarray(workspace_min, float)
         self.workspace_max = None if workspace_max is None else np.asarray(workspace_max, float)
         self.anchor: Anchor | None = None
+        self.clipped = False  # the last target was clipped to the workspace box
 
     def rotation_base_from_xr(self, head_yaw_rad: float) -> Array:
         """R_base_xr for an operator whose forward is `head_yaw_rad` about WebXR +Y."""
@@ -70,6 +71,20 @@ class ClutchedArmMapper:
             R_base_xr=self.rotation_base_from_xr(head_yaw_rad),
         )
 
+    def reanchor(
+        self, p_xr_hand: Array, R_xr_hand: Array, p_base_ee: Array, R_base_ee: Array
+    ) -> None:
+        """Clutch in again (a new input or a re-grip) keeping the operator's forward of engage."""
+        if self.anchor is None:
+            raise RuntimeError("set_anchor() must be called before reanchor()")
+        self.anchor = Anchor(
+            p_xr_hand=np.array(p_xr_hand, float),
+            R_xr_hand=np.array(R_xr_hand, float),
+            p_base_ee=np.array(p_base_ee, float),
+            R_base_ee=np.array(R_base_ee, float),
+            R_base_xr=self.anchor.R_base_xr,
+        )
+
     def clear_anchor(self) -> None:
         self.anchor = None
 
@@ -81,7 +96,9 @@ class ClutchedArmMapper:
         dp_base = a.R_base_xr @ (np.asarray(p_xr_hand) - a.p_xr_hand)
         p = a.p_base_ee + self.scale * dp_base
         if self.workspace_min is not None and self.workspace_max is not None:
-            p = np.clip(p, self.workspace_min, self.workspace_max)
+            clipped = np.clip(p, self.workspace_min, self.workspace_max)
+            self.clipped = bool((clipped != p).any())
+            p = clipped
         R_rel_xr = np.asarray(R_xr_hand) @ a.R_xr_hand.T
         R_rel_base = a.R_base_xr @ R_rel_xr @ a.R_base_xr.T
         return p, R_rel_base @ a.R_base_ee

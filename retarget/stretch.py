@@ -23,6 +23,7 @@ Array = npt.NDArray[np.float64]
 
 # Order of the Stretch arm coordinates (see robots/stretch.py).
 BASE, LIFT, EXTEND, YAW, PITCH, ROLL = range(6)
+BASE_SPEED = 0.25  # [m/s] base translation at full thumbstick deflection
 
 
 class StretchMapper:
@@ -86,8 +87,24 @@ class StretchMapper:
         self._R0 = np.array(R_xr_hand, dtype=np.float64)
         self._R_base_xr = np.array(R_base_xr, dtype=np.float64)
 
+    def reanchor(self, p_xr_hand: Array, R_xr_hand: Array) -> None:
+        """Clutch in again where the robot is now (a new input or a re-grip), same forward."""
+        self.q0 = self.q.copy()
+        self._p0 = np.array(p_xr_hand, dtype=np.float64)
+        self._R0 = np.array(R_xr_hand, dtype=np.float64)
+
+    def drive_base(self, rate: float) -> None:
+        """Thumbstick: move the base along the operator's left (+) / right (−) at `rate` × the
+        base speed (−1 … 1) for one tick; the arm mapping rides along."""
+        step = float(np.clip(rate, -1.0, 1.0)) * BASE_SPEED * self.dt * self.signs[BASE]
+        self.q0[BASE] = float(np.clip(self.q0[BASE] + step, self.lo[BASE], self.hi[BASE]))
+
     def solve(self, joints: Array, scale: float) -> dict[str, Array]:
         p, R = wrist_pose(joints)
+        return self.solve_pose(p, R, scale)
+
+    def solve_pose(self, p: Array, R: Array, scale: float) -> dict[str, Array]:
+        """Joint targets for a driving pose (wrist or controller grip) in WebXR local-floor."""
         fwd, left, up = scale * (self._R_base_xr @ (p - self._p0))
         Rr = self._R_base_xr @ (R @ self._R0.T) @ self._R_base_xr.T  # rotation in (f, l, u)
         yaw = np.arctan2(Rr[1, 0], Rr[0, 0])

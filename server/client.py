@@ -46,6 +46,8 @@ class HandStreamer:
         self.right_curl = 0.0
         self.right_pinch_with = "index"
         self.head = head if head is not None else head_pose()
+        # Controllers per side (`set_controller`): None = not held (no controller section).
+        self.controllers: dict[str, Array | None] = {"left": None, "right": None}
         self.seq = 0
         self.sent = 0
         self.messages: deque[dict[str, Any]] = deque(maxlen=2000)
@@ -80,6 +82,54 @@ class HandStreamer:
                 self.right_pinch = pinch
             if tracked is not None:
                 self.right_tracked = tracked
+
+    def set_controller(
+        self,
+        side: str,
+        position: npt.ArrayLike | None = None,
+        *,
+        wxyz: npt.ArrayLike | None = None,
+        trigger: float | None = None,
+        squeeze: float | None = None,
+        stick: tuple[float, float] | None = None,
+        a_x: float | None = None,
+        b_y: float | None = None,
+        held: bool = True,
+    ) -> None:
+        """Hold a controller on `side` (its grip pose and gamepad values); `held=False` puts it
+        down. Values not given keep their last setting (0 for a new controller)."""
+        with self._lock:
+            if not held:
+                self.controllers[side] = None
+                return
+            c = self.controllers[side]
+            if c is None:
+                c = np.zeros(15)
+                c[:3] = self.right_wrist if side == "right" else (-0.2, 1.2, -0.35)
+                c[3] = 1.0
+            else:
+                c = c.copy()
+            if position is not None:
+                c[:3] = np.asarray(position, dtype=np.float64)
+            if wxyz is not None:
+                c[3:7] = np.asarray(wxyz, dtype=np.float64)
+            for index, value in ((7, trigger), (8, squeeze), (11, a_x), (12, b_y)):
+                if value is not None:
+                    c[index] = value
+            if stick is not None:
+                c[9:11] = stick
+            self.controllers[side] = c
+
+    def move_controller(self, side: str, delta: npt.ArrayLike, duration_s: float) -> None:
+        """Move a held controller's grip by `delta` [m] in a straight line (blocking)."""
+        c = self.controllers[side]
+        assert c is not None, "set_controller() first"
+        start = c[:3].copy()
+        d = np.asarray(delta, dtype=np.float64)
+        n = max(1, int(duration_s * 90.0))
+        for i in range(1, n + 1):
+            self.set_controller(side, start + d * (i / n))
+            time.sleep(duration_s / n)
 
     def set_left(
         self,
@@ -149,6 +199,8 @@ class HandStreamer:
                 head=self.head,
                 left_hand=left,
                 right_hand=right,
+                left_controller=self.controllers["left"],
+                right_controller=self.controllers["right"],
             )
 
     # -- socket ---------------------------------------------------------------------------------------

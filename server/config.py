@@ -73,6 +73,11 @@ class Settings(BaseSettings):
     gripper_mode: Literal["continuous", "toggle"] = Field(
         "continuous", description="pinch → gripper: width follows the pinch, or each pinch toggles"
     )
+    controller_clutch: Literal["hold", "session"] = Field(
+        "hold",
+        description="controllers: hold = an arm follows only while its grip is held; "
+        "session = whenever engaged, like a hand",
+    )
     facing_operator: bool = Field(False, description="the robot faces the operator (mirror map)")
     filter: bool = Field(False, description="One Euro filter on the end-effector target")
     max_ee_speed: float = Field(1.0, gt=0, le=5.0, description="end-effector speed limit [m/s]")

@@ -10,10 +10,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from retarget.arm import ClutchedArmMapper
+from retarget.controller import stick_value
 from retarget.dexterous import DexterousRetargeter, FingerTargets, robot_hand_length
 from retarget.filters import OneEuroFilter
 from retarget.gripper import PinchGripper
-from retarget.hand import pinch_distance, wrist_pose
+from retarget.hand import pinch_distance
 from retarget.ik import ArmIK, IKFailed
 from retarget.safety import JumpGuard, limit_pose_step
 from retarget.stretch import StretchMapper
@@ -21,6 +22,13 @@ from retarget.transforms import quat_to_mat, yaw_about_y
 from robots.base import Robot
 from robots.spec import RobotCommand
 from server.config import Settings
+from server.inputs import (
+    InputSelector,
+    JointLimitMonitor,
+    SideInput,
+    SynergyHands,
+    controller_closure,
+)
 from server.protocol import HandFrame
 from server.session import Session, TeleopState
 from server.slots import LatestSlot
@@ -80,6 +88,17 @@ class ControlLoop:
             hand.name: DexterousRetargeter(hand, robot_hand_length(kinematic, hand))
             for hand in spec.hands
         }
+        # Hand or controller per operator side, hold-to-move clutch (server/inputs.py).
+        self.inputs = InputSelector(
+            tuple(sorted({a.hand for a in spec.arms} | {h.hand for h in spec.hands})),
+            hold_to_move=settings.controller_clutch == "hold",
+        )
+        self.synergy = SynergyHands(
+            spec.hands, {h.name: self.dexterous[h.name].robot_length for h in spec.hands}
+        )
+        self.joint_limits = JointLimitMonitor(spec, kinematic)
+        self._sides: dict[str, SideInput] = self.inputs.current
+        self._side_epochs: dict[str, int] = {}  # per arm: the input epoch it is anchored to
         self.mappers = {
             arm.name: ClutchedArmMapper(
                 scale=session.scale,
@@ -145,9 +164,10 @@ class ControlLoop:
         frame = received.frame
         head_yaw = yaw_about_y(quat_to_mat(frame.head[3:7])) if frame.head_valid else 0.0
         for arm in spec.arms:
-            joints = frame.hand(arm.hand)
-            assert joints is not None
-            p_hand, R_hand = wrist_pose(joints)
+            side = self._sides[arm.hand]
+            assert side.position is not None and side.rotation is not None
+            p_hand, R_hand = side.position, side.rotation
+            self._side_epochs[arm.name] = side.epoch
             if self.ik is not None:
                 p_ee, R_ee = self.ik.ee_pose(arm.name)
             else:
@@ -164,11 +184,26 @@ class ControlLoop:
         self._anchored_epoch = self.session.anchor_epoch
         self._last_command_ns = 0
 
+    def _reanchor_side(self, arm_name: str, side: SideInput) -> None:
+        """One arm's input switched (hand ↔ controller) or its grip closed again: clutch in at
+        its current target, so the end effector does not move at the switch."""
+        assert side.position is not None and side.rotation is not None
+        p_ee, R_ee = self.targets[arm_name]
+        self.mappers[arm_name].reanchor(side.position, side.rotation, p_ee, R_ee)
+        if self.stretch is not None:
+            self.stretch.reanchor(side.position, side.rotation)
+        if self.filters is not None:
+            self.filters[arm_name].reset()
+        self._side_epochs[arm_name] = side.epoch
+
     def step(self, received: ReceivedFrame | None, is_new: bool, now_ns: int) -> bool:
         """Run one tick; returns True when the robot was commanded."""
         spec = self.robot.spec
         frame = received.frame if received is not None else None
-        tracked = frame is not None and all(frame.hand(a.hand) is not None for a in spec.arms)
+        if is_new or frame is None:
+            self._sides = self.inputs.update(frame)
+        sides = self._sides
+        tracked = frame is not None and all(sides[a.hand].tracked for a in spec.arms)
         resets = self._resets()
         if resets != self._robot_resets:  # the sim went unstable and reset itself to home
             self._robot_resets = resets
@@ -189,9 +224,11 @@ class ControlLoop:
                 guard.reset()  # a new clutch-in: where the hand was while paused is no jump
         usable = True
         for arm in spec.arms:
-            joints = frame.hand(arm.hand)
-            assert joints is not None
-            ok, settled = self.jump_guards[arm.name].check(joints[0, :3], t_s)
+            side = sides[arm.hand]
+            assert side.position is not None
+            if self._side_epochs.get(arm.name) != side.epoch:
+                self.jump_guards[arm.name].reset()  # a new input or re-grip is no jump
+            ok, settled = self.jump_guards[arm.name].check(side.position, t_s)
             usable &= ok
             if settled:  # the wrist jumped and has settled somewhere else: clutch in there
                 self._anchored_epoch = -1
@@ -199,43 +236,59 @@ class ControlLoop:
             return False  # hold while a jumped wrist settles
         if self._anchored_epoch != self.session.anchor_epoch:
             self._anchor(received)
+        for arm in spec.arms:
+            if self._side_epochs.get(arm.name) != sides[arm.hand].epoch:
+                self._reanchor_side(arm.name, sides[arm.hand])
         dt = self.period_s
         if self._last_command_ns:
             dt = min(2 * self.period_s, max(0.0, (now_ns - self._last_command_ns) / 1e9))
         targets = {}
         for arm in spec.arms:
-            joints = frame.hand(arm.hand)
-            assert joints is not None
-            p_hand, R_hand = wrist_pose(joints)
-            p, R = self.mappers[arm.name].target_in_base(p_hand, R_hand)
-            if self.filters is not None:
-                p = self.filters[arm.name](p, t_s)
+            side = sides[arm.hand]
             p_prev, R_prev = self.targets[arm.name]
-            p, R = limit_pose_step(
-                p_prev,
-                R_prev,
-                p,
-                R,
-                max_speed=self.max_ee_speed,
-                max_angular_speed=self.max_ee_angular_speed,
-                dt=dt,
-            )
-            targets[arm.name] = (p, R)
-            if arm.gripper is not None:
-                self._closures[arm.gripper] = self.grippers[arm.name].update(pinch_distance(joints))
+            if not side.clutched:  # hold-to-move: grip released, this arm holds
+                targets[arm.name] = (p_prev, R_prev)
+            else:
+                assert side.position is not None and side.rotation is not None
+                p, R = self.mappers[arm.name].target_in_base(side.position, side.rotation)
+                if self.filters is not None:
+                    p = self.filters[arm.name](p, t_s)
+                targets[arm.name] = limit_pose_step(
+                    p_prev,
+                    R_prev,
+                    p,
+                    R,
+                    max_speed=self.max_ee_speed,
+                    max_angular_speed=self.max_ee_angular_speed,
+                    dt=dt,
+                )
+            if arm.gripper is not None:  # the trigger of a controller, else the pinch
+                closure = controller_closure(side)
+                if closure is None and side.joints is not None:
+                    closure = self.grippers[arm.name].update(pinch_distance(side.joints))
+                if closure is not None:
+                    self._closures[arm.gripper] = closure
         hand_targets: dict[str, FingerTargets] = {}
         for hand in spec.hands:
-            hand_joints = frame.hand(hand.hand)
-            assert hand_joints is not None
-            hand_targets[hand.name] = self.dexterous[hand.name].targets(hand_joints)
+            side = sides[hand.hand]
+            if side.controller is not None:  # trigger → power grasp
+                hand_targets[hand.name] = self.synergy.targets(hand.name, side.controller.trigger)
+            elif side.joints is not None:
+                hand_targets[hand.name] = self.dexterous[hand.name].targets(side.joints)
         t_retargeted = time.monotonic_ns()
         hand_q = {}
         try:
             if self.stretch is not None:
                 arm = spec.arms[0]
-                joints = frame.hand(arm.hand)
-                assert joints is not None
-                arm_q = self.stretch.solve(joints, self.mappers[arm.name].scale)
+                side = sides[arm.hand]
+                if not side.clutched:
+                    arm_q = {arm.name: self.stretch.q.copy()}
+                else:
+                    assert side.position is not None and side.rotation is not None
+                    if side.controller is not None:  # thumbstick x → base left/right
+                        self.stretch.drive_base(-stick_value(side.controller.stick[0]))
+                    scale = self.mappers[arm.name].scale
+                    arm_q = self.stretch.solve_pose(side.position, side.rotation, scale)
             else:
                 assert self.ik is not None
                 arm_q = self.ik.solve(targets, hand_targets)
@@ -245,6 +298,12 @@ class ControlLoop:
             self.last_error = str(exc)
             return False  # hold: the robot keeps its last command
         t_ik = time.monotonic_ns()
+        for arm in spec.arms:  # for the haptic limit pulse (docs/operator.md, controllers)
+            q_arm = arm_q.get(arm.name)
+            at_limit = self.mappers[arm.name].clipped or (
+                q_arm is not None and self.joint_limits.near_limit(arm.name, q_arm)
+            )
+            self.inputs.set_limit(arm.hand, bool(at_limit and sides[arm.hand].clutched))
         self.targets = targets
         self._last_command_ns = now_ns
         command = RobotCommand(arm_q=arm_q, grippers=dict(self._closures), hand_q=hand_q)

@@ -123,6 +123,32 @@ def _check_poses(name: str, poses: npt.NDArray[np.float32]) -> None:
         )
 
 
+# Controller values after the grip pose: name, lowest, highest (xr-standard gamepad ranges).
+CONTROLLER_VALUES: tuple[tuple[str, float, float], ...] = (
+    ("trigger", 0.0, 1.0),
+    ("squeeze", 0.0, 1.0),
+    ("thumbstick x", -1.0, 1.0),
+    ("thumbstick y", -1.0, 1.0),
+    ("A/X", 0.0, 1.0),
+    ("B/Y", 0.0, 1.0),
+    ("thumbstick press", 0.0, 1.0),
+)
+_VALUE_LO = np.array([lo for _, lo, _ in CONTROLLER_VALUES], dtype=np.float32)
+_VALUE_HI = np.array([hi for _, _, hi in CONTROLLER_VALUES], dtype=np.float32)
+
+
+def _check_controller_values(name: str, values: npt.NDArray[np.float32]) -> None:
+    """Buttons and axes within their xr-standard ranges (finiteness is checked before)."""
+    v = values[: len(CONTROLLER_VALUES)]
+    bad = np.flatnonzero((v < _VALUE_LO) | (v > _VALUE_HI))
+    if bad.size:
+        label, lo, hi = CONTROLLER_VALUES[int(bad[0])]
+        raise FrameError(
+            "out_of_range",
+            f"{name}: {label} is {float(v[bad[0]]):g}, outside {lo:g}..{hi:g}",
+        )
+
+
 def decode_frame(data: bytes, newest_seq: int | None = None) -> HandFrame:
     """Decode and validate one binary frame; raises FrameError naming what is wrong.
 
@@ -159,6 +185,7 @@ def decode_frame(data: bytes, newest_seq: int | None = None) -> HandFrame:
                 if not np.isfinite(raw).all():
                     raise FrameError("non_finite", f"{name}: a value is NaN or infinite")
                 _check_poses(name, raw[:POSE_FLOATS].reshape(1, POSE_FLOATS))
+                _check_controller_values(name, raw[POSE_FLOATS:])
                 out = raw.astype(np.float64)
                 out[:POSE_FLOATS] = out[_XYZW_TO_WXYZ]
             else:

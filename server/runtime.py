@@ -18,6 +18,7 @@ from server.cameras import LiveCamera, build_cameras
 from server.cameras.webrtc import VideoService
 from server.config import Settings
 from server.control import ControlLoop, ReceivedFrame
+from server.inputs import has_driving_input
 from server.protocol import PROTOCOL_VERSION
 from server.recording import CameraSource, Recorder, SyntheticCamera, VideoOptions
 from server.session import Session
@@ -143,7 +144,7 @@ class Runtime:
         """A validated operator frame (called on the event loop; only cheap work here)."""
         self.telemetry.frame_accepted(received.t_recv_ns)
         frame = received.frame
-        if any(frame.hand(h) is not None for h in self.driving_hands):
+        if has_driving_input(frame, self.driving_hands):  # a hand or a controller
             self.session.input_seen(received.t_recv_ns)
         self.frames.put(received)
 
@@ -188,6 +189,7 @@ class Runtime:
             "teleop": {
                 **self.session.snapshot(),
                 "precision_scale": self.settings.precision_scale,  # the HUD's Precision toggle
+                "inputs": self.control.inputs.summary(),  # hand or controller per side (HUD)
             },
             "input": self.telemetry.input_summary(),
             "latency_ms": self.telemetry.latency_summary(),

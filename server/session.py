@@ -81,8 +81,9 @@ class Session:
             if not self.operator_connected or now - self._last_input_ns > self.stale_after_ns:
                 raise SessionError(
                     "no_input",
-                    "no tracked hand from the operator in the last "
-                    f"{self.stale_after_ns / 1e6:.0f} ms: open the page, enter XR and show your hands",
+                    "no tracked hand or controller from the operator in the last "
+                    f"{self.stale_after_ns / 1e6:.0f} ms: open the page, enter XR and show your "
+                    "hands (or hold the controllers)",
                 )
             self._anchor_epoch += 1
             self._set(TeleopState.ENGAGED, "engaged")
@@ -137,7 +138,10 @@ class Session:
             if now_ns - self._last_input_ns > self.stale_after_ns:
                 self._set(
                     TeleopState.PAUSED,
-                    f"input stale: no tracked hand for {self.stale_after_ns / 1e6:.0f} ms",
+                    "input stale: no tracked hand or controller for "
+                    f"{self.stale_after_ns / 1e6:.0f} ms",
                 )
             elif not hand_tracked:
-                self._set(TeleopState.PAUSED, "hand tracking lost")
+                self._set(
+                    TeleopState.PAUSED, "tracking lost: no hand or controller on a driving side"
+                )

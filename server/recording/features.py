@@ -7,11 +7,15 @@ from typing import Any
 
 import pyarrow as pa
 
+from retarget.controller import VALUE_NAMES
 from robots.spec import RobotSpec
+from server.inputs import SOURCES
 from server.protocol import NUM_HAND_JOINTS
 
 POSE_NAMES = ["px", "py", "pz", "qw", "qx", "qy", "qz"]  # position [m], then wxyz
 TELEOP_STATES = ["idle", "engaged", "paused", "estopped"]
+# A controller sample: grip pose, then the xr-standard values (retarget/controller.py).
+CONTROLLER_NAMES = POSE_NAMES + list(VALUE_NAMES)
 INDEX_FEATURES = ("frame_index", "episode_index", "index", "task_index")
 VIDEO_PREFIX = "observation.images."
 
@@ -75,6 +79,10 @@ def build_features(
         "names": ["joints", "pose"],
         "info": {"frame": "WebXR local-floor", "pose": POSE_NAMES},
     }
+    controller = {
+        **_vector(CONTROLLER_NAMES),
+        "info": {"frame": "WebXR local-floor (grip space)", "pose": POSE_NAMES},
+    }
     features: dict[str, dict[str, Any]] = {
         "observation.state": _vector(state_names(spec)),
         "action": _vector(state_names(spec)),
@@ -87,6 +95,17 @@ def build_features(
             "info": {"frame": "WebXR local-floor"},
         },
         "observation.input_valid": _vector(["left_hand", "right_hand", "head"]),
+        # Controllers (docs/recording.md): grip pose + buttons/axes, and what drove each side.
+        "observation.controller.left": controller,
+        "observation.controller.right": dict(controller),
+        "observation.controller_valid": _vector(["left_controller", "right_controller"]),
+        "observation.input_source": {
+            "dtype": "int64",
+            "shape": [2],
+            "names": ["left", "right"],
+            "info": {"values": list(SOURCES), "clutch": "observation.input_clutch"},
+        },
+        "observation.input_clutch": _vector(["left", "right"]),
         "observation.teleop.state": {
             **_scalar("int64", "state"),
             "info": {"values": TELEOP_STATES},

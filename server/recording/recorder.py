@@ -21,10 +21,12 @@ import numpy as np
 from robots.base import Robot
 from robots.spec import RobotSpec
 from server.control import ControlLoop, ReceivedFrame
+from server.inputs import SOURCES, controller_section
 from server.recording.cameras import CameraSource
 from server.recording.dataset import CommittedEpisode, Dataset, DatasetMismatch
 from server.recording.episode import EpisodeWriter
 from server.recording.features import (
+    CONTROLLER_NAMES,
     TELEOP_STATES,
     VideoOptions,
     build_features,
@@ -330,12 +332,32 @@ class Recorder:
                 float(frame.head_valid),
             )
             values["observation.hand.capture_time"] = to_unix + received.t_recv_ns / 1e9
+            for side in ("left", "right"):
+                section = controller_section(frame, side)
+                key = f"observation.controller.{side}"
+                values[key] = section[: len(CONTROLLER_NAMES)] if section is not None else 0.0
+            values["observation.controller_valid"] = (
+                float(controller_section(frame, "left") is not None),
+                float(controller_section(frame, "right") is not None),
+            )
         else:
             values["observation.hand.left"] = 0.0
             values["observation.hand.right"] = 0.0
             values["observation.head"] = 0.0
             values["observation.input_valid"] = 0.0
             values["observation.hand.capture_time"] = 0.0
+            values["observation.controller.left"] = 0.0
+            values["observation.controller.right"] = 0.0
+            values["observation.controller_valid"] = 0.0
+        # Which input drove each side (0 none, 1 hand, 2 controller) and whether it was clutched.
+        inputs = self.control.inputs.current
+        values["observation.input_source"] = [
+            SOURCES.index(inputs[s].source or "none") if s in inputs else 0
+            for s in ("left", "right")
+        ]
+        values["observation.input_clutch"] = [
+            float(inputs[s].clutched) if s in inputs else 0.0 for s in ("left", "right")
+        ]
         images = {}
         for name, cam in self.cameras.items():
             frame_c = cam.latest()
