@@ -17,12 +17,15 @@ import {
   type ButtonId,
 } from "./hud_layout";
 import type { Side } from "./protocol";
+import { inputsLine } from "./controllers";
 import { connectionText, type ClientState } from "./state";
 
 const CANVAS_W = 1024;
 const CANVAS_H = Math.round((CANVAS_W * PANEL_HEIGHT_M) / PANEL_WIDTH_M);
 /** Redraw the canvas at most this often [ms]; a texture upload is not free on a headset. */
 const REDRAW_MIN_MS = 250;
+/** How long the HUD confirms a controller button's action [ms]. */
+export const CONFIRM_MS = 2000;
 
 export interface HudView {
   labels: Record<ButtonId, string>;
@@ -44,7 +47,12 @@ export function hudView(s: ClientState, nowMs: number, gestureProgress: number):
       `input: ${s.serverRateHz.toFixed(0)} Hz at server, ${s.sendRateHz.toFixed(0)} Hz sent, ${s.framesDropped} dropped`,
       `latency p50 ${s.latencyP50.toFixed(1)} ms  p99 ${s.latencyP99.toFixed(1)} ms`,
       rec,
-      s.lastError && nowMs - s.lastError.atMs < 5000 ? `error ${s.lastError.code}: ${s.lastError.message}` : s.videoLine,
+      inputsLine(s.inputs),
+      s.lastError && nowMs - s.lastError.atMs < 5000
+        ? `error ${s.lastError.code}: ${s.lastError.message}`
+        : s.controllerAction && nowMs - s.controllerAction.atMs < CONFIRM_MS
+          ? s.controllerAction.text
+          : s.videoLine,
     ],
     labels: {
       engage: s.teleop === "engaged" ? "Pause" : "Engage",

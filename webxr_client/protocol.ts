@@ -202,6 +202,18 @@ export class FrameEncoder {
 
 export type TeleopState = "idle" | "engaged" | "paused" | "estopped";
 
+/** `status.teleop.inputs[side]`: what drives one operator side (server/inputs.py). */
+export interface SideInputStatus {
+  source: "hand" | "controller" | null;
+  /** The side's arm follows now (a hand while engaged; a controller while its grip is held). */
+  clutch: boolean;
+  grip: number | null;
+  trigger: number | null;
+  /** The arm is at a workspace or joint limit (haptic pulse). */
+  at_limit: boolean;
+  limit_events?: number;
+}
+
 export interface ServerStatus {
   protocol: number;
   robot: {
@@ -216,6 +228,8 @@ export interface ServerStatus {
     operator_connected: boolean;
     /** The server's --precision-scale: what the Precision toggle switches to. */
     precision_scale?: number;
+    /** Per operator side: hand or controller, clutch, limit (older servers: absent). */
+    inputs?: Partial<Record<Side, SideInputStatus>>;
   };
   input: { frames_accepted: number; frames_rejected: number; rate_hz: number };
   latency_ms: { pipeline_p50: number; pipeline_p99: number };

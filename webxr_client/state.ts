@@ -3,7 +3,14 @@
  * Pure data + reducers, shared by the DOM overlay, the in-XR HUD and `window.xrteach`.
  */
 
-import { FRAME_REJECTION_CODES, type ServerMessage, type ServerStatus, type TeleopState } from "./protocol";
+import {
+  FRAME_REJECTION_CODES,
+  type ServerMessage,
+  type ServerStatus,
+  type Side,
+  type SideInputStatus,
+  type TeleopState,
+} from "./protocol";
 
 /** The Precision toggle's scale until the server's status says its `--precision-scale`. */
 export const PRECISION_SCALE = 0.3;
@@ -25,6 +32,12 @@ export interface ClientState {
   teleop: TeleopState | "unknown";
   scale: number;
   precisionScale: number;
+  /** What drives each operator side, as the server sees it (hand / controller, clutch, limit). */
+  inputs: Partial<Record<Side, SideInputStatus>> | null;
+  /** Haptic pulses played so far (the last 20, oldest first), for tests and the console. */
+  hapticPulses: { side: Side; reason: string; atMs: number }[];
+  /** The last action a controller button took (the HUD confirms it for a moment). */
+  controllerAction: { text: string; atMs: number } | null;
   serverRateHz: number;
   framesAccepted: number;
   framesRejected: number;
@@ -64,6 +77,9 @@ export function initialState(): ClientState {
     teleop: "unknown",
     scale: 1.0,
     precisionScale: PRECISION_SCALE,
+    inputs: null,
+    hapticPulses: [],
+    controllerAction: null,
     serverRateHz: 0,
     framesAccepted: 0,
     framesRejected: 0,
@@ -92,6 +108,7 @@ function applyStatus(s: ClientState, st: ServerStatus, nowMs: number): void {
   s.teleop = st.teleop?.state ?? s.teleop;
   s.scale = st.teleop?.scale ?? s.scale;
   s.precisionScale = st.teleop?.precision_scale ?? s.precisionScale;
+  s.inputs = st.teleop?.inputs ?? null;
   s.serverRateHz = st.input?.rate_hz ?? 0;
   s.framesAccepted = st.input?.frames_accepted ?? 0;
   s.framesRejected = st.input?.frames_rejected ?? 0;

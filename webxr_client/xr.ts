@@ -7,6 +7,7 @@
 import * as THREE from "three";
 
 import type { Actions } from "./actions";
+import { ControllerButtons, HapticsPlanner, playPulse } from "./controllers";
 import { GestureDetector } from "./gestures";
 import { HandsView } from "./hands_view";
 import { Hud, hudView, type RayPose } from "./hud";
@@ -59,6 +60,11 @@ export class XrApp {
   private readonly tips: Record<Side, THREE.Vector3 | null> = { left: null, right: null };
   private readonly tipVectors: Record<Side, THREE.Vector3> = { left: new THREE.Vector3(), right: new THREE.Vector3() };
   private readonly buttons = new Float32Array(8);
+  // Controllers: each side's values this frame (null: none), face buttons, haptics.
+  private readonly controllerValues: Record<Side, Float32Array> = { left: new Float32Array(8), right: new Float32Array(8) };
+  private readonly gamepads: Record<Side, Gamepad | null> = { left: null, right: null };
+  private readonly controllerButtons = new ControllerButtons();
+  private readonly haptics = new HapticsPlanner();
   private readonly jointSpaces = new WeakMap<XRHand, XRJointSpace[]>();
   private readonly headPos = new THREE.Vector3(0, 1.6, 0);
   private readonly headQuat = new THREE.Quaternion();
@@ -261,6 +267,7 @@ export class XrApp {
     }
 
     this.tracked.left = this.tracked.right = false;
+    this.gamepads.left = this.gamepads.right = null;
     this.lastRays.left.valid = this.lastRays.right.valid = false;
     for (const source of frame.session.inputSources) {
       const side = source.handedness;
@@ -283,9 +290,13 @@ export class XrApp {
         }
       } else if (source.gripSpace) {
         const pose = frame.getPose(source.gripSpace, ref);
-        if (pose) {
+        // An emulated position (the controller left the cameras' view; only its IMU tracks it)
+        // is not tracking: the section stays invalid and the server pauses as for a lost hand.
+        if (pose && !pose.emulatedPosition) {
           this.readButtons(source.gamepad);
           enc.setControllerFromMatrix(side, pose.transform.matrix, this.buttons);
+          this.controllerValues[side].set(this.buttons);
+          this.gamepads[side] = source.gamepad ?? null;
         }
       }
     }
@@ -321,6 +332,7 @@ export class XrApp {
       }
     }
     this.hands.setLook(handLook(this.state, now));
+    this.updateControllers(now);
     const gesture = this.gestures.update(now, this.tracked.left ? this.poses.left : null);
     if (gesture) this.actions.gesture(gesture);
     this.hud.updatePokes(this.tips);
@@ -331,6 +343,23 @@ export class XrApp {
     for (const layer of this.layers) layer.update?.(now, this.headPos, this.headQuat, (source) => this.rayOf(source, frame));
     this.renderer.render(this.scene, this.camera);
     this.windowWorkMaxMs = Math.max(this.windowWorkMaxMs, performance.now() - now);
+  }
+
+  /** Face buttons → the HUD's actions; haptic pulses from the server's status. */
+  private updateControllers(now: number): void {
+    for (const side of SIDES) {
+      const values = this.gamepads[side] !== null ? this.controllerValues[side] : null;
+      for (const id of this.controllerButtons.update(side, values)) {
+        const msg = this.actions.press(id);
+        if (msg) this.state.controllerAction = { text: `${side} controller: ${msg.type.replace("_", " ")}`, atMs: now };
+      }
+    }
+    const held = { left: this.gamepads.left !== null, right: this.gamepads.right !== null };
+    for (const p of this.haptics.update(now, this.state.teleop, this.state.inputs, held)) {
+      if (!playPulse(this.gamepads[p.side], p)) continue;
+      this.state.hapticPulses.push({ side: p.side, reason: p.reason, atMs: now });
+      if (this.state.hapticPulses.length > 20) this.state.hapticPulses.shift();
+    }
   }
 
   /** The twin: placed at load and at engage (unless moved by hand), two-hand drag, newest poses. */
