@@ -65,6 +65,7 @@ export class XrApp {
   private readonly gamepads: Record<Side, Gamepad | null> = { left: null, right: null };
   private readonly controllerButtons = new ControllerButtons();
   private readonly haptics = new HapticsPlanner();
+  private readonly underEmulator = document.body.classList.contains("emulate");
   private readonly jointSpaces = new WeakMap<XRHand, XRJointSpace[]>();
   private readonly headPos = new THREE.Vector3(0, 1.6, 0);
   private readonly headQuat = new THREE.Quaternion();
@@ -292,7 +293,8 @@ export class XrApp {
         const pose = frame.getPose(source.gripSpace, ref);
         // An emulated position (the controller left the cameras' view; only its IMU tracks it)
         // is not tracking: the section stays invalid and the server pauses as for a lost hand.
-        if (pose && !pose.emulatedPosition) {
+        // Under the IWER emulator every pose is "emulated" by definition, so there it is kept.
+        if (pose && (!pose.emulatedPosition || this.underEmulator)) {
           this.readButtons(source.gamepad);
           enc.setControllerFromMatrix(side, pose.transform.matrix, this.buttons);
           this.controllerValues[side].set(this.buttons);
