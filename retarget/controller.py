@@ -19,8 +19,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from retarget.dexterous import DexterousRetargeter, FingerTargets, hand_length
 from retarget.synthetic_hand import synthetic_hand
 from retarget.transforms import quat_to_mat
+from robots.spec import HandSpec
 
 Array = npt.NDArray[np.float64]
 
@@ -120,3 +122,23 @@ class GraspSynergy:
             )
             self._cache[key] = joints
         return joints
+
+
+class SynergyHands:
+    """Dexterous hands driven by a controller: trigger → power-grasp model hand → fingertips.
+
+    The model hand is retargeted with its own (known) size, so an open trigger is the robot hand's
+    open pose whatever the operator's hand measured.
+    """
+
+    def __init__(self, hands: tuple[HandSpec, ...], robot_lengths: dict[str, float]) -> None:
+        self.synergies = {h.name: GraspSynergy(h.hand) for h in hands}
+        self.retargeters = {}
+        for h in hands:
+            r = DexterousRetargeter(h, robot_lengths[h.name])
+            r.size.length = hand_length(self.synergies[h.name].hand(0.0), h.size_finger)
+            r.size.ready = True
+            self.retargeters[h.name] = r
+
+    def targets(self, hand: str, trigger: float) -> FingerTargets:
+        return self.retargeters[hand].targets(self.synergies[hand].hand(trigger))

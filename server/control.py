@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from retarget.arm import ClutchedArmMapper
-from retarget.controller import stick_value
+from retarget.controller import SynergyHands, stick_value
 from retarget.dexterous import DexterousRetargeter, FingerTargets, robot_hand_length
 from retarget.filters import OneEuroFilter
 from retarget.gripper import PinchGripper
@@ -26,7 +26,6 @@ from server.inputs import (
     InputSelector,
     JointLimitMonitor,
     SideInput,
-    SynergyHands,
     controller_closure,
 )
 from server.protocol import HandFrame

@@ -24,10 +24,9 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
-from retarget.controller import ControllerInput, GraspSynergy, GripClutch, trigger_closure
-from retarget.dexterous import DexterousRetargeter, FingerTargets, hand_length
+from retarget.controller import ControllerInput, GripClutch, trigger_closure
 from retarget.hand import wrist_pose
-from robots.spec import HandSpec, RobotSpec
+from robots.spec import RobotSpec
 from server.protocol import HandFrame
 
 Array = npt.NDArray[np.float64]
@@ -40,9 +39,7 @@ JOINT_LIMIT_MARGIN = 0.02
 
 def controller_section(frame: HandFrame, side: str) -> Array | None:
     """The decoded controller section of one side, or None when it is not tracked."""
-    if side == "left":
-        return frame.left_controller if frame.flags & (1 << 3) else None
-    return frame.right_controller if frame.flags & (1 << 4) else None
+    return frame.controller(side)
 
 
 def has_driving_input(frame: HandFrame, sides: tuple[str, ...]) -> bool:
@@ -182,26 +179,6 @@ class InputSelector:
 def controller_closure(item: SideInput) -> float | None:
     """The gripper closure a controller side asks for (its trigger), None for other sources."""
     return trigger_closure(item.controller.trigger) if item.controller is not None else None
-
-
-class SynergyHands:
-    """Dexterous hands driven by a controller: trigger → power-grasp model hand → fingertips.
-
-    The model hand is retargeted with its own (known) size, so an open trigger is exactly the
-    robot hand's open pose whatever the operator's hand measured.
-    """
-
-    def __init__(self, hands: tuple[HandSpec, ...], robot_lengths: dict[str, float]) -> None:
-        self.synergies = {h.name: GraspSynergy(h.hand) for h in hands}
-        self.retargeters = {}
-        for h in hands:
-            r = DexterousRetargeter(h, robot_lengths[h.name])
-            r.size.length = hand_length(self.synergies[h.name].hand(0.0), h.size_finger)
-            r.size.ready = True
-            self.retargeters[h.name] = r
-
-    def targets(self, hand: str, trigger: float) -> FingerTargets:
-        return self.retargeters[hand].targets(self.synergies[hand].hand(trigger))
 
 
 class JointLimitMonitor:

@@ -94,6 +94,12 @@ class HandFrame:
     def head_valid(self) -> bool:
         return bool(self.flags & FLAG_HEAD)
 
+    def controller(self, side: str) -> Array | None:
+        """The controller section of one side (15 values, pose wxyz first), or None untracked."""
+        if side == "left":
+            return self.left_controller if self.flags & FLAG_LEFT_CONTROLLER else None
+        return self.right_controller if self.flags & FLAG_RIGHT_CONTROLLER else None
+
     def hand(self, side: str) -> Array | None:
         """Joint poses of one hand (`"left"`/`"right"`), or None when it is not tracked."""
         if side == "left":

@@ -346,3 +346,30 @@ def test_dexterous_trigger_closes_the_hand_into_a_power_grasp() -> None:
     half = (half_q - open_q)[fingers].sum()
     assert full > 1.5, closed_q - open_q
     assert 0.2 * full < half < 0.8 * full, (half, full)
+
+
+def test_bimanual_one_hand_one_controller_each_drive_their_arm() -> None:
+    rig = Rig("xarm7-bimanual")
+    left_wrist = np.array([-0.2, 1.2, -0.35])
+
+    def sections(k: int, grip: float = 1.0) -> dict[str, np.ndarray]:
+        d = 0.05 * FORWARD * k / 45
+        return {
+            "left_hand": synthetic_hand(left_wrist + d, side="left"),
+            "right_controller": controller(GRIP + d, squeeze=grip),
+        }
+
+    rig.engage(**sections(0))
+    t0 = {arm: rig.target(arm) for arm in ("left", "right")}
+    for k in range(1, 46):
+        rig.tick(**sections(k))
+    for arm in ("left", "right"):
+        np.testing.assert_allclose(rig.target(arm) - t0[arm], [0.05, 0.0, 0.0], atol=0.004)
+    summary = rig.loop.inputs.summary()
+    assert summary["left"]["source"] == "hand" and summary["right"]["source"] == "controller"
+    # Releasing the right grip holds the right arm only.
+    t1 = {arm: rig.target(arm) for arm in ("left", "right")}
+    for k in range(46, 91):
+        rig.tick(**sections(k, grip=0.0))
+    np.testing.assert_allclose(rig.target("left") - t1["left"], [0.05, 0.0, 0.0], atol=0.004)
+    assert np.linalg.norm(rig.target("right") - t1["right"]) < 1e-9
