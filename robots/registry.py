@@ -41,6 +41,18 @@ class UnknownSetup(KeyError):
         return f"unknown robot setup {self.name!r}; known setups: {', '.join(setup_names())}"
 
 
+class UnknownBackend(KeyError):
+    def __init__(self, setup: str, backend: str, known: tuple[str, ...]) -> None:
+        super().__init__(backend)
+        self.setup, self.backend, self.known = setup, backend, known
+
+    def __str__(self) -> str:
+        return (
+            f"setup {self.setup!r} has no backend {self.backend!r}; it can be driven by: "
+            f"{', '.join(self.known)} (see `xrteach robots`)"
+        )
+
+
 def _panda_sim() -> MujocoSim:
     from robots import panda
     from robots.sim import GripperDriver, MujocoSim

@@ -82,6 +82,15 @@ class MujocoSim:
             dtype=int,
         )
         self._all_joints = all(k == 0 for k in self._coord_kind)
+        # Velocities: a joint's dof, or the tendon's own velocity.
+        self._coord_vel = [
+            int(model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)])
+            if k == 0
+            else i
+            for name, k, i in zip(
+                spec.joint_names, self._coord_kind, self._coord_index, strict=True
+            )
+        ]
         self._arm_actuators: dict[str, np.ndarray] = {}
         for arm in spec.arms:
             ids = [self._actuator_for_joint(j) for j in arm.joint_names]
@@ -130,6 +139,15 @@ class MujocoSim:
         for k in range(num):
             joint_id = int(m.wrap_objid[adr + k])
             self.data.qpos[m.jnt_qposadr[joint_id]] = value / (num * coefs[k])
+
+    def _velocities(self) -> np.ndarray:
+        d = self.data
+        return np.array(
+            [
+                d.qvel[i] if k == 0 else d.ten_velocity[i]
+                for k, i in zip(self._coord_kind, self._coord_vel, strict=True)
+            ]
+        )
 
     def _coordinates(self) -> np.ndarray:
         d = self.data
@@ -281,6 +299,7 @@ class MujocoSim:
             sim_time=float(d.time),
             fingertips=tips,
             robot_time_s=float(d.time),
+            dq=self._velocities(),
         )
 
     def _run(self) -> None:

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Request
 from pydantic import BaseModel, Field
 
 from server.runtime import Runtime
-from server.session import MAX_SCALE, MIN_SCALE
+from server.session import MAX_SCALE, MIN_SCALE, SessionError
 
 router = APIRouter(prefix="/api")
 
@@ -19,6 +19,12 @@ class ScaleBody(BaseModel):
 
 class EstopBody(BaseModel):
     reason: str = Field("e-stop from the REST API", max_length=200)
+
+
+class ConfirmBody(BaseModel):
+    confirm: bool = Field(
+        False, description="true: the operator checked that the robot's surroundings are clear"
+    )
 
 
 class StateReply(BaseModel):
@@ -86,4 +92,30 @@ def estop_clear(request: Request) -> StateReply:
 def sim_reset(request: Request) -> StateReply:
     runtime = _runtime(request)
     runtime.reset_sim()
+    return _reply(runtime)
+
+
+def _confirmed(body: ConfirmBody | None, what: str) -> None:
+    if body is None or not body.confirm:
+        raise SessionError(
+            "confirm_required",
+            f"{what} moves or re-arms the robot: check its surroundings are clear, then send "
+            '{"confirm": true}',
+            400,
+        )
+
+
+@router.post("/robot/home", summary="Move to the home configuration (planned, slow; pauses)")
+def robot_home(request: Request, body: ConfirmBody | None = None) -> StateReply:
+    _confirmed(body, "home")
+    runtime = _runtime(request)
+    runtime.home()
+    return _reply(runtime)
+
+
+@router.post("/robot/recover", summary="Clear a robot fault after checking it (stays paused)")
+def robot_recover(request: Request, body: ConfirmBody | None = None) -> StateReply:
+    _confirmed(body, "recover")
+    runtime = _runtime(request)
+    runtime.recover()
     return _reply(runtime)

@@ -151,9 +151,16 @@ def serve(args: argparse.Namespace) -> int:
     from robots.registry import UnknownSetup, get_setup
 
     try:
-        get_setup(settings.robot)
+        setup = get_setup(settings.robot)
     except UnknownSetup as exc:
         print(f"xrteach: --robot: {exc}", file=sys.stderr)
+        return 2
+    if settings.backend not in setup.backends:
+        print(
+            f"xrteach: --backend: setup {settings.robot!r} can be driven by "
+            f"{', '.join(setup.backends)}, not {settings.backend!r} (see `xrteach robots`)",
+            file=sys.stderr,
+        )
         return 2
     host = settings.bind_host()
     if not _port_free(host, settings.port):
@@ -166,6 +173,7 @@ def serve(args: argparse.Namespace) -> int:
 
     import uvicorn
 
+    from robots.base import RobotUnavailable
     from robots.menagerie import ModelUnavailable
     from server.app import create_app
     from server.tls import config_dir, ensure_certificate, lan_addresses
@@ -182,7 +190,9 @@ def serve(args: argparse.Namespace) -> int:
         settings = settings.model_copy(update={"token": new_token()})
     try:
         app = create_app(settings)
-    except ModelUnavailable as exc:
+        # A driver connects here, before anything is served: no half-started server.
+        app.state.runtime.connect()
+    except (ModelUnavailable, RobotUnavailable) as exc:
         print(f"xrteach: {exc}", file=sys.stderr)
         return 2
     from server.terminal import HELP, watch_terminal
@@ -216,9 +226,11 @@ def robots_cmd(_: argparse.Namespace) -> int:
         grippers = len(spec.gripper_names)
         cams = ", ".join(spec.cameras) or "none"
         hands = "".join(f" + {len(h.joint_names)}-DoF hand" for h in spec.hands)
+        backends = ", ".join(get_setup(name).backends)
         print(
             f"{name:16s} {dof} arm DoF{hands} + {grippers} gripper(s), "
-            f"{spec.control_rate_hz:.0f} Hz, cameras: {cams} — {spec.description}"
+            f"{spec.control_rate_hz:.0f} Hz, cameras: {cams}, backends: {backends} — "
+            f"{spec.description}"
         )
     return 0
 

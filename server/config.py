@@ -15,6 +15,18 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="XRTEACH_", extra="forbid")
 
     robot: str = Field("panda", description="robot setup to serve (see `xrteach robots`)")
+    # Real robots (docs/real-robots.md): which backend drives the setup, and where it is.
+    backend: str = Field(
+        "sim",
+        pattern=r"^[a-z0-9_\-]+$",
+        description="sim, or a driver the setup lists (franka, xarm; see `xrteach robots`)",
+    )
+    robot_host: str = Field(
+        "", description="the robot's address for a driver backend (two arms: LEFT_IP,RIGHT_IP)"
+    )
+    home_speed: float = Field(
+        0.3, gt=0.0, le=1.0, description="joint speed of the Home motion [rad/s]"
+    )
     host: str | None = Field(
         None, description="interface to bind; default all interfaces (localhost only with --http)"
     )

@@ -5,8 +5,10 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 
 from retarget.arm import ClutchedArmMapper
@@ -18,9 +20,10 @@ from retarget.ik import ArmIK, IKFailed
 from retarget.safety import JumpGuard, limit_pose_step
 from retarget.stretch import StretchMapper
 from retarget.transforms import quat_to_mat, yaw_about_y
-from robots.base import Robot
-from robots.spec import RobotCommand
+from robots.base import Robot, RobotHealth
+from robots.spec import Array, EndEffectorPose, RobotCommand, RobotState
 from server.config import Settings
+from server.homing import HomingPlan, home_q
 from server.protocol import HandFrame
 from server.session import Session, TeleopState
 from server.slots import LatestSlot
@@ -38,6 +41,30 @@ class ReceivedFrame:
     frame: HandFrame
     t_recv_ns: int
     t_decoded_ns: int
+
+
+@dataclass(frozen=True)
+class ControlSnapshot:
+    """What the control loop publishes once per tick; every observer reads only this.
+
+    Status, twin, dashboard and recorder take the newest one from `ControlLoop.published`
+    (a latest-value slot): they never read the loop's working attributes or wait for it.
+    """
+
+    t_ns: int  # time.monotonic_ns() of the tick
+    tick: int
+    state: RobotState  # the robot's newest measurement at the tick
+    health: RobotHealth
+    targets: Mapping[str, tuple[Array, Array]]  # end-effector (position, rotation matrix) per arm
+    command: RobotCommand | None  # the newest command handed to the robot (None: none since home)
+    last_error: str | None
+    homing: bool  # a Home motion is being streamed
+
+
+def _wxyz(R: Array) -> Array:
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).reshape(9))
+    return q
 
 
 class ControlLoop:
@@ -97,7 +124,10 @@ class ControlLoop:
         self.max_ee_speed = settings.max_ee_speed
         self.max_ee_angular_speed = settings.max_ee_angular_speed
         self._last_command_ns = 0
-        self._robot_resets = self._resets()
+        self.home_speed = settings.home_speed
+        self._homing: HomingPlan | None = None
+        self._home_requested = threading.Event()
+        self._tick = 0
         self._closures = {arm.gripper: 0.0 for arm in spec.arms if arm.gripper}
         self._anchored_epoch = -1
         self._last_version = 0
@@ -107,9 +137,45 @@ class ControlLoop:
         self.last_error: str | None = None
         # The newest command handed to the robot (None before the first one, or after a reset).
         self.last_command: RobotCommand | None = None
+        self._health = robot.health()
+        self._faults_seen = self._health.faults
+        self.published: LatestSlot[ControlSnapshot] = LatestSlot()
+
+    # -- what observers read ----------------------------------------------------------------------
+    def publish(self, now_ns: int) -> ControlSnapshot:
+        snapshot = ControlSnapshot(
+            t_ns=now_ns,
+            tick=self._tick,
+            state=self.robot.state(),
+            health=self._health,
+            targets=self.targets,
+            command=self.last_command,
+            last_error=self.last_error,
+            homing=self._homing is not None,
+        )
+        self.published.put(snapshot)
+        return snapshot
+
+    def snapshot(self) -> ControlSnapshot:
+        """The newest published snapshot (one is made now if the loop has not ticked yet)."""
+        snapshot, _ = self.published.get()
+        return snapshot if snapshot is not None else self.publish(time.monotonic_ns())
+
+    def forget_command(self) -> None:
+        """The robot was put home outside the command path (sim reset): no old command stands."""
+        self.last_command = None
+        self.targets = {}
+
+    def request_home(self) -> None:
+        """Start the Home motion at the next tick (the caller paused the session)."""
+        self._home_requested.set()
+        self.frames.wake()
 
     def start(self) -> None:
         self._stop.clear()
+        self._health = self.robot.health()
+        self._faults_seen = self._health.faults
+        self.publish(time.monotonic_ns())
         self._thread = threading.Thread(target=self._run, name="control-loop", daemon=True)
         self._thread.start()
 
@@ -119,9 +185,6 @@ class ControlLoop:
         if self._thread is not None:
             self._thread.join(timeout=2.0)
             self._thread = None
-
-    def _resets(self) -> int:
-        return int(getattr(self.robot, "resets", 0))
 
     # -- one tick -----------------------------------------------------------------------------------
     def _anchor(self, received: ReceivedFrame) -> None:
@@ -169,12 +232,11 @@ class ControlLoop:
         spec = self.robot.spec
         frame = received.frame if received is not None else None
         tracked = frame is not None and all(frame.hand(a.hand) is not None for a in spec.arms)
-        resets = self._resets()
-        if resets != self._robot_resets:  # the sim went unstable and reset itself to home
-            self._robot_resets = resets
-            self.session.pause("the simulation became unstable and was reset to home")
-            self.last_error = str(getattr(self.robot, "last_error", "robot reset"))
+        if not self._robot_ok():
+            return False
         self.session.watchdog(now_ns, tracked)
+        if self._home_requested.is_set() or self._homing is not None:
+            return self._home_tick(now_ns)
         if frame is not None and is_new:
             for hand in spec.hands:  # the first second of tracking measures the hand size
                 hand_joints = frame.hand(hand.hand)
@@ -247,13 +309,75 @@ class ControlLoop:
         t_ik = time.monotonic_ns()
         self.targets = targets
         self._last_command_ns = now_ns
-        command = RobotCommand(arm_q=arm_q, grippers=dict(self._closures), hand_q=hand_q)
+        command = RobotCommand(
+            arm_q=arm_q,
+            grippers=dict(self._closures),
+            hand_q=hand_q,
+            ee_targets={
+                name: EndEffectorPose(position=p, wxyz=_wxyz(R)) for name, (p, R) in targets.items()
+            },
+            t_ns=now_ns,
+        )
         self.last_command = command  # read by the recorder (latest value, never blocks)
         self.robot.command(command)
         t_cmd = time.monotonic_ns()
         self.telemetry.frame_commanded(
             received.t_recv_ns, received.t_decoded_ns, t_retargeted, t_ik, t_cmd
         )
+        return True
+
+    def _robot_ok(self) -> bool:
+        """Read the robot's health; a new fault pauses teleop and stops homing. False: hold."""
+        health = self._health = self.robot.health()
+        if health.faults != self._faults_seen:
+            self._faults_seen = health.faults
+            what = health.fault_text or health.last_error or "robot fault"
+            self.session.pause(f"robot fault: {what}")
+            self.last_error = what
+            self._abort_homing()
+        if not health.ok:
+            what = health.fault_text or health.last_error or "not connected"
+            self.session.pause(f"robot fault: {what}")
+            self._abort_homing()
+            return False
+        return True
+
+    def _abort_homing(self) -> None:
+        self._home_requested.clear()
+        self._homing = None
+
+    def _home_tick(self, now_ns: int) -> bool:
+        """Stream one sample of the Home motion; engage or e-stop ends it."""
+        if self.session.state in (TeleopState.ENGAGED, TeleopState.ESTOPPED):
+            self._abort_homing()
+            return False
+        if self._home_requested.is_set():
+            self._home_requested.clear()
+            q_now = self.robot.state().q
+            self._homing = HomingPlan(q_now, home_q(self.robot.spec), self.home_speed, now_ns)
+        assert self._homing is not None
+        q, done = self._homing.at(now_ns)
+        spec = self.robot.spec
+        arm_q: dict[str, Array] = {}
+        hand_q: dict[str, Array] = {}
+        offset = 0
+        for arm in spec.arms:
+            n = len(arm.joint_names)
+            arm_q[arm.name] = q[offset : offset + n]
+            offset += n
+        for hand in spec.hands:
+            n = len(hand.joint_names)
+            hand_q[hand.name] = q[offset : offset + n]
+            offset += n
+        command = RobotCommand(
+            arm_q=arm_q, grippers=dict(self._closures), hand_q=hand_q, t_ns=now_ns
+        )
+        self.last_command = command
+        self.targets = {}
+        self.robot.command(command)
+        if done:
+            self._homing = None
+            log.info("home motion done")
         return True
 
     def _run(self) -> None:
@@ -284,6 +408,8 @@ class ControlLoop:
                 log.exception("control tick failed; the robot holds")
                 self.last_error = f"control tick failed: {exc}"
                 self.session.pause("internal error in the control loop (see server log)")
+            self._tick += 1
+            self.publish(now)
             done = time.monotonic_ns()
             self.telemetry.tick((now - last_tick) / 1e6, (done - now) / 1e6, missed)
             last_tick = now

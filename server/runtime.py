@@ -12,15 +12,15 @@ import threading
 import time
 from typing import Any
 
-from robots.base import Robot
-from robots.registry import get_setup
+from robots.base import DriverRequest, RecoverFailed, Robot
+from robots.registry import UnknownBackend, get_setup
 from server.cameras import LiveCamera, build_cameras
 from server.cameras.webrtc import VideoService
 from server.config import Settings
 from server.control import ControlLoop, ReceivedFrame
 from server.protocol import PROTOCOL_VERSION
 from server.recording import CameraSource, Recorder, SyntheticCamera, VideoOptions
-from server.session import Session
+from server.session import Session, SessionError, TeleopState
 from server.slots import LatestSlot
 from server.telemetry import Telemetry
 
@@ -29,12 +29,25 @@ log = logging.getLogger(__name__)
 SWITCH_INTERVAL_S = 0.0005
 
 
+def make_robot(settings: Settings) -> Robot:
+    """The robot `--robot` and `--backend` name (not started; drivers connect in `start()`)."""
+    setup = get_setup(settings.robot)
+    if settings.backend == "sim":
+        return setup.make_sim()
+    factory = setup.drivers.get(settings.backend)
+    if factory is None:
+        raise UnknownBackend(settings.robot, settings.backend, setup.backends)
+    return factory(DriverRequest(host=settings.robot_host, options=settings.model_dump()))
+
+
 class Runtime:
     def __init__(self, settings: Settings, robot: Robot | None = None) -> None:
         self.settings = settings
-        self.robot: Robot = robot if robot is not None else get_setup(settings.robot).make_sim()
+        self.robot: Robot = robot if robot is not None else make_robot(settings)
         self.spec = self.robot.spec
         self.session = Session(scale=settings.scale, stale_after_ms=settings.stale_after_ms)
+        self.session.engage_blocker = self._robot_blocks_engage
+        self.session.on_estop.append(self.robot.halt)
         self.telemetry = Telemetry()
         self.frames: LatestSlot[ReceivedFrame] = LatestSlot()
         self.control = ControlLoop(self.robot, self.session, self.frames, self.telemetry, settings)
@@ -63,6 +76,7 @@ class Runtime:
         self._operator_lock = threading.Lock()
         self._operator: int | None = None
         self._running = False
+        self._connected = False
         self.dashboard: Any = None  # server.dashboard.Dashboard while it runs (app lifespan)
 
     # -- lifecycle ------------------------------------------------------------------------------
@@ -72,7 +86,7 @@ class Runtime:
         # The control thread must get the GIL soon after a frame wakes it; CPython's default
         # 5 ms switch interval alone would put up to 5 ms on the pipeline latency.
         sys.setswitchinterval(SWITCH_INTERVAL_S)
-        self.robot.start()
+        self.connect()
         self.control.start()
         for camera in self.cameras.values():
             start = getattr(camera, "start", None)
@@ -81,6 +95,12 @@ class Runtime:
         self.recorder.open()
         self._running = True
         log.info("robot %s (%s) and control loop started", self.spec.setup, self.robot.backend)
+
+    def connect(self) -> None:
+        """Start the robot backend (a driver connects): raises `RobotUnavailable` with the fix."""
+        if not self._connected:
+            self.robot.start()
+            self._connected = True
 
     def stop(self) -> None:
         if not self._running:
@@ -93,6 +113,7 @@ class Runtime:
                 stop()
         self.control.stop()
         self.robot.stop()
+        self._connected = False
         self._running = False
         log.info("control loop and robot stopped")
 
@@ -115,14 +136,58 @@ class Runtime:
                 self._operator = None
                 self.session.operator_changed(False)
 
+    # -- the robot: home, recover, sim reset (REST, HUD and dashboard alike) ----------------------
+    def _robot_blocks_engage(self) -> SessionError | None:
+        health = self.robot.health()
+        if health.ok:
+            return None
+        what = health.fault_text or health.last_error or "the robot is not connected"
+        return SessionError(
+            "robot_fault",
+            f"robot fault: {what}; confirm it is safe, then POST /api/robot/recover (HUD / "
+            "dashboard: Recover) and engage again",
+        )
+
+    def home(self) -> None:
+        """Pause teleop and move to the home configuration at `--home-speed` (a planned motion)."""
+        if self.session.state is TeleopState.ESTOPPED:
+            raise SessionError("estopped", "the e-stop is active: clear it first, then home")
+        blocked = self._robot_blocks_engage()
+        if blocked is not None:
+            raise blocked
+        self.session.pause("moving home")
+        self.control.request_home()
+        log.info("home motion requested (%.2f rad/s)", self.settings.home_speed)
+
+    def recover(self) -> str:
+        """Clear a robot fault after the operator confirmed; teleop stays paused until engage."""
+        self.session.pause("robot recovered: engage to move")
+        try:
+            self.robot.recover()
+        except RecoverFailed as exc:
+            raise SessionError("recover_failed", str(exc), 409) from exc
+        health = self.robot.health()
+        if not health.ok:
+            raise SessionError(
+                "recover_failed",
+                f"the robot is still in a fault after recover: {health.fault_text or health.last_error}",
+                409,
+            )
+        log.info("robot fault cleared by the operator")
+        return "recovered: engage to move"
+
     def reset_sim(self) -> None:
         """Pause, put robot and objects home; the old command is forgotten (REST and dashboard)."""
         sim = self.robot.sim
         if sim is None:
-            raise RuntimeError("not a simulation")
+            raise SessionError(
+                "not_a_simulation",
+                f"--backend {self.robot.backend} drives a real robot: a reset cannot teleport it; "
+                "use Home (POST /api/robot/home) for a planned motion to the home configuration",
+            )
         self.session.pause("simulation reset")
         sim.reset()
-        self.control.last_command = None  # the robot holds home now, not the old command
+        self.control.forget_command()  # the robot holds home now, not the old command
 
     def take_over(self, conn_id: int) -> None:
         """Hand the lease to `conn_id`; an engaged session pauses so nothing jumps."""
@@ -149,10 +214,24 @@ class Runtime:
 
     # -- status ---------------------------------------------------------------------------------
     def status(self) -> dict[str, Any]:
-        state = self.robot.state()
+        snap = self.control.snapshot()
+        state = snap.state
+        health = snap.health
         robot: dict[str, Any] = {
             "setup": self.spec.setup,
             "backend": self.robot.backend,
+            "simulated": self.robot.sim is not None,
+            "health": {
+                "ok": health.ok,
+                "connected": health.connected,
+                "fault": health.fault,
+                "fault_code": health.fault_code,
+                "fault_text": health.fault_text,
+                "faults": health.faults,
+                "last_error": health.last_error,
+                "command_latency_ms": health.command_latency_ms,
+            },
+            "homing": snap.homing,
             "joint_names": list(self.spec.joint_names),
             "q": [round(float(v), 6) for v in state.q],
             "end_effectors": {
@@ -174,9 +253,10 @@ class Runtime:
                 else {}
             ),
             "sim_time": round(state.sim_time, 4),
+            "robot_time_s": round(state.robot_time_s, 6),
             "workspace": {"min": self.spec.workspace_min, "max": self.spec.workspace_max},
         }
-        targets = self.control.targets
+        targets = snap.targets
         if targets:
             robot["targets"] = {
                 name: {"position": [round(float(v), 6) for v in p]}
@@ -196,7 +276,7 @@ class Runtime:
                 "rate_hz": self.spec.control_rate_hz,
                 "ik_failures": self.telemetry.ik_failures,
                 "deadline_misses": self.telemetry.deadline_misses,
-                "last_error": self.control.last_error,
+                "last_error": snap.last_error,
             },
             "server": {
                 "uptime_s": round((time.monotonic_ns() - self.started_ns) / 1e9, 2),

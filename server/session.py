@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from enum import Enum
 
 
@@ -41,6 +42,10 @@ class Session:
         self.reason = "waiting for the operator to engage"
         self.operator_connected = False
         self._last_input_ns = 0  # newest valid (tracked-hand) frame
+        # Asked at every engage: a reason the robot cannot move now (a fault), or None.
+        self.engage_blocker: Callable[[], SessionError | None] = lambda: None
+        # Called (outside the lock) at every e-stop: stop the motion on the robot itself.
+        self.on_estop: list[Callable[[], None]] = []
 
     # -- read ----------------------------------------------------------------------------------------
     @property
@@ -78,6 +83,9 @@ class Session:
                 )
             if self._state is TeleopState.ENGAGED:
                 return self._state
+            blocked = self.engage_blocker()
+            if blocked is not None:
+                raise blocked
             if not self.operator_connected or now - self._last_input_ns > self.stale_after_ns:
                 raise SessionError(
                     "no_input",
@@ -97,7 +105,9 @@ class Session:
     def estop(self, reason: str = "e-stop") -> TeleopState:
         with self._lock:
             self._set(TeleopState.ESTOPPED, reason)
-            return self._state
+        for stop_motion in self.on_estop:
+            stop_motion()
+        return TeleopState.ESTOPPED
 
     def clear_estop(self) -> TeleopState:
         with self._lock:

@@ -146,7 +146,7 @@ class Connection:
             self.runtime.take_over(self.id)
             await self.ack(kind)
             return
-        if kind not in ("engage", "pause", "scale", "estop_clear"):
+        if kind not in ("engage", "pause", "scale", "estop_clear", "robot_home", "robot_recover"):
             await self.error(
                 "unknown_type",
                 f"unknown message type {kind!r}; see docs/protocol.md",
@@ -163,6 +163,17 @@ class Connection:
                 session.pause("paused by the operator")
             elif kind == "estop_clear":
                 session.clear_estop()
+            elif kind in ("robot_home", "robot_recover"):
+                if message.get("confirm") is not True:
+                    raise SessionError(
+                        "confirm_required",
+                        f'{kind} needs "confirm": true (the operator checked the robot is clear)',
+                        400,
+                    )
+                if kind == "robot_home":
+                    self.runtime.home()
+                else:
+                    await asyncio.to_thread(self.runtime.recover)  # a driver may take a while
             else:
                 scale = message.get("scale")
                 if isinstance(scale, bool) or not isinstance(scale, (int, float)):

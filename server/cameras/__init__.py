@@ -8,8 +8,9 @@ run is chosen by settings (`--cameras`, `--camera-devices`); see docs/video.md.
 from __future__ import annotations
 
 import logging
-from typing import Any, Protocol
+from typing import Protocol
 
+from robots.base import Robot
 from server.cameras.base import CameraStats
 from server.cameras.opencv import OpenCVCamera
 from server.cameras.sim import SimCamera, SimRenderThread, build_sim_cameras
@@ -79,20 +80,24 @@ def parse_devices(text: str) -> list[tuple[str, int | str]]:
     return out
 
 
-def build_cameras(settings: Settings, robot: Any) -> dict[str, LiveCamera]:
+def build_cameras(settings: Settings, robot: Robot) -> dict[str, LiveCamera]:
     """The cameras the settings ask for (not started)."""
     width, height = parse_size(settings.camera_size)
     cameras: dict[str, LiveCamera] = {}
     names = selected_sim_cameras(settings.cameras, robot.spec.cameras)
     if names:
-        model = getattr(robot, "model", None)
-        qpos = getattr(robot, "qpos_snapshot", None)
-        if model is None or qpos is None:
-            log.error("sim cameras %s need the MuJoCo backend; not streaming them", names)
+        sim = robot.sim
+        if sim is None:
+            log.warning(
+                "sim cameras %s need a simulation; --backend %s has none: stream real cameras "
+                "with --camera-devices (docs/video.md)",
+                names,
+                robot.backend,
+            )
         else:
             for cam in build_sim_cameras(
-                model,
-                qpos,
+                sim.model,
+                sim.qpos_snapshot,
                 names,
                 width=width,
                 height=height,

@@ -35,6 +35,7 @@ PANEL_HZ = 4.0
 CAMERA_HZ = 2.0
 CAMERA_THUMB_WIDTH = 240
 IDLE_HZ = 2.0
+CONFIRM_S = 5.0  # Home / Recover: the second press must come within this [s]
 
 
 class Dashboard:
@@ -61,6 +62,7 @@ class Dashboard:
         self._plot_rows: deque[tuple[float, ...]] = deque()
         self._last_commanded = 0
         self._gui: dict[str, Any] = {}
+        self._armed: dict[str, float] = {}
 
     # -- lifecycle ---------------------------------------------------------------------------------
     def start(self) -> None:
@@ -158,6 +160,29 @@ class Dashboard:
     def reset_sim(self) -> str:
         return self._act("sim reset", self.runtime.reset_sim)
 
+    def _confirmed(self, what: str) -> bool:
+        """Moving or re-arming the robot takes two presses within CONFIRM_S (the confirmation)."""
+        now = time.monotonic()
+        armed = self._armed.get(what)
+        if armed is not None and now - armed <= CONFIRM_S:
+            self._armed.pop(what)
+            return True
+        self._armed[what] = now
+        self.message = f"{what}: check the robot's surroundings are clear, then press again"
+        if "message" in self._gui:
+            self._gui["message"].content = self.message
+        return False
+
+    def home(self) -> str:
+        if not self._confirmed("home"):
+            return self.message
+        return self._act("home", self.runtime.home)
+
+    def recover(self) -> str:
+        if not self._confirmed("recover"):
+            return self.message
+        return self._act("recover", self.runtime.recover)
+
     @property
     def recorder(self) -> Any:
         return getattr(self.runtime, "recorder", None)
@@ -197,7 +222,9 @@ class Dashboard:
             )
             estop = gui.add_button("E-STOP", color="red")
             clear = gui.add_button("Clear e-stop")
-            reset = gui.add_button("Reset sim")
+            home = gui.add_button("Home (press twice)")
+            recover = gui.add_button("Recover (press twice)")
+            reset = gui.add_button("Reset sim") if self.runtime.robot.sim is not None else None
         with gui.add_folder("Recording"):
             task = gui.add_text("Task", initial_value="")
             record = gui.add_button("Record", color="red")
@@ -249,6 +276,8 @@ class Dashboard:
             "estop": self.estop,
             "clear_estop": self.clear_estop,
             "reset_sim": self.reset_sim,
+            "home": self.home,
+            "recover": self.recover,
             "record": lambda: self.record(str(task.value)),
             "stop_keep": lambda: self.stop_recording(True),
             "stop_discard": lambda: self.stop_recording(False),
@@ -258,11 +287,14 @@ class Dashboard:
             (pause, "pause"),
             (estop, "estop"),
             (clear, "clear_estop"),
-            (reset, "reset_sim"),
+            (home, "home"),
+            (recover, "recover"),
             (record, "record"),
             (keep, "stop_keep"),
             (discard, "stop_discard"),
         ]
+        if reset is not None:  # a real robot cannot be teleported: Home is its reset
+            bound.append((reset, "reset_sim"))
         for handle, name in bound:
             handle.on_click(self._runner(name))
         scale.on_update(self._runner("scale"))
@@ -323,6 +355,12 @@ class Dashboard:
             f"**Pipeline** p50 {lat['pipeline_p50']:.2f} ms · p99 {lat['pipeline_p99']:.2f} ms  ",
             f"**Uptime** {st['server']['uptime_s']:.0f} s · viewers {self.clients()}  ",
         ]
+        health = st["robot"]["health"]
+        if not health["ok"]:
+            what = health["fault_text"] or health["last_error"] or "not connected"
+            lines.append(f"**ROBOT FAULT** {what} — check the robot, then Recover (press twice)  ")
+        if st["robot"]["homing"]:
+            lines.append("**Homing** moving to the home configuration  ")
         if self.recorder is None:
             lines.append("**Recording** not available on this server")
         elif rec.get("active"):

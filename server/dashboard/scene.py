@@ -81,11 +81,13 @@ class RobotScene:
         self.server = server
         self.runtime = runtime
         robot = runtime.robot
-        model = getattr(robot, "model", None)
-        self.model: mujoco.MjModel = model if model is not None else runtime.spec.kinematic_model()
+        sim = robot.sim
+        self.model: mujoco.MjModel = (
+            sim.model if sim is not None else runtime.spec.kinematic_model()
+        )
         self.data = mujoco.MjData(self.model)
         self._qpos_of = self._joint_qpos_addresses()
-        self._snapshot = getattr(robot, "qpos_snapshot", None)
+        self._snapshot = sim.qpos_snapshot if sim is not None else None
         self.bodies = visual_bodies(self.model)
         self._pull_state()
         scene = server.scene
@@ -210,7 +212,7 @@ class RobotScene:
         if qpos is not None and len(qpos) == self.model.nq:
             self.data.qpos[:] = qpos
         else:
-            q = self.runtime.robot.state().q
+            q = self.runtime.control.snapshot().state.q
             for i, adr in self._qpos_of:
                 self.data.qpos[adr] = q[i]
         mujoco.mj_kinematics(self.model, self.data)
@@ -240,7 +242,7 @@ class RobotScene:
         for arm, sid in self._ee_sites.items():
             pose = np.concatenate([d.site_xpos[sid], _mat_quat(d.site_xmat[sid].reshape(3, 3))])
             self._move(self.ee_frames[arm], f"ee/{arm}", pose)
-        targets = self.runtime.control.targets  # replaced whole by the control loop: a snapshot
+        targets = self.runtime.control.snapshot().targets
         for arm, frame in self.target_frames.items():
             target = targets.get(arm)
             ghost = self.ghosts[arm]

@@ -78,6 +78,7 @@ def build_features(
     features: dict[str, dict[str, Any]] = {
         "observation.state": _vector(state_names(spec)),
         "action": _vector(state_names(spec)),
+        "observation.velocity": _vector(list(spec.joint_names)),
         "observation.ee_pose": _vector(ee_names(spec)),
         "observation.ee_target": _vector(ee_names(spec)),
         "observation.hand.left": hand,
@@ -93,7 +94,10 @@ def build_features(
         },
         "observation.teleop.scale": _scalar("float32", "scale"),
         "observation.capture_time": _scalar("float64", "unix_time_s"),
+        # The robot's own clock of the measurement (libfranka's, the SDK's, sim time) [s].
+        "observation.robot_time": _scalar("float64", "robot_time_s"),
         "observation.hand.capture_time": _scalar("float64", "unix_time_s"),
+        "action.command_time": _scalar("float64", "unix_time_s"),  # 0: never commanded
     }
     for name in cameras:
         features[f"observation.camera_time.{name}"] = _scalar("float64", "unix_time_s")

@@ -270,10 +270,11 @@ class Recorder:
     # -- thread `recorder` ----------------------------------------------------------------------
     def _sample(self, now_ns: int, to_unix: float) -> tuple[dict[str, Any], dict[str, Any]]:
         spec = self.spec
-        state = self.robot.state()
+        snap = self.control.snapshot()
+        state = snap.state
         grippers = [state.grippers.get(g, 0.0) for g in spec.gripper_names]
         obs_state = np.concatenate([state.q, grippers])
-        cmd = self.control.last_command
+        cmd = snap.command
         if cmd is None:
             action = obs_state  # never commanded: the robot holds where it is
         else:
@@ -284,10 +285,9 @@ class Recorder:
                 parts.append(
                     q if q is not None else state.q[offset : offset + len(arm.joint_names)]
                 )
-            hand_q = getattr(cmd, "hand_q", {})
-            for hand in getattr(spec, "hands", ()):  # dexterous hands, after the arms
+            for hand in spec.hands:  # dexterous hands, after the arms
                 offset = spec.joint_names.index(hand.joint_names[0])
-                q = hand_q.get(hand.name)
+                q = cmd.hand_q.get(hand.name)
                 parts.append(
                     q if q is not None else state.q[offset : offset + len(hand.joint_names)]
                 )
@@ -297,7 +297,7 @@ class Recorder:
             action = np.concatenate(parts)
         ee_pose = []
         ee_target = []
-        targets = self.control.targets
+        targets = snap.targets
         for arm in spec.arms:
             ee = state.end_effectors[arm.name]
             pose = np.concatenate([ee.position, ee.wxyz])
@@ -317,6 +317,11 @@ class Recorder:
             "observation.teleop.state": TELEOP_STATES.index(self.session.state.value),
             "observation.teleop.scale": self.session.scale,
             "observation.capture_time": to_unix + state.t_ns / 1e9,
+            "observation.robot_time": state.robot_time_s,
+            "observation.velocity": (state.dq if len(state.dq) == spec.dof else np.zeros(spec.dof)),
+            "action.command_time": to_unix + cmd.t_ns / 1e9
+            if cmd is not None and cmd.t_ns
+            else 0.0,
         }
         fresh = received is not None and now_ns - received.t_recv_ns <= self.session.stale_after_ns
         if received is not None and fresh:

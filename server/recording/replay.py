@@ -58,7 +58,7 @@ def _command(spec: RobotSpec, action: np.ndarray) -> RobotCommand:
         n = len(arm.joint_names)
         arm_q[arm.name] = action[offset : offset + n].astype(np.float64)
         offset += n
-    for hand in getattr(spec, "hands", ()):
+    for hand in spec.hands:
         n = len(hand.joint_names)
         hand_q[hand.name] = action[offset : offset + n].astype(np.float64)
         offset += n

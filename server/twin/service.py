@@ -22,9 +22,9 @@ log = logging.getLogger(__name__)
 
 class Twin:
     def __init__(self, runtime: Runtime) -> None:
-        model = getattr(runtime.robot, "model", None)
-        if model is None:  # a real robot: its kinematic model is what there is to draw
-            model = runtime.spec.kinematic_model()
+        sim = runtime.robot.sim
+        # A real robot: its kinematic model is what there is to draw, posed by measured joints.
+        model = sim.model if sim is not None else runtime.spec.kinematic_model()
         self.info = SceneInfo(model, runtime.spec)
         self.poses = PoseSource(runtime, self.info)
         self._glb: Future[tuple[bytes, bytes]] = Future()  # (GLB, its gzip)

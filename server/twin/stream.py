@@ -34,7 +34,8 @@ class PoseSource:
         self.model = info.model
         self.data = mujoco.MjData(self.model)
         self.encoder = PoseEncoder(info.scene_id, len(info.names), len(info.arms))
-        self._snapshot = getattr(runtime.robot, "qpos_snapshot", None)
+        sim = runtime.robot.sim
+        self._snapshot = sim.qpos_snapshot if sim is not None else None
         self._qpos_of = []
         for i, name in enumerate(runtime.spec.joint_names):
             jid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, name)
@@ -76,11 +77,12 @@ class PoseSource:
         """Take one snapshot; publish a message if anything moved. True when one was published."""
         t_cpu = time.thread_time_ns()
         d = self.data
+        snap = self.runtime.control.snapshot()
         qpos = self._snapshot() if self._snapshot is not None else None
         if qpos is not None and len(qpos) == self.model.nq:
             d.qpos[:] = qpos
         else:
-            q = self.runtime.robot.state().q
+            q = snap.state.q
             for i, adr in self._qpos_of:
                 d.qpos[adr] = q[i]
         mujoco.mj_kinematics(self.model, d)
@@ -90,7 +92,7 @@ class PoseSource:
         poses[:, 3:6] = d.xquat[ids, 1:]
         poses[:, 6] = d.xquat[ids, 0]
         targets: list[Any] = []
-        all_targets = self.runtime.control.targets  # replaced whole by the control loop
+        all_targets = snap.targets
         for arm in self.info.arms:
             target = all_targets.get(arm.name)
             if target is None:
