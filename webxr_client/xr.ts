@@ -210,7 +210,7 @@ export class XrApp {
       else if (source.gripSpace) controllers++;
     }
     if (hands === 0 && controllers > 0 && this.state.xr.handTracking !== false) {
-      this.state.message = "controllers in use (put them down to use hand tracking)";
+      this.state.message = "controllers in use: grip = move, trigger = gripper (put them down for hand tracking)";
     } else if (hands > 0 && this.state.message?.startsWith("controllers in use")) {
       this.state.message = null;
     }
