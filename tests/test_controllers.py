@@ -373,3 +373,20 @@ def test_bimanual_one_hand_one_controller_each_drive_their_arm() -> None:
         rig.tick(**sections(k, grip=0.0))
     np.testing.assert_allclose(rig.target("left") - t1["left"], [0.05, 0.0, 0.0], atol=0.004)
     assert np.linalg.norm(rig.target("right") - t1["right"]) < 1e-9
+
+
+def test_joint_limit_monitor_flags_joints_within_two_percent_of_their_range() -> None:
+    from server.inputs import JointLimitMonitor
+
+    setup = get_setup("panda")
+    model = setup.spec.kinematic_model()
+    monitor = JointLimitMonitor(setup.spec, model)
+    arm = setup.spec.arms[0]
+    q = np.array(arm.home_q)
+    assert not monitor.near_limit(arm.name, q)
+    j = model.joint(arm.joint_names[3])
+    lo, hi = model.jnt_range[j.id]
+    q[3] = hi - 0.01 * (hi - lo)
+    assert monitor.near_limit(arm.name, q)
+    q[3] = hi - 0.03 * (hi - lo)
+    assert not monitor.near_limit(arm.name, q)
