@@ -10,7 +10,7 @@ from robots.base import DriverRequest, Robot
 from robots.spec import RobotSpec
 
 if TYPE_CHECKING:
-    from robots.sim import MujocoSim
+    from robots.sim import GripperDriver, MujocoSim
 
 DriverFactory = Callable[[DriverRequest], Robot]
 
@@ -89,20 +89,45 @@ def _allegro_sim() -> MujocoSim:
     return MujocoSim(allegro.SPEC, allegro.build_scene(), {})
 
 
+def _xarm_gripper(prefix: str) -> GripperDriver:
+    from robots import xarm7
+    from robots.sim import GripperDriver
+
+    return GripperDriver(
+        actuator=f"{prefix}gripper",
+        to_ctrl=xarm7.gripper_ctrl,
+        joint=f"{prefix}left_driver_joint",
+        from_q=xarm7.gripper_closure,
+    )
+
+
+def _xarm7_sim() -> MujocoSim:
+    from robots import xarm7
+    from robots.sim import MujocoSim
+
+    return MujocoSim(xarm7.SPEC, xarm7.build_scene(), {"right": _xarm_gripper("")})
+
+
 def _xarm_bimanual_sim() -> MujocoSim:
     from robots import xarm_bimanual as xb
-    from robots.sim import GripperDriver, MujocoSim
+    from robots.sim import MujocoSim
 
-    grippers = {
-        side: GripperDriver(
-            actuator=f"{side}/gripper",
-            to_ctrl=xb.gripper_ctrl,
-            joint=f"{side}/left_driver_joint",
-            from_q=xb.gripper_closure,
-        )
-        for side in ("left", "right")
-    }
+    grippers = {side: _xarm_gripper(f"{side}/") for side in ("left", "right")}
     return MujocoSim(xb.SPEC, xb.build_scene(), grippers)
+
+
+def _xarm7_driver(request: DriverRequest) -> Robot:
+    from robots import xarm7
+    from robots.drivers.xarm import XArmDriver
+
+    return XArmDriver.from_request(xarm7.SPEC, request)
+
+
+def _xarm_bimanual_driver(request: DriverRequest) -> Robot:
+    from robots import xarm_bimanual
+    from robots.drivers.xarm import XArmDriver
+
+    return XArmDriver.from_request(xarm_bimanual.SPEC, request)
 
 
 def _stretch_sim() -> MujocoSim:
@@ -121,13 +146,18 @@ def _stretch_sim() -> MujocoSim:
 
 
 def _setups() -> dict[str, Setup]:
-    from robots import allegro, arm_hand, panda, stretch, xarm_bimanual
+    from robots import allegro, arm_hand, panda, stretch, xarm7, xarm_bimanual
 
     return {
         "panda": Setup(spec=panda.SPEC, make_sim=_panda_sim),
         "franka-allegro": Setup(spec=arm_hand.FRANKA_SPEC, make_sim=_franka_allegro_sim),
         "kinova-allegro": Setup(spec=arm_hand.KINOVA_SPEC, make_sim=_kinova_allegro_sim),
-        "xarm7-bimanual": Setup(spec=xarm_bimanual.SPEC, make_sim=_xarm_bimanual_sim),
+        "xarm7": Setup(spec=xarm7.SPEC, make_sim=_xarm7_sim, drivers={"xarm": _xarm7_driver}),
+        "xarm7-bimanual": Setup(
+            spec=xarm_bimanual.SPEC,
+            make_sim=_xarm_bimanual_sim,
+            drivers={"xarm": _xarm_bimanual_driver},
+        ),
         "stretch": Setup(spec=stretch.SPEC, make_sim=_stretch_sim),
         "allegro": Setup(spec=allegro.SPEC, make_sim=_allegro_sim),
     }

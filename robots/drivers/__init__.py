@@ -1,0 +1,1 @@
+"""Real-robot drivers (`--backend NAME`); each imports its SDK only when selected."""

@@ -1,0 +1,125 @@
+"""The UFactory xArm7 with its gripper: the pieces both xArm setups share, and the `xarm7` setup.
+
+`xarm7` is one arm facing a table with a cube and a bowl (as `panda`); `xarm7-bimanual`
+(robots/xarm_bimanual.py) attaches the same arm twice. Both are driven for real by
+robots/drivers/xarm.py (`--backend xarm`).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from robots.menagerie import load_spec
+from robots.scene_parts import add_bowl, add_cube, add_floor_and_light, add_scene_camera, add_table
+from robots.spec import ArmSpec, RobotSpec
+
+MENAGERIE_NAME = "ufactory_xarm7"
+HOME_Q = (0.0, -0.247, 0.0, 0.909, 0.0, 1.15644, 0.0)
+TABLE_TOP = 0.15  # [m]
+GRIPPER_CTRL_CLOSED = 255.0
+DRIVER_CLOSED = 0.85  # [rad] driver joint travel
+# Kept apart (collision_min_distance) from the table and the other arm: the upper arm, forearm and
+# wrist meshes, and two spheres enveloping the gripper (fingers open or closed), which exist only
+# in the kinematic model (its 18 small gripper meshes would make the limit ~10x dearer).
+CHECKED_LINKS = ("link3", "link4", "link5", "link6", "link7")
+GRIPPER_PROXY = "gripper_proxy"
+PROXIES = (f"{GRIPPER_PROXY}0", f"{GRIPPER_PROXY}1")
+
+
+def load_arm() -> mujoco.MjSpec:
+    """Menagerie's xArm7 with its gripper, without keyframes, gravity compensated (as the arm's
+    own controller does)."""
+    arm = load_spec(MENAGERIE_NAME, "xarm7")
+    for key in list(arm.keys):
+        arm.delete(key)
+    for body in arm.bodies:
+        if body.name != "world":
+            body.gravcomp = 1.0
+    return arm
+
+
+def add_gripper_proxies(spec: mujoco.MjSpec, prefix: str = "") -> None:
+    """Two spheres covering the gripper's collision meshes (x ±0.045, y ±0.09, z 0…0.16); they give
+    the collision limit smooth distance gradients. Kinematic model only (group 4, never drawn)."""
+    for k, y in enumerate((-0.045, 0.045)):
+        spec.body(f"{prefix}xarm_gripper_base_link").add_geom(
+            name=f"{prefix}{GRIPPER_PROXY}{k}",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            pos=[-0.003, y, 0.075],
+            size=[0.095, 0, 0],
+            group=4,
+            material=f"{prefix}white",  # the arm's default class names a material
+        )
+
+
+def add_wrist_camera(spec: mujoco.MjSpec, *, name: str, prefix: str = "") -> None:
+    spec.body(f"{prefix}xarm_gripper_base_link").add_camera(
+        name=name, pos=[0.07, 0.0, 0.02], xyaxes=[0, -1, 0, 1, 0, 0.5], fovy=75
+    )
+
+
+def arm_spec(name: str, prefix: str = "") -> ArmSpec:
+    """One xArm7 named `name` whose model names carry `prefix` ("left/", or "" for one arm)."""
+    return ArmSpec(
+        name=name,
+        joint_names=tuple(f"{prefix}joint{i}" for i in range(1, 8)),
+        ee_site=f"{prefix}link_tcp",
+        home_q=HOME_Q,
+        gripper=name,
+        max_joint_velocity=2.0,
+        hand=name,
+    )
+
+
+def gripper_ctrl(closure: float) -> float:
+    """The sim's gripper actuator command for a closure 0 (open) … 1 (closed)."""
+    return GRIPPER_CTRL_CLOSED * float(np.clip(closure, 0.0, 1.0))
+
+
+def gripper_closure(driver_q: float) -> float:
+    """Measured closure from the sim's driver joint [rad]."""
+    return float(np.clip(driver_q / DRIVER_CLOSED, 0.0, 1.0))
+
+
+# -- the `xarm7` setup: one arm at a table ------------------------------------------------------------
+def _one_arm(*, scene: bool) -> mujoco.MjSpec:
+    spec = load_arm()
+    spec.modelname = "xarm7"
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.timestep = 0.002
+    # The table is part of the kinematic model too: the IK keeps the arm off it.
+    add_table(spec, center_xy=(0.5, 0.0), half_size=(0.25, 0.4), top_z=TABLE_TOP)
+    if scene:
+        add_floor_and_light(spec)
+        add_cube(spec, pos=(0.45, -0.1, TABLE_TOP + 0.025))
+        add_bowl(spec, pos=(0.5, 0.2, TABLE_TOP))
+        add_scene_camera(spec, name="scene", pos=(1.4, 0.0, 0.9), target=(0.4, 0.0, 0.2))
+        add_wrist_camera(spec, name="wrist")
+        spec.visual.global_.offwidth = 1280
+        spec.visual.global_.offheight = 960
+    else:
+        add_gripper_proxies(spec)
+    return spec
+
+
+def build_scene() -> mujoco.MjModel:
+    return _one_arm(scene=True).compile()
+
+
+def kinematic_model() -> mujoco.MjModel:
+    return _one_arm(scene=False).compile()
+
+
+SPEC = RobotSpec(
+    setup="xarm7",
+    description="UFactory xArm7 with its gripper, at a table with a 5 cm cube and a bowl",
+    arms=(arm_spec("right"),),
+    control_rate_hz=90.0,
+    kinematic_model=kinematic_model,
+    workspace_min=(0.15, -0.5, TABLE_TOP + 0.02),
+    workspace_max=(0.8, 0.5, 0.8),
+    cameras=("scene", "wrist"),
+    collision_pairs=((("link6", *PROXIES), ("table",)),),
+    collision_min_distance=0.04,
+)
