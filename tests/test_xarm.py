@@ -148,6 +148,26 @@ def test_start_enters_servo_mode_in_the_sdk_order(single: tuple[XArmDriver, Fake
     assert np.allclose(driver.state().q, HOME, atol=1e-6)
 
 
+def test_error_present_at_start_starts_in_that_fault(net: FakeNetwork) -> None:
+    robot = net.add(HOST)
+    robot.inject_error(35)  # safety boundary limit, left over from before
+    driver = XArmDriver.from_request(
+        xarm7.SPEC, DriverRequest(host=HOST), api_factory=net.api_factory
+    )
+    driver.start()
+    try:
+        health = driver.health()
+        assert health.connected and health.fault and health.fault_code == "ufactory_error_35"
+        assert "set_mode" not in names(robot)  # not armed while the error stands
+        driver.command(cmd(HOME + 0.1))
+        time.sleep(0.05)
+        assert robot.servo_targets == []
+        driver.recover()
+        assert driver.health().ok and robot.mode == 1 and robot.ready
+    finally:
+        driver.stop()
+
+
 def test_unreachable_robot_names_robot_host() -> None:
     # The real SDK against a loopback port where nothing listens (502, the xArm's control port).
     driver = XArmDriver.from_request(xarm7.SPEC, DriverRequest(host="127.0.0.1"))

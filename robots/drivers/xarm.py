@@ -419,13 +419,13 @@ class XArmDriver:
         for arm in self._arms:
             with arm.io:
                 self._recover_arm(arm)
+                with self._lock:  # the fault's stop request is done; hold where it is
+                    arm.target = None
+                    arm.halt_pending = False
         with self._lock:
-            self._fault_code = None
-            self._fault_text = None
-            for arm in self._arms:
-                arm.target = None
-                arm.halt_pending = False
-        log.info("xArm fault cleared by recover")
+            cleared, self._fault_code, self._fault_text = self._fault_code, None, None
+        if cleared:
+            log.info("xArm fault %s cleared by recover", cleared)
 
     def _recover_arm(self, arm: _Arm) -> None:
         api = arm.api
