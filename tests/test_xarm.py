@@ -20,6 +20,7 @@ from robots.base import DriverRequest, RecoverFailed, RobotUnavailable
 from robots.drivers.xarm import GRIPPER_OPEN, GRIPPER_STROKE, XArmDriver
 from robots.registry import get_setup
 from robots.spec import RobotCommand
+from server.launch import RunningServer
 from tests.fakes.xarm_sdk import JOINT_LIMITS, FakeNetwork, FakeXArm, FakeXArmAPI
 
 HOST = "192.168.1.208"
@@ -515,3 +516,96 @@ def test_xarm7_server_follows_the_operator(tmp_path: Path) -> None:
             op.stop()
     finally:
         stop_server(srv)
+
+
+# -- the driver behind the real server ------------------------------------------------------------------
+@pytest.fixture
+def xarm_server(tmp_path: Path, net: FakeNetwork) -> Iterator[tuple[RunningServer, FakeXArm]]:
+    """The real app and control loop on a loopback port, in-process, driving the fake arm."""
+    import threading
+
+    import uvicorn
+
+    from server.app import create_app
+    from server.auth import new_token
+    from server.config import Settings
+    from server.launch import RunningServer, free_port
+    from server.runtime import Runtime
+
+    robot = net.add(HOST)
+    settings = Settings(
+        robot="xarm7",
+        backend="xarm",
+        robot_host=HOST,
+        http=True,
+        no_dashboard=True,
+        cameras="none",
+        dataset=tmp_path / "dataset",
+        token=new_token(),
+        stale_after_ms=600,
+    )
+    runtime = Runtime(
+        settings,
+        robot=XArmDriver.from_request(
+            xarm7.SPEC,
+            DriverRequest(host=HOST, options=settings.model_dump()),
+            api_factory=net.api_factory,
+        ),
+    )
+    port = free_port()
+    config = uvicorn.Config(
+        create_app(settings, runtime), host="127.0.0.1", port=port, log_level="warning"
+    )
+    server = uvicorn.Server(config)
+    thread = threading.Thread(target=server.run, name="test-uvicorn", daemon=True)
+    thread.start()
+    srv = RunningServer(
+        base_url=f"http://127.0.0.1:{port}",
+        ws_url=f"ws://127.0.0.1:{port}/ws?token={settings.token}",
+        process=None,  # type: ignore[arg-type]  # in-process: stopped below, not terminated
+        log_path=tmp_path / "no-log",
+        token=settings.token or "",
+    )
+    assert wait_until(lambda: server.started, 20.0)
+    yield srv, robot
+    server.should_exit = True
+    thread.join(timeout=10.0)
+
+
+def test_server_drives_the_xarm_pauses_on_its_fault_and_recovers(
+    xarm_server: tuple[RunningServer, FakeXArm],
+) -> None:
+    from server.launch import engaged_operator
+
+    srv, robot = xarm_server
+    status = srv.status()["robot"]
+    assert status["backend"] == "xarm" and not status["simulated"] and status["health"]["ok"]
+    op = engaged_operator(srv)
+    try:
+        time.sleep(0.3)
+        p0 = np.array(srv.status()["robot"]["end_effectors"]["right"]["position"])
+        op.move_right(np.array([0.0, 0.0, -0.10]), 1.0)  # 10 cm forward (WebXR −Z)
+        time.sleep(0.8)
+        p1 = np.array(srv.status()["robot"]["end_effectors"]["right"]["position"])
+        moved = p1 - p0
+        print(f"server → fake xArm: moved {moved.round(4)} m for 0.10 m forward")
+        assert np.allclose(moved, [0.10, 0.0, 0.0], atol=0.015)
+        assert np.abs(robot.q - np.array(srv.status()["robot"]["q"])).max() < 0.01
+        robot.inject_error(31)
+        assert wait_until(lambda: srv.status()["teleop"]["state"] != "engaged", 1.0)
+        health = srv.status()["robot"]["health"]
+        assert health["fault_code"] == "ufactory_error_31" and "Recover" in health["fault_text"]
+        assert srv.post("/api/teleop/engage").status_code == 409
+        assert srv.post("/api/robot/recover", {"confirm": True}).status_code == 200
+        assert wait_until(lambda: srv.status()["robot"]["health"]["ok"], 1.0)
+        assert robot.ready and robot.mode == 1
+        assert srv.status()["teleop"]["state"] != "engaged"  # motion never resumes by itself
+        assert srv.post("/api/teleop/engage").status_code == 200
+        stops = len([c for c in robot.calls_named("set_state") if c.args == (4,)])
+        assert srv.post("/api/estop").status_code == 200
+        assert wait_until(
+            lambda: len([c for c in robot.calls_named("set_state") if c.args == (4,)]) > stops, 0.5
+        )
+        assert robot.state == 4
+    finally:
+        op.stop()

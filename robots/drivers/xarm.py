@@ -267,7 +267,7 @@ class XArmDriver:
             arm.thread.start()
 
     def _connect_arm(self, arm: _Arm) -> None:
-        where = f"the xArm at {arm.host}"
+        where = arm.label
         api = arm.api = self._factory(arm.host, is_radian=True, do_not_open=True)
         try:
             _connect(api)
@@ -566,7 +566,11 @@ class XArmDriver:
             gripper_target = arm.gripper_target
         if target is not None:
             if arm.stopped:  # after halt: the first new target re-arms servo mode
-                self._arm_servo(arm)
+                try:
+                    self._arm_servo(arm)
+                except RecoverFailed as exc:
+                    self._fault("xarm_rearm", f"{exc} (re-arming after a halt)")
+                    return
                 arm.sent = self._arm_q(arm).copy()
                 arm.sent_ns = 0
             if now - arm.armed_ns > MODE_GRACE_NS and api.mode != SERVO_MODE:
