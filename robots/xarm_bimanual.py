@@ -22,8 +22,6 @@ from robots.spec import RobotSpec
 ARM_Y = 0.3  # [m] each base sits ±0.3 m from the centre line
 TABLE_TOP = xarm7.TABLE_TOP
 GRIPPER_PROXY = xarm7.GRIPPER_PROXY
-gripper_ctrl = xarm7.gripper_ctrl
-gripper_closure = xarm7.gripper_closure
 _CHECKED = xarm7.CHECKED_LINKS
 _PROXIES = xarm7.PROXIES
 

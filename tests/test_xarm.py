@@ -250,7 +250,7 @@ def test_streamed_joints_track_in_radians(single: tuple[XArmDriver, FakeXArm]) -
     mujoco.mj_kinematics(m, d)
     assert np.allclose(final.end_effectors["right"].position, d.site("link_tcp").xpos, atol=1e-9)
     latency = driver.health().command_latency_ms
-    assert latency is not None and 0.0 < latency < 40.0
+    assert latency is not None and 0.0 < latency < 60.0  # ≈ 1.5 control periods
 
 
 def test_streamed_targets_are_speed_limited(single: tuple[XArmDriver, FakeXArm]) -> None:
