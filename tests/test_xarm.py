@@ -408,6 +408,11 @@ def test_gripper_error_faults_and_recover_reenables_it(
     assert "Gripper" in (driver.health().fault_text or "")
     driver.recover()
     assert robot.gripper_error == 0 and robot.gripper_enabled
+    robot.gripper_attached = False  # the gripper stops answering (Modbus timeout, code 3)
+    assert wait_until(lambda: driver.health().fault, 0.5)
+    assert driver.health().fault_code == "xarm_gripper_refused_3" and driver.health().connected
+    robot.gripper_attached = True
+    driver.recover()
     driver.command(cmd(HOME, closure=1.0))
     assert wait_until(lambda: driver.state().grippers.get("right", 0.0) > 0.98, 2.0)
 

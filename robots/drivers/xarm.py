@@ -655,14 +655,14 @@ class XArmDriver:
             self._state = self._measured(self._state.t_ns)
 
     def _gripper_failed(self, arm: _Arm, call: str, code: int) -> None:
-        if code in CONNECTION_CODES:
+        if code == -1 or not arm.api.connected:
             self._call_failed(arm, call, code)
-            return
+            return  # (a timeout with the arm still connected is the gripper not answering)
         _, err = arm.api.get_gripper_err_code()
         err = int(err or 0)
         what = _sdk_text("gripper", err) if err else _api_text(code)
         self._fault(
-            f"xarm_gripper_error_{err}" if err else f"xarm_refused_{code}",
+            f"xarm_gripper_error_{err}" if err else f"xarm_gripper_refused_{code}",
             f"the gripper of {arm.label}: {call} → code {code}"
             + (f", gripper error {err}" if err else "")
             + f" ({what}); {CLEAR_HINT}",
