@@ -105,6 +105,51 @@ def test_fake_has_the_sdk_signatures() -> None:
     assert _params(FakeNetwork.api_factory) == _params(XArmAPI.__init__)
 
 
+# Every call the driver makes, with arguments it could pass.
+DRIVER_CALLS: tuple[tuple[str, tuple[object, ...]], ...] = (
+    ("motion_enable", (True,)),
+    ("set_mode", (1,)),
+    ("set_state", (0,)),
+    ("set_state", (4,)),
+    ("get_state", ()),
+    ("get_err_warn_code", ()),
+    ("clean_error", ()),
+    ("clean_warn", ()),
+    ("set_servo_angle_j", ([0.0] * 7,)),
+    ("get_servo_angle", ()),
+    ("get_joint_states", ()),
+    ("set_gripper_enable", (True,)),
+    ("set_gripper_mode", (0,)),
+    ("set_gripper_speed", (3000,)),
+    ("set_gripper_position", (400,)),
+    ("get_gripper_position", ()),
+    ("get_gripper_err_code", ()),
+    ("clean_gripper_error", ()),
+)
+
+
+def test_fake_answers_like_the_sdk_without_a_connection() -> None:
+    """The real SDK, never connected (no robot needed), against the fake with its link down."""
+    from xarm.wrapper import XArmAPI
+
+    real = XArmAPI("127.0.0.1", is_radian=True, do_not_open=True)
+    net = FakeNetwork()
+    net.add("127.0.0.1")
+    fake = net.api_factory("127.0.0.1", is_radian=True, do_not_open=True)
+    for name, args in DRIVER_CALLS:
+        assert getattr(fake, name)(*args) == getattr(real, name)(*args), name
+    for name in (
+        "connected",
+        "default_is_radian",
+        "axis",
+        "error_code",
+        "warn_code",
+        "state",
+        "mode",
+    ):
+        assert getattr(fake, name) == getattr(real, name), name
+
+
 def test_fake_uses_the_sdk_units_and_codes() -> None:
     net = FakeNetwork()
     robot = net.add(HOST)

@@ -658,8 +658,8 @@ class XArmDriver:
         if code == -1 or not arm.api.connected:
             self._call_failed(arm, call, code)
             return  # (a timeout with the arm still connected is the gripper not answering)
-        _, err = arm.api.get_gripper_err_code()
-        err = int(err or 0)
+        ret = arm.api.get_gripper_err_code()
+        err = int(ret[1]) if ret[0] == 0 and isinstance(ret[1], int) else 0
         what = _sdk_text("gripper", err) if err else _api_text(code)
         self._fault(
             f"xarm_gripper_error_{err}" if err else f"xarm_gripper_refused_{code}",

@@ -415,8 +415,10 @@ class FakeXArmAPI:
             return GRIPPER_FAULT  # a bare int, as the SDK returns it
         return 0, int(r.gripper_pos)
 
-    def get_gripper_err_code(self, **kwargs: Any) -> tuple[int, int]:
+    def get_gripper_err_code(self, **kwargs: Any) -> tuple[int, Any]:
         r, code = self._gripper_call("get_gripper_err_code")
+        if code == NOT_CONNECTED:
+            return NOT_CONNECTED_GET
         if r is None or code:
             return code, 0
         return 0, r.gripper_error
