@@ -12,8 +12,8 @@ through the controller.
 Safety, in the driver itself (whatever the caller sends): a non-finite target is a fault and
 never sent; targets are clipped to the joint limits (the model's, narrowed to the SDK's tightest
 xArm7 variant); streamed targets move at most `xarm_max_joint_speed` per second from the last one
-sent. A fault (controller error code, lost connection, a refused call, a bad target) stops both
-arms (`set_state(4)`) and ignores commands until `recover()`; `halt()` stops the arms now and the
+sent. A fault (controller error code, lost connection, a refused call, a bad target) stops every
+arm (`set_state(4)`) and ignores commands until `recover()`; `halt()` stops the arms now and the
 next command re-arms servo mode from where they stopped. See docs/real-robots.md.
 """
 
