@@ -24,6 +24,14 @@ class Settings(BaseSettings):
     robot_host: str = Field(
         "", description="the robot's address for a driver backend (two arms: LEFT_IP,RIGHT_IP)"
     )
+    # UFACTORY xArm driver (--backend xarm, robots/drivers/xarm.py).
+    xarm_gripper: Literal["xarm", "none"] = Field(
+        "xarm", description="xArm: drive the xArm Gripper through the SDK, or none"
+    )
+    xarm_gripper_speed: int = Field(3000, ge=1, le=5000, description="xArm Gripper speed [r/min]")
+    xarm_max_joint_speed: float = Field(
+        2.0, gt=0, le=3.1416, description="xArm: streamed joint targets move at most this [rad/s]"
+    )
     home_speed: float = Field(
         0.3, gt=0.0, le=1.0, description="joint speed of the Home motion [rad/s]"
     )
