@@ -7,9 +7,12 @@ import type { ClientState } from "./state";
 
 /** After an e-stop, its button cannot clear it for this long (no double-poke release) [ms]. */
 export const ESTOP_CLEAR_LOCKOUT_MS = 1000;
+/** While the robot is in a fault, Engage becomes Recover: a second press within this confirms [ms]. */
+export const RECOVER_CONFIRM_MS = 3000;
 
 export class Actions {
   private estopAtMs = -Infinity;
+  private recoverArmedMs = -Infinity;
   /** The twin toggle is local to the page (nothing is sent): main.ts sets this. */
   onTwinToggle: (() => void) | null = null;
 
@@ -29,6 +32,16 @@ export class Actions {
     }
     switch (id) {
       case "engage":
+        if (s.robotFault !== null && s.teleop !== "engaged") {
+          if (this.now() - this.recoverArmedMs > RECOVER_CONFIRM_MS) {
+            this.recoverArmedMs = this.now();
+            s.message = "robot fault: check the robot is clear, then press Recover again";
+            return null;
+          }
+          this.recoverArmedMs = -Infinity;
+          msg = { type: "robot_recover", confirm: true };
+          break;
+        }
         msg = s.teleop === "engaged" ? { type: "pause" } : { type: "engage" };
         break;
       case "precision":

@@ -43,7 +43,9 @@ export function hudView(s: ClientState, nowMs: number, gestureProgress: number):
     teleop: s.teleop,
     lines: [
       connectionText(s, nowMs),
-      `teleop: ${s.teleop}   scale ${s.scale.toFixed(2)}${s.scale < 0.99 ? " (precision)" : ""}`,
+      s.robotFault !== null
+        ? `ROBOT FAULT: ${s.robotFault} (check the robot, press Recover twice)`
+        : `teleop: ${s.teleop}${s.homing ? " (homing)" : ""}   scale ${s.scale.toFixed(2)}${s.scale < 0.99 ? " (precision)" : ""}`,
       `input: ${s.serverRateHz.toFixed(0)} Hz at server, ${s.sendRateHz.toFixed(0)} Hz sent, ${s.framesDropped} dropped`,
       `latency p50 ${s.latencyP50.toFixed(1)} ms  p99 ${s.latencyP99.toFixed(1)} ms`,
       rec,
@@ -55,7 +57,7 @@ export function hudView(s: ClientState, nowMs: number, gestureProgress: number):
           : s.videoLine,
     ],
     labels: {
-      engage: s.teleop === "engaged" ? "Pause" : "Engage",
+      engage: s.teleop === "engaged" ? "Pause" : s.robotFault !== null ? "Recover" : "Engage",
       precision: s.scale < 0.99 ? "Scale 1.0" : "Precise 0.3",
       record: s.recording ? "Keep" : "Record",
       discard: "Discard",

@@ -221,6 +221,9 @@ export interface ServerStatus {
     backend: string;
     end_effectors: Record<string, { position: number[]; wxyz: number[] }>;
     grippers: Record<string, number>;
+    /** The backend's health (docs/real-robots.md); older servers: absent. */
+    health?: { ok: boolean; fault_text: string | null; last_error: string | null };
+    homing?: boolean;
   };
   teleop: {
     state: TeleopState;
@@ -249,6 +252,8 @@ export type ClientMessage =
   | { type: "scale"; scale: number }
   | { type: "estop" }
   | { type: "estop_clear" }
+  | { type: "robot_recover"; confirm: true }
+  | { type: "robot_home"; confirm: true }
   | { type: "record_start"; task: string }
   | { type: "record_stop"; keep: boolean }
   | { type: "ping"; t_ms: number }

@@ -66,6 +66,9 @@ export interface ClientState {
   /** XR session facts. */
   xr: { active: boolean; mode: string | null; handTracking: boolean | null; referenceSpace: string | null };
   message: string | null;
+  /** What the robot's fault is (status robot.health), null while it is fine. */
+  robotFault: string | null;
+  homing: boolean;
 }
 
 export function initialState(): ClientState {
@@ -101,6 +104,8 @@ export function initialState(): ClientState {
     videoLine: "",
     xr: { active: false, mode: null, handTracking: null, referenceSpace: null },
     message: null,
+    robotFault: null,
+    homing: false,
   };
 }
 
@@ -118,6 +123,9 @@ function applyStatus(s: ClientState, st: ServerStatus, nowMs: number): void {
   s.recordingFrames = st.recording?.frames ?? 0;
   s.episodeIndex = st.recording?.episode_index ?? null;
   s.setup = st.robot?.setup ?? s.setup;
+  const health = st.robot?.health;
+  s.robotFault = health && !health.ok ? (health.fault_text ?? health.last_error ?? "robot not connected") : null;
+  s.homing = st.robot?.homing ?? false;
   s.lastStatusMs = nowMs;
 }
 

@@ -2,7 +2,7 @@
 import { test } from "node:test";
 import assert from "node:assert/strict";
 
-import { Actions, ESTOP_CLEAR_LOCKOUT_MS } from "../actions";
+import { Actions, ESTOP_CLEAR_LOCKOUT_MS, RECOVER_CONFIRM_MS } from "../actions";
 import type { ClientMessage } from "../protocol";
 import { applyMessage, initialState } from "../state";
 
@@ -76,4 +76,31 @@ test("while disconnected nothing is queued and the page says so", () => {
   const { state, actions } = setup(false);
   assert.equal(actions.press("engage"), null);
   assert.match(state.message ?? "", /not connected/);
+});
+
+test("a robot fault turns Engage into Recover, sent only on a second press within the window", () => {
+  const { state, sent, actions, advance } = setup();
+  const status = (ok: boolean) =>
+    applyMessage(
+      state,
+      {
+        type: "status",
+        teleop: { state: "paused", scale: 1.0, operator_connected: true },
+        robot: { setup: "fr3", backend: "franka", end_effectors: {}, grippers: {}, health: { ok, fault_text: ok ? null : "reflex: joint 4 torque", last_error: null } },
+      } as never,
+      0,
+    );
+  status(false);
+  assert.equal(state.robotFault, "reflex: joint 4 torque");
+  assert.equal(actions.press("engage"), null); // the first press only asks to confirm
+  assert.match(state.message ?? "", /press Recover again/);
+  advance(RECOVER_CONFIRM_MS + 1);
+  assert.equal(actions.press("engage"), null); // too late: asks again
+  advance(500);
+  actions.press("engage");
+  assert.deepEqual(sent, [{ type: "robot_recover", confirm: true }]);
+  status(true);
+  assert.equal(state.robotFault, null);
+  actions.press("engage");
+  assert.deepEqual(sent.at(-1), { type: "engage" });
 });
