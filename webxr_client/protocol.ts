@@ -202,6 +202,18 @@ export class FrameEncoder {
 
 export type TeleopState = "idle" | "engaged" | "paused" | "estopped";
 
+/** `status.teleop.inputs[side]`: what drives one operator side (server/inputs.py). */
+export interface SideInputStatus {
+  source: "hand" | "controller" | null;
+  /** The side's arm follows now (a hand while engaged; a controller while its grip is held). */
+  clutch: boolean;
+  grip: number | null;
+  trigger: number | null;
+  /** The arm is at a workspace or joint limit (haptic pulse). */
+  at_limit: boolean;
+  limit_events?: number;
+}
+
 export interface ServerStatus {
   protocol: number;
   robot: {
@@ -209,6 +221,9 @@ export interface ServerStatus {
     backend: string;
     end_effectors: Record<string, { position: number[]; wxyz: number[] }>;
     grippers: Record<string, number>;
+    /** The backend's health (docs/real-robots.md); older servers: absent. */
+    health?: { ok: boolean; fault_text: string | null; last_error: string | null };
+    homing?: boolean;
   };
   teleop: {
     state: TeleopState;
@@ -216,6 +231,8 @@ export interface ServerStatus {
     operator_connected: boolean;
     /** The server's --precision-scale: what the Precision toggle switches to. */
     precision_scale?: number;
+    /** Per operator side: hand or controller, clutch, limit (older servers: absent). */
+    inputs?: Partial<Record<Side, SideInputStatus>>;
   };
   input: { frames_accepted: number; frames_rejected: number; rate_hz: number };
   latency_ms: { pipeline_p50: number; pipeline_p99: number };
@@ -235,6 +252,8 @@ export type ClientMessage =
   | { type: "scale"; scale: number }
   | { type: "estop" }
   | { type: "estop_clear" }
+  | { type: "robot_recover"; confirm: true }
+  | { type: "robot_home"; confirm: true }
   | { type: "record_start"; task: string }
   | { type: "record_stop"; keep: boolean }
   | { type: "ping"; t_ms: number }
