@@ -24,6 +24,29 @@ class Settings(BaseSettings):
     robot_host: str = Field(
         "", description="the robot's address for a driver backend (two arms: LEFT_IP,RIGHT_IP)"
     )
+    # Franka driver (--backend franka, robots/drivers/franka.py; defaults in FrankaOptions).
+    franka_dynamics_factor: float = Field(
+        1.0, gt=0.0, le=1.0, description="Franka: franky's relative dynamics factor (0 … 1]"
+    )
+    franka_velocity_gain: float = Field(
+        10.0, gt=0.0, le=50.0, description="Franka: pull towards the joint target [1/s]"
+    )
+    franka_stream_hold_ms: int = Field(
+        40, ge=5, le=200, description="Franka: a streamed velocity ramps to 0 after this [ms]"
+    )
+    franka_limit_margin: float = Field(
+        0.05, ge=0.0, le=0.3, description="Franka: keep targets this far inside the limits [rad]"
+    )
+    franka_lost_after_ms: float = Field(
+        500.0, ge=50.0, le=5000.0, description="Franka: robot clock frozen this long = lost [ms]"
+    )
+    franka_gripper_speed: float = Field(0.1, gt=0.0, le=0.2, description="Franka Hand speed [m/s]")
+    franka_gripper_force: float = Field(
+        20.0, gt=0.0, le=70.0, description="Franka Hand grasp force [N]"
+    )
+    franka_no_realtime: bool = Field(
+        False, description="Franka: do not require a realtime kernel (franky-sim only)"
+    )
     # UFACTORY xArm driver (--backend xarm, robots/drivers/xarm.py).
     xarm_gripper: Literal["xarm", "none"] = Field(
         "xarm", description="xArm: drive the xArm Gripper through the SDK, or none"
