@@ -280,7 +280,7 @@ def run() -> dict[str, Any]:
         out["streaming_modes"] = streaming_modes(robot)
         robot.stop()
         del robot
-        driver = FrankaDriver(fr3.SPEC, sim.host, FrankaOptions(realtime=False))
+        driver = FrankaDriver(fr3.SPEC, sim.host, FrankaOptions(no_realtime=True))
         driver.start()
         try:
             hold(driver, np.array(fr3.HOME_Q), 3.0)

@@ -24,7 +24,7 @@ from robots.drivers.franky_sim_process import FrankySimProcess, random_loopback
 from robots.registry import get_setup
 from robots.spec import RobotCommand
 
-SIM_OPTIONS = FrankaOptions(realtime=False)  # franky-sim: no realtime kernel needed
+SIM_OPTIONS = FrankaOptions(no_realtime=True)  # franky-sim: no realtime kernel needed
 ARM = "right"
 
 
@@ -52,7 +52,7 @@ def franky_sim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[FrankySimPr
 def driver(franky_sim: FrankySimProcess) -> Iterator[FrankaDriver]:
     setup = get_setup("fr3")
     robot = setup.drivers["franka"](
-        DriverRequest(host=franky_sim.host, options={"franka_realtime": False})
+        DriverRequest(host=franky_sim.host, options={"franka_no_realtime": True})
     )
     assert isinstance(robot, FrankaDriver)
     robot.start()
@@ -344,7 +344,7 @@ def test_missing_extra_names_the_install(monkeypatch: pytest.MonkeyPatch) -> Non
 
 def test_options_come_from_prefixed_settings() -> None:
     o = FrankaOptions.from_mapping(
-        {"franka_dynamics_factor": "0.3", "franka_realtime": False, "xarm_speed": 9}
+        {"franka_dynamics_factor": "0.3", "franka_no_realtime": "true", "xarm_speed": 9}
     )
-    assert o.dynamics_factor == 0.3 and o.realtime is False
+    assert o.dynamics_factor == 0.3 and o.no_realtime is True
     assert o.velocity_gain == FrankaOptions().velocity_gain

@@ -1,7 +1,7 @@
 """End to end on franky-sim: the server with `--backend franka`, an operator streaming over /ws.
 
-Needs the server's `--backend`/`--robot-host`/`--franka-*` settings and `/api/robot/recover`
-(server/config.py, server/api.py); until those exist this module is skipped with that reason.
+Needs the server's `--backend`/`--robot-host`/`--franka-*` settings (server/config.py); without
+them (a branch older than issue 12's wiring) this module is skipped with that reason.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from server.launch import engaged_operator
 from tests.conftest import RunningServer, start_server
 
 pytestmark = pytest.mark.skipif(
-    not {"backend", "robot_host", "franka_realtime"} <= set(Settings.model_fields),
+    not {"backend", "robot_host", "franka_no_realtime"} <= set(Settings.model_fields),
     reason="needs the server's --backend, --robot-host and --franka-* settings (issue 12)",
 )
 
@@ -62,8 +62,7 @@ def server(
         "franka",
         "--robot-host",
         franky_sim.host,
-        "--franka-realtime",
-        "false",
+        "--franka-no-realtime",
         "--stale-after-ms",
         "600",
     )
@@ -116,11 +115,25 @@ def test_estop_stops_the_arm(server: RunningServer, operator: HandStreamer) -> N
 def test_killed_franky_sim_faults_then_recovers(
     server: RunningServer, operator: HandStreamer, franky_sim: FrankySimProcess
 ) -> None:
+    faults = server.status()["robot"]["health"]["faults"]
     operator.move_right(FORWARD, 0.5)
     franky_sim.kill()
-    assert wait_for(lambda: server.status()["teleop"]["state"] != "engaged", 5.0)
-    assert server.get("/api/status").status_code == 200  # the server stays up
+
+    def health() -> dict:  # type: ignore[type-arg]
+        return server.status()["robot"]["health"]
+
+    assert wait_for(lambda: health()["fault"], 5.0)
+    h = health()
+    assert h["fault_code"] == "connection_lost" and h["faults"] == faults + 1
+    assert "recover" in h["fault_text"]
+    assert server.status()["teleop"]["state"] != "engaged"  # teleop paused, server up
+    assert server.post("/api/teleop/engage").status_code == 409  # refused while faulted
     franky_sim.start()
-    r = server.post("/api/robot/recover")
+    r = server.post("/api/robot/recover", {"confirm": True})
     assert r.status_code == 200, r.text
+    assert wait_for(lambda: health()["ok"], 3.0), health()  # the next published snapshot
+    assert server.status()["teleop"]["state"] != "engaged"  # never resumes by itself
+    p = ee(server)
+    time.sleep(0.5)
+    assert np.linalg.norm(ee(server) - p) < 1e-3
     assert server.post("/api/teleop/engage").status_code == 200

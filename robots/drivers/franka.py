@@ -47,7 +47,7 @@ class FrankaOptions:
     lost_after_ms: float = 500.0  # robot time frozen this long → connection lost
     gripper_speed: float = 0.1  # [m/s]
     gripper_force: float = 20.0  # [N] grasp force
-    realtime: bool = True  # require a realtime kernel (franky's RealtimeConfig.Enforce)
+    no_realtime: bool = False  # franky-sim only: do not require a realtime kernel
 
     @classmethod
     def from_mapping(cls, options: Mapping[str, Any]) -> FrankaOptions:
@@ -163,7 +163,9 @@ class FrankaDriver:
     def _connect(self) -> None:
         franky = self._franky
         rt = (
-            franky.RealtimeConfig.Enforce if self.options.realtime else franky.RealtimeConfig.Ignore
+            franky.RealtimeConfig.Ignore
+            if self.options.no_realtime
+            else franky.RealtimeConfig.Enforce
         )
         try:
             robot = franky.Robot(
@@ -175,7 +177,7 @@ class FrankaDriver:
         except franky.RealtimeException as exc:
             raise RobotUnavailable(
                 f"franky needs a realtime kernel to drive the robot ({exc}); boot the PREEMPT_RT "
-                "kernel (docs/real-robots.md) or, for franky-sim only, set --franka-realtime false"
+                "kernel (docs/real-robots.md) or, for franky-sim only, pass --franka-no-realtime"
             ) from exc
         except Exception as exc:  # NetworkException, IncompatibleVersionException, …
             raise RobotUnavailable(
