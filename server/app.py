@@ -17,6 +17,8 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from server.api import router
 from server.auth import new_token, require_token_middleware
 from server.config import Settings
+from server.dashboard.gate import dashboard_socket
+from server.dashboard.gate import router as dashboard_router
 from server.recording.routes import router as recording_router
 from server.runtime import Runtime
 from server.session import SessionError
@@ -37,22 +39,20 @@ def _error(status: int, code: str, message: str) -> JSONResponse:
     return JSONResponse({"error": {"code": code, "message": message}}, status_code=status)
 
 
+def dashboard_url(settings: Settings) -> str:
+    """The dashboard's address on this server (without the token)."""
+    return f"{settings.scheme()}://localhost:{settings.port}/dashboard/"
+
+
 def _start_dashboard(runtime: Runtime, settings: Settings) -> Any:
-    """The viser dashboard on its own port (an observer: see server/dashboard)."""
+    """viser on a private loopback port, reached only through /dashboard (server/dashboard)."""
     from server.dashboard import Dashboard
 
-    dashboard = Dashboard(runtime, host=settings.dashboard_host, port=settings.dashboard_port)
-    if settings.dashboard_host not in ("127.0.0.1", "localhost", "::1"):
-        print(
-            "  WARNING: the dashboard (no login, with robot controls) is reachable on "
-            f"{settings.dashboard_host}",
-            flush=True,
-        )
+    dashboard = Dashboard(
+        runtime, port=settings.dashboard_port, public_url=dashboard_url(settings)
+    )
     dashboard.start()
     runtime.dashboard = dashboard
-    if dashboard.port != settings.dashboard_port and settings.dashboard_port != 0:
-        print(f"  dashboard port {settings.dashboard_port} was busy", flush=True)
-    print(f"  Dashboard (viser):                      {dashboard.url}", flush=True)
     return dashboard
 
 
@@ -127,7 +127,9 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
     app.include_router(router)
     app.include_router(recording_router)
     app.include_router(twin_router)
+    app.include_router(dashboard_router)
     app.add_api_websocket_route("/ws", websocket_endpoint)
+    app.add_api_websocket_route("/dashboard", dashboard_socket)
 
     static_dir = STATIC_DIR
     if (static_dir / "index.html").exists():

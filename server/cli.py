@@ -101,12 +101,7 @@ def banner(settings: Settings, lan: list[str]) -> str:
         "  REST calls that change state need: Authorization: Bearer <the token= of these URLs>"
     )
     if not settings.no_dashboard:
-        dh = settings.dashboard_host
-        dash_host = "localhost" if dh in ("0.0.0.0", "::", "127.0.0.1") else dh
-        lines.append(
-            f"  Dashboard (viser, plain HTTP):          http://{dash_host}:{settings.dashboard_port}/"
-            "  (the real port is printed at start if this one is busy)"
-        )
+        lines.append(f"  Dashboard (desktop browser):            {local}dashboard/{query}")
     if settings.http and bind not in ("127.0.0.1", "localhost", "::1"):
         lines.append(
             "  WARNING: plain HTTP on a network interface: anyone on it can reach the robot"

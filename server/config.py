@@ -61,12 +61,11 @@ class Settings(BaseSettings):
         False, description="WebRTC on 127.0.0.1 only (tests: loopback-only ICE candidates)"
     )
     no_dashboard: bool = Field(False, description="do not start the viser dashboard")
-    dashboard_host: str = Field(
-        "127.0.0.1",
-        description="dashboard interface; it has controls and no login, so localhost by default",
-    )
     dashboard_port: int = Field(
-        8080, ge=0, le=65535, description="dashboard port (busy: the next free one; 0: any)"
+        0,
+        ge=0,
+        le=65535,
+        description="viser's private loopback port (0: any free one); browsers use /dashboard/",
     )
     scale: float = Field(1.0, gt=0.0, le=2.0, description="initial motion scale")
     precision_scale: float = Field(0.3, gt=0.0, le=2.0, description="scale of precision mode")

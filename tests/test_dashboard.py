@@ -1,4 +1,5 @@
-"""The viser dashboard: served on its own port, draws robot and hands, its controls drive the session.
+"""The viser dashboard: served through /dashboard/ with the token, draws robot and hands, its
+controls drive the session; a foreign Origin, a missing token or viser's own port get nothing.
 
 The screenshot test runs the whole app in this process (uvicorn in a thread, the real lifespan and
 /ws) so it can hide scene layers and compare shots. With CI=true a missing Chromium is a failure.
@@ -10,6 +11,7 @@ import os
 import threading
 import time
 from collections.abc import Iterator
+from typing import Any
 from pathlib import Path
 
 import httpx
@@ -36,14 +38,22 @@ def _need_browser() -> None:
     pytest.skip(f"dashboard browser test {why}")
 
 
-def test_serve_starts_the_dashboard_on_its_port(tmp_path: Path) -> None:
+def test_serve_serves_the_dashboard_behind_the_token(tmp_path: Path) -> None:
     server = start_server(tmp_path, dashboard=True)
     try:
         info = server.status()["dashboard"]
-        assert info is not None and info["port"] > 0
-        page = httpx.get(f"http://127.0.0.1:{info['port']}/", timeout=10)
-        assert page.status_code == 200 and "<html" in page.text.lower()
-        assert f":{info['port']}/" in server.log()  # the real port is printed
+        assert info is not None and info["url"].endswith("/dashboard/")
+        assert "port" not in info and server.token not in str(info)  # status is open: no secret
+        assert server.get("/dashboard/").status_code == 401
+        with httpx.Client(base_url=server.base_url, timeout=10) as client:
+            login = client.get(f"/dashboard/?token={server.token}")
+            assert login.status_code == 303 and login.headers["location"] == "/dashboard/"
+            cookie = login.headers["set-cookie"].lower()
+            assert "httponly" in cookie and "samesite=strict" in cookie
+            assert server.token not in cookie  # a derived value: it opens the dashboard only
+            page = client.get("/dashboard/")
+            assert page.status_code == 200 and "<html" in page.text.lower()
+        assert f"/dashboard/?token={server.token}" in server.log()  # printed for the operator
     finally:
         server.stop()
 
@@ -144,8 +154,8 @@ def test_screenshot_shows_robot_and_hands_after_teleop(app: _App) -> None:
         streamer.move_right((0.05, 0.05, -0.05), 1.0)
         time.sleep(0.5)
         assert app.runtime.control.targets, "the control loop never set a target"
-        with HeadlessTab(dash.url, width=VIEW_W, height=VIEW_H) as tab:
-            assert dash.clients() == 1
+        with HeadlessTab(f"{dash.url}?token={app.token}", width=VIEW_W, height=VIEW_H) as tab:
+            assert dash.clients() == 1 and len(dash.admitted) == 1
             full = _settled_shot(tab, ARTIFACTS / "dashboard.png")
             dash.set_layer_visible("robot", False)
             no_robot = _settled_shot(tab, ARTIFACTS / "dashboard_no_robot.png")
@@ -203,3 +213,119 @@ def test_gui_callbacks_drive_the_session_and_recording(app: _App) -> None:
     assert not rt.recorder.active and len(rt.recorder.episodes()) == len(episodes)
     dash._update_episodes()
     assert "pick the cube" in dash._gui["episodes"].content
+
+
+# -- who gets in ---------------------------------------------------------------------------------------
+def _viser_messages(*messages: Any) -> list[bytes]:
+    import msgspec
+
+    return [msgspec.msgpack.encode(m.as_serializable_dict()) for m in messages]
+
+
+def _press(app: _App, url: str, button: str, **kwargs: Any) -> str:
+    """Speak viser's protocol to `url`: report a camera (viser's 'connected'), press `button`.
+
+    Returns how the socket ended: "refused <status>" at the handshake, "closed <code>", or "open".
+    """
+    import viser
+    from viser import _messages as vm
+    from websockets.exceptions import ConnectionClosed, InvalidStatus
+    from websockets.sync.client import connect
+
+    dash = app.runtime.dashboard
+    assert dash is not None
+    uuid = dash._gui["buttons"][button]._impl.uuid
+    camera = vm.ViewerCameraMessage(
+        wxyz=(1.0, 0.0, 0.0, 0.0),
+        position=(1.0, 1.0, 1.0),
+        fov=1.0,
+        near=0.01,
+        far=100.0,
+        image_height=480,
+        image_width=640,
+        look_at=(0.0, 0.0, 0.0),
+        up_direction=(0.0, 0.0, 1.0),
+    )
+    press = vm.GuiUpdateMessage(uuid=uuid, updates={"value": True})
+    try:
+        protocols = [f"viser-v{viser.__version__}"]
+        with connect(url, subprotocols=protocols, max_size=None, **kwargs) as ws:  # type: ignore[arg-type]
+            try:
+                for raw in _viser_messages(camera, press):
+                    ws.send(raw)
+                deadline = time.monotonic() + 1.0
+                while time.monotonic() < deadline:
+                    ws.recv(timeout=max(0.01, deadline - time.monotonic()))
+            except TimeoutError:
+                return "open"
+            except ConnectionClosed as exc:
+                return f"closed {exc.rcvd.code if exc.rcvd else None}"
+    except InvalidStatus as exc:
+        return f"refused {exc.response.status_code}"
+    return "open"
+
+
+def test_no_token_foreign_origin_or_viser_port_cannot_press_a_control(app: _App) -> None:
+    from server.dashboard.gate import COOKIE, cookie_value
+
+    rt = app.runtime
+    dash = rt.dashboard
+    assert dash is not None
+    rt.session.clear_estop()
+    before = rt.session.state
+    relay = f"ws://127.0.0.1:{app.port}/dashboard"
+    good_cookie = {"Cookie": f"{COOKIE}={cookie_value(app.token)}"}
+    ours = {"Origin": app.base}
+    refused_before = dash.refused
+    attempts = {
+        "no token": _press(app, relay, "estop", additional_headers=ours),
+        "wrong token": _press(app, relay + "?token=wrong", "estop", additional_headers=ours),
+        "wrong cookie": _press(
+            app, relay, "estop", additional_headers={**ours, "Cookie": f"{COOKIE}=0123abcd"}
+        ),
+        "foreign origin": _press(
+            app,
+            relay,
+            "estop",
+            additional_headers={**good_cookie, "Origin": "https://evil.example"},
+        ),
+        "viser's own port": _press(app, f"ws://127.0.0.1:{dash.port}", "estop"),
+        "viser's port, page's origin": _press(
+            app, f"ws://127.0.0.1:{dash.port}", "estop", additional_headers=ours
+        ),
+    }
+    time.sleep(0.3)
+    assert rt.session.state is before is not TeleopState.ESTOPPED, attempts  # no e-stop got in
+    for who in ("no token", "wrong token", "wrong cookie", "foreign origin"):
+        assert attempts[who] == "refused 403", (who, attempts[who])
+    for who in ("viser's own port", "viser's port, page's origin"):
+        assert attempts[who] == "closed 1008", (who, attempts[who])
+    assert dash.refused == refused_before + 2
+
+    # The same press through the door, with the cookie and our Origin, works.
+    assert _press(app, relay, "estop", additional_headers={**good_cookie, **ours}) == "open"
+    deadline = time.monotonic() + 3
+    while rt.session.state is not TeleopState.ESTOPPED and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert rt.session.state is TeleopState.ESTOPPED
+    rt.session.clear_estop()
+    # ...and ?token= on the socket URL works too (scripts without cookies).
+    assert _press(app, relay + f"?token={app.token}", "estop", additional_headers=ours) == "open"
+    deadline = time.monotonic() + 3
+    while rt.session.state is not TeleopState.ESTOPPED and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert rt.session.state is TeleopState.ESTOPPED
+    rt.session.clear_estop()
+
+
+def test_the_page_needs_the_token_and_a_wrong_one_gets_no_cookie(app: _App) -> None:
+    with httpx.Client(base_url=app.base, timeout=10) as client:
+        assert client.get("/dashboard/").status_code == 401
+        wrong = client.get("/dashboard/?token=nope")
+        assert wrong.status_code == 401 and "set-cookie" not in wrong.headers
+        assert "token" in wrong.text  # says what to open
+        assert client.get("/dashboard/").status_code == 401
+        hop = client.get(f"/dashboard?token={app.token}")  # no slash: sent on, token and all
+        assert hop.status_code == 307 and hop.headers["location"].startswith("/dashboard/?")
+        assert client.get(hop.headers["location"]).status_code == 303
+        assert client.get("/dashboard/").status_code == 200

@@ -1,4 +1,8 @@
-"""The operator dashboard: a viser server on its own port, an observer of the runtime.
+"""The operator dashboard: a viser server on a private loopback port, an observer of the runtime.
+
+Browsers never reach viser directly: the xrteach server serves its page at `/dashboard/` and relays
+its socket after the token and Origin checks (server/dashboard/gate.py). viser's own port admits
+only the relay (a per-start secret header) and GUI events count only from admitted clients.
 
 Threads: viser runs its own asyncio loop thread (and a pool for GUI callbacks); the dashboard adds
 one thread, `dashboard`, that copies snapshots out of the runtime and pushes them to viser at
@@ -10,7 +14,11 @@ slow client gets fewer updates. The GUI callbacks call the same service objects 
 
 from __future__ import annotations
 
+import contextlib
+import hmac
+import io
 import logging
+import secrets
 import threading
 import time
 from collections import deque
@@ -19,6 +27,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from server.dashboard.gate import PROXY_HEADER
 from server.session import MAX_SCALE, MIN_SCALE, SessionError
 
 if TYPE_CHECKING:
@@ -41,11 +50,20 @@ class Dashboard:
     """`start()` serves it (the real port in `.port`), `stop()` ends it."""
 
     def __init__(
-        self, runtime: Runtime, *, host: str = "127.0.0.1", port: int = 8080, rate_hz: float = 30.0
+        self,
+        runtime: Runtime,
+        *,
+        port: int = 0,
+        public_url: str = "/dashboard/",
+        rate_hz: float = 30.0,
     ) -> None:
         self.runtime = runtime
-        self.host = host
+        self.host = "127.0.0.1"  # never another interface: the way in is the server's /dashboard
         self.requested_port = port
+        self.public_url = public_url
+        self.proxy_secret = secrets.token_urlsafe(24)  # the relay's pass to viser's port
+        self.admitted: set[int] = set()  # viser client ids that came through the relay
+        self.refused = 0
         self.rate_hz = min(rate_hz, 30.0)
         self.server: viser.ViserServer | None = None
         self.scene: RobotScene | None = None
@@ -68,8 +86,14 @@ class Dashboard:
 
         from server.dashboard.scene import RobotScene
 
-        self.server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
+        # viser prints its own URL box: that port is private (browsers use /dashboard/), so the
+        # box goes nowhere.
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.server = viser.ViserServer(
+                host=self.host, port=self.requested_port, verbose=False
+            )
         self.port = self.server.get_port()
+        self._gate_viser_port(self.server)
         self.server.gui.configure_theme(control_width="large", dark_mode=False)
         self.server.gui.set_panel_label(f"xrteach · {self.runtime.spec.setup}")
         cam = self.server.initial_camera
@@ -92,17 +116,52 @@ class Dashboard:
             self.server.stop()
             self.server = None
 
+    def _gate_viser_port(self, server: viser.ViserServer) -> None:
+        """Close every connection to viser's port that lacks the relay's secret header.
+
+        viser runs its connect callbacks before it reads the first message from the socket, so a
+        refused client never gets a message in. This reaches into viser's socket server
+        (`_websock_server`, `_live_connections`, viser 1.x); if that is gone the dashboard does
+        not start rather than run without the gate.
+        """
+        infra = getattr(server, "_websock_server", None)
+        live = getattr(infra, "_live_connections", None)
+        if infra is None or not isinstance(live, dict):
+            server.stop()
+            raise RuntimeError(
+                "this viser version hides its socket server: the dashboard cannot be gated; "
+                "install viser 1.1 (pyproject.toml) or run with --no-dashboard"
+            )
+
+        async def admit(conn: Any) -> None:
+            connection = live.get(conn.client_id)
+            request = getattr(connection, "request", None)
+            given = request.headers.get(PROXY_HEADER, "") if request is not None else ""
+            if hmac.compare_digest(given.encode(), self.proxy_secret.encode()):
+                self.admitted.add(conn.client_id)
+                return
+            self.refused += 1
+            log.warning("dashboard: refused a connection to viser's port (not through /dashboard)")
+            if connection is not None:
+                await connection.close(1008, "open the dashboard through the xrteach server")
+
+        async def forget(conn: Any) -> None:
+            self.admitted.discard(conn.client_id)
+
+        infra.on_client_connect(admit)
+        infra.on_client_disconnect(forget)
+
     @property
     def url(self) -> str:
-        host = "localhost" if self.host in ("0.0.0.0", "::", "127.0.0.1") else self.host
-        return f"http://{host}:{self.port}/"
+        """Where browsers open it (the xrteach server's /dashboard/; add ?token= to log in)."""
+        return self.public_url
 
     def info(self) -> dict[str, Any]:
         with self._stats_lock:
             ms = np.array(self.update_ms) if self.update_ms else np.zeros(1)
         return {
-            "port": self.port,
             "url": self.url,
+            "refused": self.refused,
             "clients": self.clients(),
             "updates": self.updates,
             "update_ms_p50": round(float(np.percentile(ms, 50)), 3),
@@ -270,9 +329,13 @@ class Dashboard:
             box.on_update(self._layer_toggle(name, box))
         g["scale"] = scale
         g["task"] = task
+        g["buttons"] = {name: handle for handle, name in bound}
 
     def _runner(self, name: str) -> Callable[[Any], None]:
-        def run(_event: Any) -> None:
+        def run(event: Any) -> None:
+            if getattr(event, "client_id", None) not in self.admitted:
+                log.warning("dashboard: ignored %s from a client that was not admitted", name)
+                return
             self.callbacks[name]()
 
         return run
