@@ -31,7 +31,7 @@ def _phase(mode: str, duration_s: float) -> dict[str, Any]:
         try:
             tab: contextlib.AbstractContextManager[Any] = contextlib.nullcontext()
             if mode == "watched":
-                tab = HeadlessTab(server.status()["dashboard"]["url"])
+                tab = HeadlessTab(server.status()["dashboard"]["url"] + f"?token={server.token}")
             with tab:
                 time.sleep(1.0)
                 streamer = engaged_operator(server)

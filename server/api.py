@@ -14,7 +14,9 @@ router = APIRouter(prefix="/api")
 
 
 class ScaleBody(BaseModel):
-    scale: float = Field(..., ge=MIN_SCALE, le=MAX_SCALE, description="motion scale (1.0 = 1:1)")
+    scale: float = Field(
+        ..., ge=MIN_SCALE, le=MAX_SCALE, strict=True, description="motion scale (1.0 = 1:1)"
+    )
 
 
 class EstopBody(BaseModel):

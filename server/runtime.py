@@ -62,6 +62,7 @@ class Runtime:
         self.started_ns = time.monotonic_ns()
         self._operator_lock = threading.Lock()
         self._operator: int | None = None
+        self._operator_seen_ns = 0  # the lease holder's newest valid frame
         self._running = False
         self.dashboard: Any = None  # server.dashboard.Dashboard while it runs (app lifespan)
 
@@ -101,19 +102,39 @@ class Runtime:
         return {n: c for n, c in self.cameras.items() if hasattr(c, "slot")}  # type: ignore[misc]
 
     # -- the operator ---------------------------------------------------------------------------
-    def claim_operator(self, conn_id: int) -> bool:
-        """Claim control when nobody has it; True when `conn_id` is (now) the operator."""
+    # The lease: taken by the first valid hand frame of an authenticated socket when nobody holds
+    # it; kept while that socket streams; released when it disconnects or sends no valid frame
+    # for the stale window (--stale-after-ms). `take_over` moves it explicitly.
+    def claim_operator(self, conn_id: int, now_ns: int | None = None) -> bool:
+        """Take the lease when it is free, or renew it; True when `conn_id` holds it (now)."""
+        now = time.monotonic_ns() if now_ns is None else now_ns
         with self._operator_lock:
+            self._expire_locked(now)
             if self._operator is None:
                 self._operator = conn_id
                 self.session.operator_changed(True)
-            return self._operator == conn_id
+            if self._operator != conn_id:
+                return False
+            self._operator_seen_ns = now
+            return True
 
     def release_operator(self, conn_id: int) -> None:
         with self._operator_lock:
             if self._operator == conn_id:
                 self._operator = None
                 self.session.operator_changed(False)
+
+    def expire_idle_operator(self, now_ns: int | None = None) -> None:
+        """Release the lease of a holder that sent no valid frame for the stale window."""
+        with self._operator_lock:
+            self._expire_locked(time.monotonic_ns() if now_ns is None else now_ns)
+
+    def _expire_locked(self, now_ns: int) -> None:
+        idle_ns = now_ns - self._operator_seen_ns
+        if self._operator is not None and idle_ns > self.session.stale_after_ns:
+            log.info("operator lease of connection %d released: idle", self._operator)
+            self._operator = None
+            self.session.operator_changed(False)
 
     def reset_sim(self) -> None:
         """Pause, put robot and objects home; the old command is forgotten (REST and dashboard)."""
@@ -131,6 +152,7 @@ class Runtime:
                 self.session.pause("control taken over by another client")
                 self._operator = conn_id
                 self.session.operator_changed(True)
+            self._operator_seen_ns = time.monotonic_ns()
 
     def has_operator(self) -> bool:
         return self._operator is not None

@@ -6,6 +6,7 @@ import asyncio
 import itertools
 import json
 import logging
+import math
 import time
 from typing import Any
 
@@ -17,12 +18,16 @@ from server.cameras.webrtc import VideoError
 from server.control import ReceivedFrame
 from server.protocol import PROTOCOL_VERSION, FrameError, decode_frame
 from server.runtime import Runtime
-from server.session import SessionError
+from server.session import MAX_SCALE, MIN_SCALE, SessionError
 
 log = logging.getLogger(__name__)
 
 MAX_TEXT_BYTES = 64 * 1024
+# A socket whose rejected messages keep coming for a second (gaps under a second, at least
+# GARBAGE_MIN_MESSAGES of them) with no accepted frame or control request in between is closed
+# with 1008. Pings do not count as accepted: they keep nothing alive.
 GARBAGE_CLOSE_AFTER_NS = 1_000_000_000
+GARBAGE_MIN_MESSAGES = 5
 ERROR_INTERVAL_NS = 1_000_000_000  # at most one error message per code per second
 STATUS_INTERVAL_S = 0.1
 # Frames closer together than this are skipped undecoded (counted): no headset renders above
@@ -34,6 +39,37 @@ POSE_POLL_S = 1 / 120
 
 _conn_ids = itertools.count(1)
 
+NOT_OPERATOR = (
+    "only the operator can do that: the first tracked hand frame takes a free lease, "
+    'or send {"type": "take_over"}'
+)
+MAX_ABS_NUMBER = 1e9  # JSON integers beyond this are refused before any float() of them
+
+
+def _finite_number(value: object) -> bool:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    if isinstance(value, int):
+        return abs(value) <= MAX_ABS_NUMBER
+    return math.isfinite(value)
+
+
+def _scale_value(value: object) -> float:
+    """The socket's scale: the same rules as REST (a finite number in the session's range)."""
+    if not _finite_number(value):
+        raise SessionError(
+            "bad_value", f'"scale" must be a finite number from {MIN_SCALE} to {MAX_SCALE}', 422
+        )
+    assert isinstance(value, (int, float))
+    return float(value)  # the range is checked by the session, as for REST
+
+
+def role(runtime: Runtime, conn_id: int) -> str:
+    """What a socket is told: "operator" (holds the lease), "viewer" (another does), "none"."""
+    if runtime.is_operator(conn_id):
+        return "operator"
+    return "viewer" if runtime.has_operator() else "none"
+
 
 class Connection:
     """One client socket: its seq tracking, garbage timer and rate-limited errors."""
@@ -44,7 +80,9 @@ class Connection:
         self.id = next(_conn_ids)
         self.newest_seq: int | None = None
         self.last_accepted_ns = 0
-        self.bad_since_ns: int | None = None
+        self.bad_since_ns: int | None = None  # start of the current run of rejected input
+        self.bad_last_ns = 0
+        self.bad_count = 0
         self._last_error_ns: dict[str, int] = {}
         self.closed = False
 
@@ -75,25 +113,36 @@ class Connection:
     async def rejected(self, code: str, message: str, now_ns: int) -> None:
         """Count a rejected input; close the socket after a second of nothing else."""
         self.runtime.telemetry.frame_rejected(code)
-        if self.bad_since_ns is None:
-            self.bad_since_ns = now_ns
+        if self.bad_since_ns is None or now_ns - self.bad_last_ns > GARBAGE_CLOSE_AFTER_NS:
+            self.bad_since_ns, self.bad_count = now_ns, 0  # a new run of junk
+        self.bad_last_ns = now_ns
+        self.bad_count += 1
         await self.error(code, message)
-        if now_ns - self.bad_since_ns >= GARBAGE_CLOSE_AFTER_NS:
+        if (
+            now_ns - self.bad_since_ns >= GARBAGE_CLOSE_AFTER_NS
+            and self.bad_count >= GARBAGE_MIN_MESSAGES
+        ):
             log.warning("closing connection %d: only rejected input for 1 s", self.id)
             self.closed = True
             await self.ws.close(code=1008, reason="only invalid input for 1 s")
 
+    def accepted(self) -> None:
+        """A valid frame or control request ends a run of junk (a ping does not)."""
+        self.bad_since_ns = None
+
     # -- binary ------------------------------------------------------------------------------------
     async def on_bytes(self, data: bytes) -> None:
         t_recv = time.monotonic_ns()
-        if not self.runtime.claim_operator(self.id):
-            self.runtime.telemetry.frame_rejected("not_operator")
+        runtime = self.runtime
+        runtime.expire_idle_operator(t_recv)
+        if runtime.has_operator() and not runtime.is_operator(self.id):
+            runtime.telemetry.frame_rejected("not_operator")
             await self.error(
                 "not_operator", "another client is the operator; frames from this one are ignored"
             )
             return
         if t_recv - self.last_accepted_ns < MIN_FRAME_GAP_NS:
-            self.runtime.telemetry.frame_skipped()
+            runtime.telemetry.frame_skipped()
             return
         try:
             frame = decode_frame(data, self.newest_seq)
@@ -102,8 +151,19 @@ class Connection:
             return
         self.newest_seq = frame.seq
         self.last_accepted_ns = t_recv
-        self.bad_since_ns = None
-        self.runtime.submit_frame(ReceivedFrame(frame, t_recv, time.monotonic_ns()))
+        self.accepted()
+        # The lease goes to a valid frame with a tracked hand (validated above, never before);
+        # the holder renews it with every valid frame.
+        has_hand = frame.hand("left") is not None or frame.hand("right") is not None
+        if not runtime.is_operator(self.id) and not has_hand:
+            return
+        if not runtime.claim_operator(self.id, t_recv):
+            runtime.telemetry.frame_rejected("not_operator")
+            await self.error(
+                "not_operator", "another client is the operator; frames from this one are ignored"
+            )
+            return
+        runtime.submit_frame(ReceivedFrame(frame, t_recv, time.monotonic_ns()))
 
     # -- text ----------------------------------------------------------------------------------------
     async def on_text(self, text: str) -> None:
@@ -121,16 +181,26 @@ class Connection:
         if not isinstance(message, dict) or not isinstance(message.get("type"), str):
             await self.rejected("bad_json", 'a message is a JSON object with a "type" string', now)
             return
-        self.bad_since_ns = None
-        await self.handle(message)
+        if message["type"] != "ping":
+            self.accepted()
+        try:
+            await self.handle(message)
+        except Exception:  # a bug in one handler must not drop the socket or the server
+            log.exception("connection %d: handling %.40r failed", self.id, message["type"])
+            await self.error(
+                "server_error",
+                "the server could not handle that message (logged)",
+                rate_limited=False,
+            )
 
     async def handle(self, message: dict[str, Any]) -> None:
         kind = message["type"]
         session = self.runtime.session
         if kind == "ping":
-            await self.send_json(
-                {"type": "pong", "t_ms": message.get("t_ms"), "server_ns": time.monotonic_ns()}
-            )
+            t_ms = message.get("t_ms")
+            if not _finite_number(t_ms):
+                t_ms = None  # echoed only when it is a plain finite number
+            await self.send_json({"type": "pong", "t_ms": t_ms, "server_ns": time.monotonic_ns()})
             return
         if kind == "estop":  # anyone connected may stop the robot
             session.estop("e-stop from a headset")
@@ -153,8 +223,8 @@ class Connection:
                 rate_limited=False,
             )
             return
-        if not self.runtime.claim_operator(self.id):
-            await self.error("not_operator", "only the operator can do that", rate_limited=False)
+        if not self.runtime.is_operator(self.id):
+            await self.error("not_operator", NOT_OPERATOR, rate_limited=False)
             return
         try:
             if kind == "engage":
@@ -164,10 +234,7 @@ class Connection:
             elif kind == "estop_clear":
                 session.clear_estop()
             else:
-                scale = message.get("scale")
-                if isinstance(scale, bool) or not isinstance(scale, (int, float)):
-                    raise SessionError("bad_value", '"scale" must be a number', 422)
-                session.set_scale(float(scale))
+                session.set_scale(_scale_value(message.get("scale")))
         except SessionError as exc:
             await self.error(exc.code, exc.message, rate_limited=False)
             return
@@ -175,8 +242,8 @@ class Connection:
 
     async def record(self, kind: str, message: dict[str, Any]) -> None:
         """Recording from the headset HUD: the same service as REST (commit runs off the loop)."""
-        if not self.runtime.claim_operator(self.id):
-            await self.error("not_operator", "only the operator can do that", rate_limited=False)
+        if not self.runtime.is_operator(self.id):
+            await self.error("not_operator", NOT_OPERATOR, rate_limited=False)
             return
         recorder = self.runtime.recorder
         try:
@@ -223,9 +290,10 @@ class Connection:
     async def status_loop(self) -> None:
         while not self.closed:
             await asyncio.sleep(STATUS_INTERVAL_S)
+            self.runtime.expire_idle_operator()
             status = self.runtime.status()
             status["type"] = "status"
-            status["role"] = "operator" if self.runtime.is_operator(self.id) else "viewer"
+            status["role"] = role(self.runtime, self.id)
             await self.send_json(status)
 
     async def pose_loop(self, twin: Any) -> None:
@@ -265,13 +333,13 @@ async def websocket_endpoint(ws: WebSocket) -> None:
         await ws.close(code=1008, reason="missing or wrong token")
         return
     conn = Connection(ws, runtime)
-    # The first client to stream frames (or send a control request) while nobody does becomes
-    # the operator until it disconnects; the others are viewers.
+    # Nobody is the operator at connect: the first valid hand frame takes a free lease.
+    runtime.expire_idle_operator()
     await conn.send_json(
         {
             "type": "hello",
             "protocol": PROTOCOL_VERSION,
-            "role": "viewer" if runtime.has_operator() else "operator",
+            "role": role(runtime, conn.id),
             "setup": runtime.spec.setup,
         }
     )

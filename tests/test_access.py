@@ -9,7 +9,7 @@ import httpx
 import numpy as np
 import pytest
 from websockets.exceptions import ConnectionClosed, InvalidStatus
-from websockets.sync.client import connect
+from websockets.sync.client import ClientConnection, connect
 
 from retarget.synthetic_hand import head_pose, synthetic_hand
 from server.auth import origin_allowed, redact
@@ -77,12 +77,16 @@ def test_viewer_cannot_drive_until_it_takes_over(server: RunningServer) -> None:
     with HandStreamer(server.ws_url) as operator:
         time.sleep(0.3)
         assert server.post("/api/teleop/engage").status_code == 200
-        with connect(server.ws_url) as viewer:
-            assert recv_json(viewer, "hello")["role"] == "viewer"
-            viewer.send(json.dumps({"type": "pause"}))
-            assert recv_json(viewer, "error")["code"] == "not_operator"
-            viewer.send(json.dumps({"type": "take_over"}))
-            assert recv_json(viewer, "ack")["request"] == "take_over"
+        with HandStreamer(server.ws_url) as viewer:  # streams too: refused until it takes over
+            time.sleep(0.3)
+            hello = next(m for m in viewer.messages if m.get("type") == "hello")
+            assert hello["role"] == "viewer"
+            assert any(e["code"] == "not_operator" for e in viewer.errors())
+            viewer.send_json({"type": "pause"})
+            time.sleep(0.2)
+            assert server.status()["teleop"]["state"] == "engaged"  # refused: not the operator
+            viewer.send_json({"type": "take_over"})
+            time.sleep(0.3)
             status = server.status()
             assert status["teleop"]["state"] == "paused"  # nothing jumps at a hand-over
             assert "taken over" in status["teleop"]["reason"]
@@ -91,11 +95,76 @@ def test_viewer_cannot_drive_until_it_takes_over(server: RunningServer) -> None:
             time.sleep(0.3)
             p1 = np.array(server.status()["robot"]["end_effectors"]["right"]["position"])
             assert np.linalg.norm(p1 - p0) < 0.002
-            assert any(e["code"] == "not_operator" for e in operator.errors())
-            viewer.send(frame(1))
-            viewer.send(json.dumps({"type": "engage"}))
-            assert recv_json(viewer, "ack")["state"] == "engaged"
-            viewer.send(json.dumps({"type": "pause"}))
+            n_refused = sum(e["code"] == "not_operator" for e in operator.errors())
+            assert n_refused >= 1
+            assert server.post("/api/teleop/engage").status_code == 200  # the viewer's hands now
+            roles = [m["role"] for m in list(viewer.messages)[-5:] if m.get("type") == "status"]
+            assert roles and roles[-1] == "operator"
+            server.post("/api/teleop/pause")
+
+
+def _role(ws: ClientConnection) -> str:
+    """The role in the newest status message (older ones queued up are skipped)."""
+    newest = recv_json(ws, "status", timeout=2.0)
+    while True:
+        try:
+            newest = recv_json(ws, "status", timeout=0.12)  # statuses come every 100 ms
+        except TimeoutError:
+            return str(newest["role"])
+
+
+def _streamer_role(streamer: HandStreamer) -> str:
+    statuses = [m for m in list(streamer.messages) if m.get("type") == "status"]
+    return str(statuses[-1]["role"]) if statuses else "?"
+
+
+def test_the_lease_goes_to_the_first_valid_hand_frame_and_roles_are_truthful(
+    server: RunningServer,
+) -> None:
+    server.post("/api/estop/clear")
+    time.sleep(0.3)  # any earlier holder's lease has lapsed
+    with connect(server.ws_url) as a:
+        assert recv_json(a, "hello")["role"] == "none"  # nobody is told "operator" at connect
+        a.send(b"XRH1" + bytes(40))  # malformed: rejected before it could take anything
+        a.send(encode_frame(seq=1, t_ms=0.0, head=head_pose()))  # valid, but no hand
+        a.send(json.dumps({"type": "engage"}))
+        assert recv_json(a, "error")["code"] == "bad_size"
+        error = recv_json(a, "error")
+        assert error["code"] == "not_operator" and "take_over" in error["message"]
+        assert _role(a) == "none" and not server.status()["teleop"]["operator_connected"]
+        with HandStreamer(server.ws_url) as b:  # streams tracked hands: the first valid one wins
+            time.sleep(0.4)
+            hello = next(m for m in list(b.messages) if m.get("type") == "hello")
+            assert hello["role"] == "none"
+            assert _streamer_role(b) == "operator"
+            assert _role(a) == "viewer"
+            assert server.status()["teleop"]["operator_connected"]
+            a.send(frame(1))
+            assert recv_json(a, "error")["code"] == "not_operator"
+
+
+def test_an_idle_operator_loses_the_lease_after_the_stale_window(server: RunningServer) -> None:
+    server.post("/api/estop/clear")
+    time.sleep(0.3)
+    stale_s = 0.150  # --stale-after-ms default
+    with HandStreamer(server.ws_url) as a, connect(server.ws_url) as b:
+        recv_json(b, "hello")
+        time.sleep(0.3)
+        assert _streamer_role(a) == "operator"
+        b.send(frame(1))
+        assert recv_json(b, "error")["code"] == "not_operator"  # a streams: b is refused
+        a.sending = False  # a stays connected and sends nothing: idle
+        t_last = time.monotonic()
+        while server.status()["teleop"]["operator_connected"]:
+            assert time.monotonic() - t_last < 2.0, "an idle socket kept the lease"
+            time.sleep(0.01)
+        idle = time.monotonic() - t_last
+        assert stale_s * 0.5 < idle < stale_s + 0.4, idle  # the streamer's last frame is ~11 ms old
+        b.send(frame(2))  # the headset (b) gets the lease back
+        time.sleep(0.05)
+        assert server.status()["teleop"]["operator_connected"]
+        time.sleep(0.2)
+        assert _streamer_role(a) != "operator"
 
 
 def test_the_token_never_reaches_the_log(server: RunningServer) -> None:

@@ -7,6 +7,7 @@ import time
 
 import httpx
 import numpy as np
+import pytest
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
@@ -28,7 +29,7 @@ def test_rejected_frames_get_error_messages_and_counters_and_no_motion(
         p0 = np.array(before["robot"]["end_effectors"]["right"]["position"])
         # A second socket claims nothing (the streamer is the operator); frames there are refused.
         with connect(server.ws_url) as ws:
-            assert recv_json(ws, want="hello")["role"] == "viewer"
+            assert recv_json(ws, want="hello")["role"] == "viewer"  # the streamer holds the lease
             ws.send(encode_frame(seq=1, t_ms=0, right_hand=synthetic_hand((0.5, 1.0, -0.9))))
             assert recv_json(ws, want="error")["code"] == "not_operator"
         time.sleep(0.5)
@@ -89,10 +90,87 @@ def test_json_control_messages_engage_pause_and_refuse_bad_values(server: Runnin
         assert recv_json(ws, want="error")["code"] == "unknown_type"
         ws.send("{not json")
         assert recv_json(ws, want="error")["code"] == "bad_json"
+        ws.send(frame)  # the lease lapses after --stale-after-ms without a frame
         ws.send(json.dumps({"type": "pause"}))
         assert recv_json(ws, want="ack")["state"] == "paused"
+        ws.send(frame)
         status = recv_json(ws, want="status")
         assert status["teleop"]["state"] == "paused" and status["role"] == "operator"
+
+
+@pytest.mark.parametrize(
+    "raw",
+    [
+        '{"type": "scale", "scale": ' + "9" * 400 + "}",  # OverflowError in float() once
+        '{"type": "scale", "scale": 1e999}',  # json reads inf
+        '{"type": "scale", "scale": NaN}',
+        '{"type": "scale", "scale": -Infinity}',
+        '{"type": "scale", "scale": 99}',
+        '{"type": "scale", "scale": true}',
+        '{"type": "scale", "scale": [1]}',
+        '{"type": "scale"}',
+    ],
+)
+def test_bad_scale_values_get_an_error_and_the_socket_stays(
+    server: RunningServer, raw: str
+) -> None:
+    server.post("/api/estop/clear")
+    scale0 = server.status()["teleop"]["scale"]
+    with connect(server.ws_url) as ws:
+        recv_json(ws, want="hello")
+        ws.send(
+            encode_frame(
+                seq=1, t_ms=0, head=head_pose(), right_hand=synthetic_hand((0.2, 1.2, -0.3))
+            )
+        )
+        ws.send(raw)
+        error = recv_json(ws, want="error")
+        assert error["code"] == "bad_value" and "scale" in error["message"]
+        ws.send(json.dumps({"type": "ping", "t_ms": 5}))
+        assert recv_json(ws, want="pong")["t_ms"] == 5  # still open and answering
+    assert server.status()["teleop"]["scale"] == scale0
+    # REST refuses the same values with 422, in JSON.
+    body = raw.replace('"type": "scale", ', "")
+    r = httpx.post(
+        server.base_url + "/api/teleop/scale",
+        content=body,
+        headers={**server.auth, "Content-Type": "application/json"},
+        timeout=5,
+    )
+    assert r.status_code == 422 and r.json()["error"]["code"] == "bad_request", r.text
+
+
+def test_ping_echoes_only_finite_numbers(server: RunningServer) -> None:
+    with connect(server.ws_url) as ws:
+        recv_json(ws, want="hello")
+        for t_ms, echoed in (("NaN", None), ("1e999", None), ('{"a": 1}', None), ("12.5", 12.5)):
+            ws.send('{"type": "ping", "t_ms": ' + t_ms + "}")
+            pong = ws.recv(timeout=2)
+            while '"pong"' not in pong:
+                pong = ws.recv(timeout=2)
+            assert "NaN" not in pong and "Infinity" not in pong  # strict JSON for browsers
+            assert json.loads(pong)["t_ms"] == echoed
+
+
+def test_pings_do_not_keep_a_junk_socket_open(server: RunningServer) -> None:
+    t0 = time.monotonic()
+    with connect(server.ws_url) as ws:
+        recv_json(ws, want="hello")
+        try:
+            for i in range(300):
+                ws.send(b"junk")
+                if i % 20 == 0:
+                    ws.send(json.dumps({"type": "ping"}))  # valid, but keeps nothing alive
+                time.sleep(0.01)
+                while True:  # read what came (a full client queue would hide the close)
+                    try:
+                        ws.recv(timeout=0.001)
+                    except TimeoutError:
+                        break
+            raise AssertionError("pings kept a junk socket open")
+        except ConnectionClosed as exc:
+            assert exc.rcvd is None or exc.rcvd.code == 1008
+    assert 0.9 < time.monotonic() - t0 < 3.5
 
 
 def test_rest_errors_are_json_with_code_and_message(server: RunningServer) -> None:

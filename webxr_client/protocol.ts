@@ -202,6 +202,10 @@ export class FrameEncoder {
 
 export type TeleopState = "idle" | "engaged" | "paused" | "estopped";
 
+/** operator: this socket holds the lease; viewer: another one does; none: the lease is free
+ * (the first tracked hand frame takes it). */
+export type Role = "operator" | "viewer" | "none";
+
 export interface ServerStatus {
   protocol: number;
   robot: {
@@ -223,8 +227,8 @@ export interface ServerStatus {
 }
 
 export type ServerMessage =
-  | { type: "hello"; protocol: number; role: "operator" | "viewer"; setup: string }
-  | ({ type: "status" } & ServerStatus)
+  | { type: "hello"; protocol: number; role: Role; setup: string }
+  | ({ type: "status"; role?: Role } & ServerStatus)
   | { type: "error"; code: string; message: string }
   | { type: "ack"; request: string; state: TeleopState }
   | { type: "pong"; t_ms: number; server_ns: number };

@@ -3,7 +3,7 @@
  * Pure data + reducers, shared by the DOM overlay, the in-XR HUD and `window.xrteach`.
  */
 
-import { FRAME_REJECTION_CODES, type ServerMessage, type ServerStatus, type TeleopState } from "./protocol";
+import { FRAME_REJECTION_CODES, type Role, type ServerMessage, type ServerStatus, type TeleopState } from "./protocol";
 
 /** The Precision toggle's scale until the server's status says its `--precision-scale`. */
 export const PRECISION_SCALE = 0.3;
@@ -20,7 +20,7 @@ export interface ClientState {
   connection: ConnectionState;
   /** Reconnect attempts since the last successful open. */
   reconnects: number;
-  role: "operator" | "viewer" | null;
+  role: Role | null;
   setup: string | null;
   teleop: TeleopState | "unknown";
   scale: number;
@@ -113,6 +113,7 @@ export function applyMessage(s: ClientState, msg: ServerMessage, nowMs: number):
       break;
     case "status":
       applyStatus(s, msg, nowMs);
+      if (msg.role) s.role = msg.role;
       break;
     case "ack":
       if (msg.state) s.teleop = msg.state;

@@ -89,9 +89,7 @@ class Dashboard:
         # viser prints its own URL box: that port is private (browsers use /dashboard/), so the
         # box goes nowhere.
         with contextlib.redirect_stdout(io.StringIO()):
-            self.server = viser.ViserServer(
-                host=self.host, port=self.requested_port, verbose=False
-            )
+            self.server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
         self.port = self.server.get_port()
         self._gate_viser_port(self.server)
         self.server.gui.configure_theme(control_width="large", dark_mode=False)

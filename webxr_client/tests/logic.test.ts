@@ -94,11 +94,14 @@ test("poke presses once per approach from the front, never from behind or sidewa
 test("client state follows status, acks and errors; hands turn red on frame rejections", () => {
   const s = initialState();
   connectionChanged(s, "open");
-  applyMessage(s, { type: "hello", protocol: 1, role: "operator", setup: "panda" }, 0);
+  applyMessage(s, { type: "hello", protocol: 1, role: "none", setup: "panda" }, 0);
+  assert.equal(s.role, "none");
+  assert.equal(connectionText(s, 0), "connected");
   applyMessage(
     s,
     {
       type: "status",
+      role: "operator",
       protocol: 1,
       robot: { setup: "panda", backend: "sim", end_effectors: {}, grippers: {} },
       teleop: { state: "engaged", scale: 0.3, operator_connected: true },
@@ -109,6 +112,7 @@ test("client state follows status, acks and errors; hands turn red on frame reje
     100,
   );
   assert.equal(s.teleop, "engaged");
+  assert.equal(s.role, "operator", "status messages carry the socket's role");
   assert.equal(s.scale, 0.3);
   assert.equal(s.serverRateHz, 71.5);
   assert.equal(s.recordingFrames, 40);
