@@ -48,9 +48,7 @@ def _start_dashboard(runtime: Runtime, settings: Settings) -> Any:
     """viser on a private loopback port, reached only through /dashboard (server/dashboard)."""
     from server.dashboard import Dashboard
 
-    dashboard = Dashboard(
-        runtime, port=settings.dashboard_port, public_url=dashboard_url(settings)
-    )
+    dashboard = Dashboard(runtime, port=settings.dashboard_port, public_url=dashboard_url(settings))
     dashboard.start()
     runtime.dashboard = dashboard
     return dashboard
