@@ -117,6 +117,15 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
             parts.append(f"{where}: {err.get('msg', 'invalid')}")
         return _error(422, "bad_request", "; ".join(parts) or "invalid request body")
 
+    @app.exception_handler(Exception)
+    async def unexpected_error(request: Request, exc: Exception) -> JSONResponse:
+        log.exception("%s %s failed", request.method, request.url.path)
+        return _error(
+            500,
+            "server_error",
+            f"the server failed on this request ({type(exc).__name__}); see its log",
+        )
+
     @app.exception_handler(StarletteHTTPException)
     async def http_error(_: Request, exc: StarletteHTTPException) -> JSONResponse:
         code = {404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, "http_error")

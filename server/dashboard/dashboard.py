@@ -29,6 +29,7 @@ import numpy as np
 
 from server.dashboard.gate import PROXY_HEADER
 from server.session import MAX_SCALE, MIN_SCALE, SessionError
+from server.text import printable
 
 if TYPE_CHECKING:
     import viser
@@ -44,6 +45,14 @@ PANEL_HZ = 4.0
 CAMERA_HZ = 2.0
 CAMERA_THUMB_WIDTH = 240
 IDLE_HZ = 2.0
+
+
+def _md(text: object) -> str:
+    """Text from a dataset or a client, shown literally in the dashboard's markdown."""
+    out = printable(text)
+    for ch in "\\`*_{}[]<>()#+!|~":
+        out = out.replace(ch, "\\" + ch)
+    return out
 
 
 class Dashboard:
@@ -389,7 +398,7 @@ class Dashboard:
         elif rec.get("active"):
             lines.append(
                 f"**Recording** episode {rec.get('episode_index')} · {rec.get('frames', 0)} frames"
-                f" · {rec.get('task') or ''}"
+                f" · {_md(rec.get('task') or '')}"
             )
         else:
             lines.append("**Recording** idle")
@@ -411,7 +420,7 @@ class Dashboard:
                 episodes = []
                 log.debug("episode list failed: %s", exc)
             rows = [
-                f"| {e.get('index', '?')} | {e.get('task', '')} | {e.get('duration_s', 0):.1f} |"
+                f"| {e.get('index', '?')} | {_md(e.get('task', ''))} | {e.get('duration_s', 0):.1f} |"
                 for e in episodes[-10:]
             ]
             text = (

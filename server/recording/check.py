@@ -7,19 +7,26 @@ exactly `length` frames with pts on the 1/fps grid (LeRobot's tolerance: 1e-4 s)
 
 from __future__ import annotations
 
-import json
 import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
-import pandas as pd
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from server.recording.features import arrow_schema, data_keys, video_keys
-from server.recording.layout import EPISODES_PATH, INFO_PATH, STAGING_DIR, STATS_PATH, TASKS_PATH
+from server.recording.files import (
+    DatasetError,
+    read_episode_rows,
+    read_info,
+    read_json,
+    read_tasks,
+    regular_file,
+    template_path,
+)
+from server.recording.layout import INFO_PATH, STAGING_DIR, STATS_PATH
 from server.recording.video import frame_times
 
 PTS_TOLERANCE_S = 1e-4
@@ -57,23 +64,34 @@ class Progress:
 
 
 def load_info(root: Path) -> dict[str, Any]:
-    info: dict[str, Any] = json.loads((root / INFO_PATH).read_text())
-    return info
+    """meta/info.json, checked (files.read_info); raises DatasetError."""
+    return read_info(root)
 
 
-def load_episodes(root: Path) -> list[dict[str, Any]]:
-    path = root / EPISODES_PATH
-    return pq.read_table(path).to_pylist() if path.exists() else []
+def load_episodes(
+    root: Path, info: dict[str, Any] | None = None, *, check_ranges: bool = True
+) -> list[dict[str, Any]]:
+    info = info if info is not None else load_info(root)
+    return read_episode_rows(root, video_keys(info["features"]), check_ranges=check_ranges)
 
 
 def data_file(root: Path, info: dict[str, Any], row: dict[str, Any]) -> Path:
-    return root / info["data_path"].format(
-        chunk_index=row["data/chunk_index"], file_index=row["data/file_index"]
+    return template_path(
+        root,
+        info["data_path"],
+        f"{root / INFO_PATH}: data_path",
+        chunk_index=row["data/chunk_index"],
+        file_index=row["data/file_index"],
     )
 
 
 def video_file(root: Path, info: dict[str, Any], row: dict[str, Any], key: str) -> Path:
-    return root / info["video_path"].format(
+    if info.get("video_path") is None:
+        raise DatasetError(f"{root / INFO_PATH}: video_path is missing but {key} is a video")
+    return template_path(
+        root,
+        info["video_path"],
+        f"{root / INFO_PATH}: video_path",
         video_key=key,
         chunk_index=row[f"videos/{key}/chunk_index"],
         file_index=row[f"videos/{key}/file_index"],
@@ -81,6 +99,7 @@ def video_file(root: Path, info: dict[str, Any], row: dict[str, Any], key: str) 
 
 
 def list_episodes(root: Path) -> list[dict[str, Any]]:
+    """One dict per episode; raises DatasetError (one line: the file and the fix)."""
     info = load_info(root)
     fps = int(info["fps"])
     cams = [k.removeprefix("observation.images.") for k in video_keys(info["features"])]
@@ -92,15 +111,22 @@ def list_episodes(root: Path) -> list[dict[str, Any]]:
             "duration_s": round(int(r["length"]) / fps, 3),
             "cameras": cams,
         }
-        for r in load_episodes(root)
+        for r in load_episodes(root, info)
     ]
 
 
 def check_dataset(root: Path, *, progress: bool = False) -> list[str]:
-    """Every problem found (empty list: the dataset is sound)."""
-    problems: list[str] = []
-    if not (root / INFO_PATH).exists():
+    """Every problem found (empty list: the dataset is sound); never raises on bad files."""
+    if not (root / INFO_PATH).exists() and not (root / INFO_PATH).is_symlink():
         return [f"{root / INFO_PATH} is missing: not a LeRobot v3 dataset (or nothing recorded)"]
+    try:
+        return _check_dataset(root, progress=progress)
+    except DatasetError as exc:
+        return [str(exc)]
+
+
+def _check_dataset(root: Path, *, progress: bool) -> list[str]:
+    problems: list[str] = []
     info = load_info(root)
     if info.get("codebase_version") != "v3.0":
         problems.append(f"codebase_version is {info.get('codebase_version')!r}, expected 'v3.0'")
@@ -117,20 +143,15 @@ def check_dataset(root: Path, *, progress: bool = False) -> list[str]:
     if problems:
         return problems
 
-    tasks_path = root / TASKS_PATH
-    tasks: dict[int, str] = {}
-    if tasks_path.exists():
-        df = pd.read_parquet(tasks_path)
-        if df.index.name != "task" or "task_index" not in df.columns:
-            problems.append("tasks.parquet must be indexed by 'task' with a 'task_index' column")
-        else:
-            tasks = {int(i): str(t) for t, i in zip(df.index, df["task_index"], strict=True)}
-            if sorted(tasks) != list(range(len(tasks))):
-                problems.append(f"task indices are not 0..{len(tasks) - 1}: {sorted(tasks)}")
+    try:
+        tasks = {i: t for t, i in read_tasks(root).items()}
+    except DatasetError as exc:
+        problems.append(str(exc))
+        tasks = {}
     if info.get("total_tasks") != len(tasks):
         problems.append(f"info.total_tasks={info.get('total_tasks')} but {len(tasks)} tasks")
 
-    episodes = load_episodes(root)
+    episodes = load_episodes(root, info, check_ranges=False)
     if info.get("total_episodes") != len(episodes):
         problems.append(f"info.total_episodes={info.get('total_episodes')}, {len(episodes)} rows")
     expected_from = 0
@@ -154,7 +175,7 @@ def check_dataset(root: Path, *, progress: bool = False) -> list[str]:
         if not stats_path.exists():
             problems.append("meta/stats.json is missing")
         else:
-            stats = json.loads(stats_path.read_text())
+            stats = read_json(root, STATS_PATH)
             missing = [k for k in features if k not in stats]
             if missing:
                 problems.append(f"stats.json lacks {', '.join(missing)}")
@@ -163,12 +184,22 @@ def check_dataset(root: Path, *, progress: bool = False) -> list[str]:
     vkeys = video_keys(features)
     bar = Progress(len(episodes), "checking") if progress else None
     for row in episodes:
-        problems += _check_episode(root, info, row, schema, vkeys, tasks, fps)
+        try:
+            problems += _check_episode(root, info, row, schema, vkeys, tasks, fps)
+        except DatasetError as exc:
+            problems.append(f"episode {row['episode_index']}: {exc}")
+        except Exception as exc:  # a damaged data or video file is a problem to report
+            problems.append(
+                f"episode {row['episode_index']}: cannot be read ({type(exc).__name__}: {exc})"
+            )
         if bar:
             bar.step()
     if bar:
         bar.close()
-    if (root / STAGING_DIR).exists() and any((root / STAGING_DIR).iterdir()):
+    staging = root / STAGING_DIR
+    if staging.is_symlink():
+        problems.append(f"{STAGING_DIR} is a symlink (xrteach never makes one): remove it")
+    elif staging.is_dir() and any(staging.iterdir()):
         problems.append(f"{STAGING_DIR}/ holds an episode being recorded or cut by a crash")
     return problems
 
@@ -188,7 +219,7 @@ def _check_episode(
     path = data_file(root, info, row)
     if not path.exists():
         return [f"episode {ep}: {path.relative_to(root)} is missing"]
-    table = pq.read_table(path)
+    table = pq.read_table(regular_file(root, path.relative_to(root), limit=1 << 40))
     for key in data_keys(info["features"]):
         if key not in table.column_names:
             problems.append(f"episode {ep}: column {key!r} missing from {path.name}")
@@ -221,7 +252,7 @@ def _check_episode(
         if not vpath.exists():
             problems.append(f"episode {ep}: {vpath.relative_to(root)} is missing")
             continue
-        times = frame_times(vpath)
+        times = frame_times(regular_file(root, vpath.relative_to(root), limit=1 << 40))
         if len(times) != n:
             problems.append(f"episode {ep}: {key} has {len(times)} frames, length is {n}")
             continue

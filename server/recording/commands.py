@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from server.text import printable
+
 
 def add_commands(sub: Any) -> None:
     """Register the subcommands on the `xrteach` parser's subparsers."""
@@ -35,7 +37,10 @@ def add_commands(sub: Any) -> None:
 
 
 def _missing(dataset: Path) -> bool:
-    if not (dataset / "meta" / "info.json").exists():
+    if (
+        not (dataset / "meta" / "info.json").exists()
+        and not (dataset / "meta" / "info.json").is_symlink()
+    ):
         print(f"xrteach: {dataset} is not a dataset (no meta/info.json)", file=sys.stderr)
         return True
     return False
@@ -43,17 +48,25 @@ def _missing(dataset: Path) -> bool:
 
 def episodes_list(args: argparse.Namespace) -> int:
     from server.recording.check import list_episodes
+    from server.recording.files import DatasetError
 
     if _missing(args.dataset):
         return 2
-    episodes = list_episodes(args.dataset)
+    try:
+        episodes = list_episodes(args.dataset)
+    except DatasetError as exc:
+        print(f"xrteach: {printable(exc)}", file=sys.stderr)
+        return 2
     if args.json:
         print(json.dumps(episodes, indent=2))
         return 0
     print(f"{'index':>5}  {'frames':>6}  {'seconds':>7}  cameras  task")
     for e in episodes:
         cams = ",".join(e["cameras"]) or "-"
-        print(f"{e['index']:>5}  {e['length']:>6}  {e['duration_s']:>7.2f}  {cams}  {e['task']}")
+        task = printable(e["task"])  # a crafted dataset's task cannot drive the terminal
+        print(
+            f"{e['index']:>5}  {e['length']:>6}  {e['duration_s']:>7.2f}  {printable(cams)}  {task}"
+        )
     total = sum(e["length"] for e in episodes)
     print(f"{len(episodes)} episode(s), {total} frames")
     return 0
@@ -65,8 +78,8 @@ def episodes_check(args: argparse.Namespace) -> int:
     problems = check_dataset(args.dataset, progress=True)
     if problems:
         for p in problems:
-            print(f"FAIL {p}")
-        print(f"{args.dataset}: {len(problems)} problem(s)")
+            print(f"FAIL {printable(p)}")
+        print(f"{printable(args.dataset)}: {len(problems)} problem(s)")
         return 1
     print(f"{args.dataset}: OK")
     return 0
@@ -81,7 +94,7 @@ def replay(args: argparse.Namespace) -> int:
     try:
         report = replay_episode(args.dataset, args.episode, setup=args.robot, progress=True)
     except (ReplayError, UnknownSetup) as exc:
-        print(f"xrteach: {exc}", file=sys.stderr)
+        print(f"xrteach: {printable(exc)}", file=sys.stderr)
         return 2
     d = report.as_dict()
     if args.json:

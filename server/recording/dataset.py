@@ -11,8 +11,8 @@ staging folder behind, so the next open finishes or redoes the commit):
 from __future__ import annotations
 
 import contextlib
-import json
 import logging
+import re
 import shutil
 import threading
 from dataclasses import dataclass
@@ -33,6 +33,13 @@ from server.recording.episode import (
     video_staging_path,
 )
 from server.recording.features import VideoOptions, describe_mismatch, video_keys
+from server.recording.files import (
+    DatasetError,
+    inside,
+    read_episode_rows,
+    read_info,
+    read_tasks,
+)
 from server.recording.layout import (
     CHUNKS_SIZE,
     CODEBASE_VERSION,
@@ -117,21 +124,33 @@ class Dataset:
 
     # -- open ---------------------------------------------------------------------------------------
     def open(self) -> list[str]:
-        """Load what is on disk and recover staged episodes; returns one log line per recovery."""
-        info_file = self.root / INFO_PATH
-        if info_file.exists():
-            info = json.loads(info_file.read_text())
+        """Load what is on disk and recover staged episodes; returns one log line per recovery.
+
+        A folder that cannot be used (bad JSON, wrong types, wrong schema, symlinks out) leaves
+        `mismatch` set to one line naming the file and the fix; recording then refuses with it.
+        """
+        try:
+            return self._open()
+        except DatasetError as exc:
+            self._episodes, self._tasks = [], {}
+            self.mismatch = f"dataset {self.root} cannot be used: {exc}"
+            return []
+
+    def _open(self) -> list[str]:
+        info_file = inside(self.root, INFO_PATH)
+        if info_file.exists() or info_file.is_symlink():
+            info = read_info(self.root)
             problems = []
-            if str(info.get("codebase_version", "")).split(".")[0] != "v3":
-                problems.append(f"codebase_version {info.get('codebase_version')!r} is not v3")
-            if info.get("robot_type") != self.robot_type:
+            if info["codebase_version"].split(".")[0] != "v3":
+                problems.append(f"codebase_version {info['codebase_version']!r} is not v3")
+            if info["robot_type"] != self.robot_type:
                 problems.append(
-                    f"it was recorded with robot {info.get('robot_type')!r}, "
+                    f"it was recorded with robot {info['robot_type']!r}, "
                     f"the server runs {self.robot_type!r}"
                 )
-            if int(info.get("fps", 0)) != self.fps:
-                problems.append(f"its fps is {info.get('fps')}, the server records at {self.fps}")
-            diff = describe_mismatch(info.get("features", {}), self.features)
+            if info["fps"] != self.fps:
+                problems.append(f"its fps is {info['fps']}, the server records at {self.fps}")
+            diff = describe_mismatch(info["features"], self.features)
             if diff:
                 problems.append(diff)
             if problems:
@@ -141,13 +160,14 @@ class Dataset:
                     + ". Record into another folder (--dataset DIR) or run the matching setup."
                 )
                 return []
-        episodes_file = self.root / EPISODES_PATH
-        if episodes_file.exists():
-            self._episodes = pq.read_table(episodes_file).to_pylist()
-        tasks_file = self.root / TASKS_PATH
-        if tasks_file.exists():
-            df = pd.read_parquet(tasks_file)
-            self._tasks = {str(t): int(i) for t, i in zip(df.index, df["task_index"], strict=True)}
+        self._episodes = read_episode_rows(self.root, video_keys(self.features))
+        self._tasks = read_tasks(self.root)
+        for pos, row in enumerate(self._episodes):
+            if row["tasks"][0] not in self._tasks:
+                raise DatasetError(
+                    f"{self.root / EPISODES_PATH}: episode {pos}'s task is not in "
+                    f"{TASKS_PATH}: `xrteach episodes check {self.root}` lists the problems"
+                )
         lines = self._recover()
         if self._episodes and (lines or not info_file.exists()):
             self._write_summary()
@@ -351,21 +371,48 @@ class Dataset:
         }
         write_json_atomic(self.root / INFO_PATH, info)
 
+    def _remove(self, folder: Path) -> bool:
+        """Delete a staging folder xrteach made: inside the real .staging, never via a symlink."""
+        staging = self.root.resolve() / STAGING_DIR
+        if folder.is_symlink() or folder.parent.resolve() != staging:
+            log.error("not removing %s: not a staging folder of this dataset", folder)
+            return False
+        try:
+            shutil.rmtree(folder)  # refuses a symlink; does not follow links inside
+        except OSError as exc:
+            log.error("could not remove %s: %s", folder, exc.strerror or exc)
+            return False
+        return True
+
+    def _removed(self, folder: Path, what: str) -> str:
+        return f"{what}: removed" if self._remove(folder) else f"{what}: NOT removed (see above)"
+
     def _recover(self) -> list[str]:
-        """Finish or redo commits cut by a crash; recover partial episodes or remove them."""
+        """Finish or redo commits cut by a crash; recover partial episodes or remove them.
+
+        Only folders named like xrteach's own (`episode-NNNNNN`, real directories inside the real
+        `.staging` of this dataset) are touched; a `.staging` that is a symlink makes the dataset
+        unusable until it is removed (nothing is deleted through it).
+        """
         staging = self.root / STAGING_DIR
+        if staging.is_symlink():  # recording through it would write (and clean up) elsewhere
+            raise DatasetError(
+                f"{staging} is a symlink (xrteach never makes one): remove it (nothing was deleted)"
+            )
         if not staging.is_dir():
             return []
         lines = []
-        for folder in sorted(p for p in staging.iterdir() if p.is_dir()):
+        for folder in sorted(staging.iterdir()):
+            if folder.is_symlink() or not folder.is_dir() or not _STAGED.match(folder.name):
+                lines.append(f"{folder.name} in {STAGING_DIR} is not xrteach's: left alone")
+                continue
             manifest = read_manifest(folder)
-            index = int(manifest["episode_index"]) if manifest else -1
-            if manifest is None or index > len(self._episodes):
-                shutil.rmtree(folder, ignore_errors=True)
-                lines.append(f"removed unusable staging folder {folder.name}")
+            index = _manifest_index(manifest)
+            if manifest is None or index is None or index > len(self._episodes):
+                lines.append(self._removed(folder, f"unusable staging folder {folder.name}"))
                 continue
             if index < len(self._episodes):  # the crash came after the episodes table was written
-                shutil.rmtree(folder, ignore_errors=True)
+                self._remove(folder)
                 lines.append(f"episode {index}: finished an interrupted commit")
                 continue
             table = read_journal(folder)
@@ -373,20 +420,23 @@ class Dataset:
             for key in video_keys(self.features):
                 n = min(n, count_decodable_frames(video_staging_path(folder, key)))
             if n < self.fps:
-                shutil.rmtree(folder, ignore_errors=True)
                 lines.append(
-                    f"episode {index} was cut by a crash with {n / self.fps:.2f} s flushed "
-                    "(less than 1 s): removed"
+                    self._removed(
+                        folder,
+                        f"episode {index} was cut by a crash with {n / self.fps:.2f} s flushed "
+                        "(less than 1 s)",
+                    )
                 )
                 continue
             try:
                 committed = self._commit_staged(folder, limit=n)
             except Exception as exc:  # never let one damaged episode stop the server
                 log.exception("recovering episode %d failed", index)
-                shutil.rmtree(folder, ignore_errors=True)
                 lines.append(
-                    f"episode {index} was cut by a crash and could not be recovered "
-                    f"({exc}): removed"
+                    self._removed(
+                        folder,
+                        f"episode {index} was cut by a crash and could not be recovered ({exc})",
+                    )
                 )
                 continue
             assert committed is not None
@@ -397,3 +447,26 @@ class Dataset:
         with contextlib.suppress(OSError):
             staging.rmdir()
         return lines
+
+
+_STAGED = re.compile(r"^episode-\d{6}$")
+
+
+def _manifest_index(manifest: dict[str, Any] | None) -> int | None:
+    """The staged episode's index when the manifest has every field a commit reads."""
+    if manifest is None:
+        return None
+    index = manifest.get("episode_index")
+    task_index = manifest.get("task_index")
+    task = manifest.get("task")
+    if (
+        not isinstance(index, int)
+        or isinstance(index, bool)
+        or index < 0
+        or not isinstance(task_index, int)
+        or isinstance(task_index, bool)
+        or not isinstance(task, str)
+        or not task
+    ):
+        return None
+    return index

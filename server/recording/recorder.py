@@ -32,6 +32,7 @@ from server.recording.features import (
 )
 from server.session import Session, SessionError
 from server.slots import LatestSlot
+from server.text import control_character, printable
 
 log = logging.getLogger(__name__)
 
@@ -97,10 +98,20 @@ class Recorder:
         )
         if not self.root.exists():
             return
-        for line in self.dataset.open():
-            log.warning("dataset %s: %s", self.root, line)
+        try:
+            lines = self.dataset.open()
+        except Exception as exc:  # a file the checks did not foresee: never stop the server
+            log.exception("opening the dataset %s failed", self.root)
+            self.dataset.mismatch = (
+                f"dataset {self.root} cannot be used ({type(exc).__name__}: {exc}): "
+                f"`xrteach episodes check {self.root}` lists the problems, "
+                "or record into another folder (--dataset DIR)"
+            )
+            lines = []
+        for line in lines:
+            log.warning("dataset %s: %s", self.root, printable(line))
         if self.dataset.mismatch:
-            log.error("%s", self.dataset.mismatch)
+            log.error("%s", printable(self.dataset.mismatch))
 
     def close(self) -> None:
         """Server shutdown: an episode being recorded is kept."""
@@ -122,6 +133,13 @@ class Recorder:
         if len(task) > MAX_TASK_CHARS:
             raise RecordingError(
                 "bad_task", f"the task is at most {MAX_TASK_CHARS} characters", 422
+            )
+        bad = control_character(task)
+        if bad is not None:
+            raise RecordingError(
+                "bad_task",
+                f"the task may not contain control characters ({bad}): one line of plain text",
+                422,
             )
         with self._lock:
             if self._writer is not None:

@@ -13,6 +13,7 @@ from typing import Any
 
 import mujoco
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from robots.registry import get_setup
@@ -20,6 +21,8 @@ from robots.spec import RobotCommand, RobotSpec
 from server.recording.check import Progress, data_file, load_episodes, load_info
 from server.recording.dataset import column_numpy
 from server.recording.features import state_names
+from server.recording.files import DatasetError, regular_file
+from server.recording.layout import INFO_PATH
 
 SUBSTEPS = 4  # command updates per sample period
 
@@ -71,26 +74,49 @@ def _command(spec: RobotSpec, action: np.ndarray) -> RobotCommand:
 def replay_episode(
     root: Path, episode: int, *, setup: str | None = None, progress: bool = False
 ) -> ReplayReport:
-    info = load_info(root)
-    episodes = load_episodes(root)
+    try:
+        info = load_info(root)
+        episodes = load_episodes(root, info)
+    except DatasetError as exc:
+        raise ReplayError(str(exc)) from exc
     if not 0 <= episode < len(episodes):
         raise ReplayError(f"no episode {episode}; {root} has {len(episodes)} episodes")
     setup_name = setup or str(info.get("robot_type"))
     spec = get_setup(setup_name).spec
     features = info["features"]
-    if features["action"]["names"] != state_names(spec):
+    for key in ("action", "observation.state", "observation.ee_pose"):
+        if key not in features:
+            raise ReplayError(
+                f"{root / INFO_PATH}: feature {key!r} is missing: this is not an xrteach "
+                "recording (or info.json was edited)"
+            )
+    if features["action"].get("names") != state_names(spec):
         raise ReplayError(
-            f"the episode's actions are for {features['action']['names']}, setup "
+            f"the episode's actions are for {features['action'].get('names')}, setup "
             f"{setup_name!r} has {state_names(spec)}: replay with --robot {info.get('robot_type')}"
         )
     row = episodes[episode]
-    table = pq.read_table(data_file(root, info, row))
-    table = table.filter(table["episode_index"].to_numpy() == episode)
-    dim = features["action"]["shape"][0]
-    actions = column_numpy(table, "action", (dim,)).astype(np.float64)
-    states = column_numpy(table, "observation.state", (dim,)).astype(np.float64)
-    ee_dim = features["observation.ee_pose"]["shape"][0]
-    ee_rec = column_numpy(table, "observation.ee_pose", (ee_dim,)).reshape(len(table), -1, 7)
+    try:
+        path = data_file(root, info, row)
+        table = pq.read_table(regular_file(root, path.relative_to(root), limit=1 << 40))
+        table = table.filter(table["episode_index"].to_numpy() == episode)
+        dim = features["action"]["shape"][0]
+        actions = column_numpy(table, "action", (dim,)).astype(np.float64)
+        states = column_numpy(table, "observation.state", (dim,)).astype(np.float64)
+        ee_dim = features["observation.ee_pose"]["shape"][0]
+        ee_rec = column_numpy(table, "observation.ee_pose", (ee_dim,)).reshape(len(table), -1, 7)
+    except DatasetError as exc:
+        raise ReplayError(str(exc)) from exc
+    except (KeyError, ValueError, TypeError, pa.ArrowException) as exc:
+        raise ReplayError(
+            f"episode {episode}'s data file cannot be replayed ({type(exc).__name__}: {exc}): "
+            f"`xrteach episodes check {root}` lists the problems"
+        ) from exc
+    if len(table) == 0 or not (np.isfinite(actions).all() and np.isfinite(states).all()):
+        raise ReplayError(
+            f"episode {episode} has no rows or non-finite actions: "
+            f"`xrteach episodes check {root}` lists the problems"
+        )
     fps = int(info["fps"])
 
     sim: Any = get_setup(setup_name).make_sim()

@@ -45,7 +45,13 @@ def recording_state(request: Request) -> dict[str, Any]:
 @router.get("/episodes", summary="Episodes of the dataset: index, task, length, duration, cameras")
 def episodes(request: Request) -> dict[str, Any]:
     recorder = _recorder(request)
-    return {"dataset": str(recorder.root), "fps": recorder.fps, "episodes": recorder.episodes()}
+    dataset = recorder.dataset
+    return {
+        "dataset": str(recorder.root),
+        "fps": recorder.fps,
+        "episodes": recorder.episodes(),
+        "dataset_error": dataset.mismatch if dataset is not None else None,
+    }
 
 
 @router.get("/episodes/{index}", summary="One episode (404 when unknown)")
