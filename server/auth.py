@@ -16,7 +16,12 @@ from fastapi import Request, Response
 from fastapi.responses import JSONResponse
 
 MUTATING_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
-_TOKEN_IN_TEXT = re.compile(r"(token=)[^&\s\"']+")
+_SECRETS_IN_TEXT = [
+    re.compile(r"(token=)[^&\s\"']+"),
+    re.compile(r"(authorization:\s*bearer\s+)[^\s\"']+", re.IGNORECASE),
+    re.compile(r"(xrteach_dashboard=)[^;\s\"']+"),
+    re.compile(r"(x-xrteach-dashboard-proxy:\s*)[^\s\"']+", re.IGNORECASE),
+]
 
 
 def new_token() -> str:
@@ -30,8 +35,10 @@ def token_matches(given: str | None, expected: str) -> bool:
 
 
 def redact(text: str) -> str:
-    """Hide token values in text that may reach a log."""
-    return _TOKEN_IN_TEXT.sub(r"\1***", text)
+    """Hide secrets in text that may reach a log: ?token=, Bearer headers, dashboard cookies."""
+    for pattern in _SECRETS_IN_TEXT:
+        text = pattern.sub(r"\1***", text)
+    return text
 
 
 def origin_allowed(origin: str | None, host: str | None) -> bool:

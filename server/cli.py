@@ -114,21 +114,44 @@ def banner(settings: Settings, lan: list[str]) -> str:
 
 
 class _RedactTokens(logging.Filter):
+    """Secrets out of every record a handler writes; the record's format and args stay usable.
+
+    Each string argument is redacted in place (uvicorn's access formatter unpacks its five
+    args, so they must stay); a secret that only shows once the message is put together (the
+    websockets debug dump logs a header's name and value as two args) replaces the message with
+    its redacted text.
+    """
+
     def filter(self, record: logging.LogRecord) -> bool:
         from server.auth import redact
 
-        if record.args:
-            record.msg = redact(record.getMessage())
-            record.args = ()
-        elif isinstance(record.msg, str):
+        if isinstance(record.msg, str):
             record.msg = redact(record.msg)
+        if isinstance(record.args, tuple) and record.args:
+            record.args = tuple(redact(a) if isinstance(a, str) else a for a in record.args)
+            try:
+                full = record.getMessage()
+            except (TypeError, ValueError):
+                return True  # the handler reports the bad format itself
+            clean = redact(full)
+            if clean != full:
+                record.msg, record.args = clean, ()
         return True
 
 
+_REDACT = _RedactTokens()
+
+
 def _redact_tokens_in_logs() -> None:
-    """uvicorn logs each WebSocket's path with its query: keep the token out of the log."""
-    for name in ("uvicorn.error", "uvicorn.access", "uvicorn", ""):
-        logging.getLogger(name).addFilter(_RedactTokens())
+    """Every handler that writes logs filters secrets, whichever logger a record came from.
+
+    A filter on a logger sees only that logger's own records, not those propagated from its
+    children (websockets.server, the dashboard relay's client): so the filter goes on handlers.
+    """
+    for name in ("", "uvicorn", "uvicorn.error", "uvicorn.access", "websockets"):
+        for handler in logging.getLogger(name).handlers:
+            if _REDACT not in handler.filters:
+                handler.addFilter(_REDACT)
 
 
 def serve(args: argparse.Namespace) -> int:
@@ -197,7 +220,7 @@ def serve(args: argparse.Namespace) -> int:
         access_log=settings.log_level == "debug",
         **ssl,
     )
-    _redact_tokens_in_logs()
+    _redact_tokens_in_logs()  # after uvicorn.Config: it installs its log handlers
     uvicorn.Server(config).run()
     return 0
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 import httpx
 import numpy as np
@@ -14,7 +15,7 @@ from websockets.sync.client import ClientConnection, connect
 from retarget.synthetic_hand import head_pose, synthetic_hand
 from server.auth import origin_allowed, redact
 from server.client import HandStreamer, recv_json
-from server.launch import RunningServer
+from server.launch import RunningServer, start_server
 from server.protocol import encode_frame
 
 
@@ -174,6 +175,52 @@ def test_the_token_never_reaches_the_log(server: RunningServer) -> None:
     assert "WebSocket /ws?token=***" in after_banner
     assert server.token not in after_banner
     assert redact("GET /ws?token=abc123&x=1") == "GET /ws?token=***&x=1"
+
+
+def test_debug_logging_works_and_no_log_carries_a_secret(tmp_path: Path) -> None:
+    from server.dashboard.gate import COOKIE, cookie_value
+
+    srv = start_server(tmp_path, "--log-level", "debug", dashboard=True)
+    try:
+        header = {"Authorization": f"Bearer {srv.token}"}
+        with connect(srv.ws_url, additional_headers=header) as ws:  # a client that sends both
+            recv_json(ws, "hello")
+        assert srv.post("/api/teleop/pause").status_code == 200
+        base = srv.base_url
+        with httpx.Client(base_url=base, timeout=10) as client:
+            assert client.get(f"/dashboard/?token={srv.token}").status_code == 303
+            assert client.get("/dashboard/").status_code == 200
+        cookie = f"{COOKIE}={cookie_value(srv.token)}"
+        ws_url = base.replace("http", "ws") + "/dashboard"
+        import viser
+
+        with connect(
+            ws_url,
+            additional_headers={"Cookie": cookie, "Origin": base},
+            subprotocols=[f"viser-v{viser.__version__}"],  # type: ignore[list-item]
+            max_size=None,
+        ) as relay:  # the relay's own upstream handshake carries the viser secret header
+            relay.recv(timeout=5)
+        time.sleep(0.5)
+    finally:
+        srv.stop()
+    log = srv.log().split("Started server process", 1)[1]  # the banner shows URLs, for the operator
+    assert "Logging error" not in log and "Traceback" not in log, log[-3000:]
+    assert "DEBUG" in log and '"GET /dashboard/ HTTP/1.1" 200' in log  # debug and access lines
+    assert "WebSocket /ws?token=***" in log
+    assert "authorization: Bearer ***" in log.replace("Authorization", "authorization")
+    for secret in (srv.token, cookie_value(srv.token)):
+        assert secret not in log
+    assert "x-xrteach-dashboard-proxy: ***" in log.lower()
+
+
+def test_redact_hides_every_kind_of_secret() -> None:
+    assert redact("GET /ws?token=abc123&x=1") == "GET /ws?token=***&x=1"
+    assert redact("< authorization: Bearer abc.def") == "< authorization: Bearer ***"
+    assert redact("cookie: a=1; xrteach_dashboard=deadbeef; b=2") == (
+        "cookie: a=1; xrteach_dashboard=***; b=2"
+    )
+    assert redact("> X-Xrteach-Dashboard-Proxy: s3cr3t") == "> X-Xrteach-Dashboard-Proxy: ***"
 
 
 def test_generated_tokens_never_look_like_a_flag() -> None:

@@ -173,6 +173,10 @@ async def _relay(ws: WebSocket, upstream: ClientConnection) -> None:
             task.cancel()
         await asyncio.gather(*tasks, return_exceptions=True)
         await upstream.close()
+        code = upstream.close_code  # viser's reason (e.g. 1002: client and server versions differ)
         if ws.application_state is WebSocketState.CONNECTED:
             with contextlib.suppress(RuntimeError, WebSocketDisconnect, OSError):
-                await ws.close()
+                if code is not None and 1000 <= code < 5000 and code not in (1005, 1006):
+                    await ws.close(code=code, reason=upstream.close_reason or "")
+                else:
+                    await ws.close()
