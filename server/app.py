@@ -10,7 +10,7 @@ from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.responses import HTMLResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
@@ -19,6 +19,7 @@ from server.auth import new_token, require_token_middleware
 from server.config import Settings
 from server.dashboard.gate import dashboard_socket
 from server.dashboard.gate import router as dashboard_router
+from server.hardening import RequestLimits, SecurityHeaders
 from server.recording.routes import router as recording_router
 from server.runtime import Runtime
 from server.session import SessionError
@@ -33,6 +34,19 @@ _MISSING_PAGE = """<!doctype html><meta charset="utf-8"><title>xrteach</title>
 <h1>xrteach server is running</h1>
 <p>The headset page is not built: run <code>make install</code> (or <code>npm run build</code>).</p>
 <p>API docs: <a href="/docs">/docs</a>, live status: <a href="/api/status">/api/status</a>.</p>"""
+
+
+# /docs without inline script (the CSP allows scripts from this server only, see hardening.py).
+_DOCS_PAGE = """<!doctype html><html lang="en"><head><meta charset="utf-8">
+<title>xrteach API</title><link rel="stylesheet" href="/swagger/swagger-ui.css"></head>
+<body><div id="swagger-ui"></div><script src="/swagger/swagger-ui-bundle.js"></script>
+<script src="/docs/init.js"></script></body></html>"""
+_DOCS_INIT = """window.ui = SwaggerUIBundle({url: "/openapi.json", dom_id: "#swagger-ui",
+  deepLinking: true, presets: [SwaggerUIBundle.presets.apis]});"""
+_NO_SWAGGER = """<!doctype html><meta charset="utf-8"><title>xrteach API</title>
+<p>Swagger UI is not built: run <code>make install</code> (it copies it from the npm package
+swagger-ui-dist into static/swagger/). The API description is at
+<a href="/openapi.json">/openapi.json</a>.</p>"""
 
 
 def _error(status: int, code: str, message: str) -> JSONResponse:
@@ -98,12 +112,26 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
         description="WebXR hand-tracking teleoperation: REST control and live status. "
         "The hand stream and JSON control messages use WS /ws (docs/protocol.md).",
         lifespan=lifespan,
+        docs_url=None,  # our own /docs: Swagger UI from static/swagger/, no CDN
+        redoc_url=None,
     )
     app.state.runtime = runtime
     app.state.settings = settings
     app.state.twin = twin
     app.state.token = settings.token
     app.middleware("http")(require_token_middleware(settings.token))
+    app.add_middleware(RequestLimits, body_timeout_s=settings.request_timeout)
+    app.add_middleware(SecurityHeaders)  # outermost: on every response, errors included
+
+    @app.get("/docs", include_in_schema=False)
+    def docs() -> HTMLResponse:
+        if not (STATIC_DIR / "swagger" / "swagger-ui-bundle.js").exists():
+            return HTMLResponse(_NO_SWAGGER, status_code=503)
+        return HTMLResponse(_DOCS_PAGE)
+
+    @app.get("/docs/init.js", include_in_schema=False)
+    def docs_init() -> Response:
+        return Response(_DOCS_INIT, media_type="application/javascript")
 
     @app.exception_handler(SessionError)
     async def session_error(_: Request, exc: SessionError) -> JSONResponse:

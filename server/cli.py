@@ -186,6 +186,7 @@ def serve(args: argparse.Namespace) -> int:
 
     from robots.menagerie import ModelUnavailable
     from server.app import create_app
+    from server.hardening import TimedHttpProtocol
     from server.tls import config_dir, ensure_certificate, lan_addresses
 
     lan = lan_addresses()
@@ -218,6 +219,9 @@ def serve(args: argparse.Namespace) -> int:
         ws_ping_timeout=10.0,
         lifespan="on",
         access_log=settings.log_level == "debug",
+        # closes connections that do not finish their headers in time
+        http=type("Timed", (TimedHttpProtocol,), {"header_timeout_s": settings.request_timeout}),
+        timeout_keep_alive=5,
         **ssl,
     )
     _redact_tokens_in_logs()  # after uvicorn.Config: it installs its log handlers

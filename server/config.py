@@ -79,6 +79,9 @@ class Settings(BaseSettings):
         4.0, gt=0, le=20.0, description="end-effector rotation speed limit [rad/s]"
     )
     stale_after_ms: float = Field(150.0, gt=0, description="auto-pause after this long w/o input")
+    request_timeout: float = Field(
+        10.0, gt=0, le=300, description="seconds a client has for a request's headers, and its body"
+    )
     log_level: Literal["debug", "info", "warning", "error"] = "info"
 
     def bind_host(self) -> str:

@@ -39,7 +39,7 @@ def lan_addresses() -> list[str]:
 
 def ensure_certificate(directory: Path, hosts: list[str]) -> tuple[Path, Path]:
     """(cert, key) paths; a new certificate is made when missing, expiring or lacking a host."""
-    directory.mkdir(parents=True, exist_ok=True)
+    directory.mkdir(parents=True, exist_ok=True, mode=0o700)
     cert_path, key_path, meta_path = (
         directory / "cert.pem",
         directory / "key.pem",
@@ -77,14 +77,20 @@ def ensure_certificate(directory: Path, hosts: list[str]) -> tuple[Path, Path]:
         .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
         .sign(key, hashes.SHA256())
     )
-    key_path.write_bytes(
-        key.private_bytes(
-            serialization.Encoding.PEM,
-            serialization.PrivateFormat.PKCS8,
-            serialization.NoEncryption(),
-        )
+    pem = key.private_bytes(
+        serialization.Encoding.PEM,
+        serialization.PrivateFormat.PKCS8,
+        serialization.NoEncryption(),
     )
-    os.chmod(key_path, 0o600)
+    # 0600 from the first byte: a new file is created with those bits (never 0644, then chmod),
+    # under a temporary name, and renamed over the old key.
+    tmp = key_path.with_name(f".{key_path.name}.{os.getpid()}.tmp")
+    tmp.unlink(missing_ok=True)
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o600)
+    with os.fdopen(fd, "wb") as f:
+        f.write(pem)
+    os.chmod(tmp, 0o600)  # in case a umask took bits away: never adds any to a world
+    os.replace(tmp, key_path)
     cert_path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
     meta_path.write_text(json.dumps({"hosts": wanted, "expires": expires.isoformat()}))
     return cert_path, key_path

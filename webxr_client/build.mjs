@@ -1,7 +1,8 @@
-// Builds the headset page (webxr_client/main.ts → static/app.js) or, with --tests, the unit tests
-// (webxr_client/tests/*.test.ts → .cache/unit/*.test.mjs) for `node --test`.
+// Builds the headset page (webxr_client/main.ts → static/app.js) and copies Swagger UI for /docs
+// (node_modules/swagger-ui-dist → static/swagger/: served by the server, no CDN), or, with
+// --tests, the unit tests (webxr_client/tests/*.test.ts → .cache/unit/*.test.mjs) for `node --test`.
 import { build } from "esbuild";
-import { readdirSync, rmSync } from "node:fs";
+import { copyFileSync, mkdirSync, readdirSync, rmSync } from "node:fs";
 import { join } from "node:path";
 
 const tests = process.argv.includes("--tests");
@@ -33,4 +34,8 @@ if (tests) {
     legalComments: "none",
     logLevel: "warning",
   });
+  mkdirSync("static/swagger", { recursive: true });
+  for (const file of ["swagger-ui-bundle.js", "swagger-ui.css", "LICENSE", "NOTICE"]) {
+    copyFileSync(join("node_modules/swagger-ui-dist", file), join("static/swagger", file));
+  }
 }
