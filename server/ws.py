@@ -16,7 +16,15 @@ from starlette.websockets import WebSocketState
 from server.auth import origin_allowed, token_matches
 from server.cameras.webrtc import VideoError
 from server.control import ReceivedFrame
-from server.protocol import PROTOCOL_VERSION, FrameError, decode_frame
+from server.protocol import (
+    FLAG_LEFT_CONTROLLER,
+    FLAG_LEFT_HAND,
+    FLAG_RIGHT_CONTROLLER,
+    FLAG_RIGHT_HAND,
+    PROTOCOL_VERSION,
+    FrameError,
+    decode_frame,
+)
 from server.runtime import Runtime
 from server.session import MAX_SCALE, MIN_SCALE, SessionError
 
@@ -38,6 +46,7 @@ MIN_FRAME_GAP_NS = 1_000_000
 POSE_POLL_S = 1 / 120
 
 _conn_ids = itertools.count(1)
+TRACKED_INPUT = FLAG_LEFT_HAND | FLAG_RIGHT_HAND | FLAG_LEFT_CONTROLLER | FLAG_RIGHT_CONTROLLER
 
 NOT_OPERATOR = (
     "only the operator can do that: the first tracked hand frame takes a free lease, "
@@ -152,10 +161,9 @@ class Connection:
         self.newest_seq = frame.seq
         self.last_accepted_ns = t_recv
         self.accepted()
-        # The lease goes to a valid frame with a tracked hand (validated above, never before);
-        # the holder renews it with every valid frame.
-        has_hand = frame.hand("left") is not None or frame.hand("right") is not None
-        if not runtime.is_operator(self.id) and not has_hand:
+        # The lease goes to a valid frame with a tracked hand or controller (validated above,
+        # never before); the holder renews it with every valid frame.
+        if not runtime.is_operator(self.id) and not frame.flags & TRACKED_INPUT:
             return
         if not runtime.claim_operator(self.id, t_recv):
             runtime.telemetry.frame_rejected("not_operator")

@@ -14,10 +14,11 @@ from hypothesis import strategies as st
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
+from retarget.synthetic_hand import head_pose, synthetic_hand
 from robots.registry import get_setup
 from server.client import HandStreamer, recv_json
 from server.launch import RunningServer, engaged_operator
-from server.protocol import FRAME_BYTES, MAGIC, FrameError, decode_frame
+from server.protocol import FRAME_BYTES, MAGIC, FrameError, decode_frame, encode_frame
 
 FORWARD = np.array([0.0, 0.0, -0.10])
 
@@ -155,7 +156,13 @@ def test_fuzzed_frames_only_ever_raise_frame_error(body: bytes) -> None:
 
 
 JSON = st.recursive(
-    st.none() | st.booleans() | st.floats(allow_nan=True) | st.integers() | st.text(max_size=20),
+    st.none()
+    | st.booleans()
+    | st.floats(allow_nan=True)
+    | st.integers()
+    | st.integers(-9, 9).map(lambda k: k * 10**400)  # the probe's 400-digit numbers
+    | st.text(max_size=20)
+    | st.sampled_from(["\x00", "a\nb", "\x1b[2J", "\u202e", "\ud800"]),  # control chars
     lambda inner: (
         st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4)
     ),
@@ -164,10 +171,21 @@ JSON = st.recursive(
 CONTROL = st.fixed_dictionaries(
     {
         "type": st.sampled_from(
-            ["engage", "pause", "scale", "estop_clear", "ping", "record_stop", "x"]
+            [
+                "engage",
+                "pause",
+                "scale",
+                "estop_clear",
+                "ping",
+                "record_start",
+                "record_stop",
+                "webrtc_answer",
+                "video_stats",
+                "x",
+            ]
         )
     },
-    optional={"scale": JSON, "t_ms": JSON, "task": JSON, "keep": JSON},
+    optional={"scale": JSON, "t_ms": JSON, "task": JSON, "keep": JSON, "sdp": JSON},
 )
 MESSAGES = st.one_of(
     CONTROL.map(json.dumps), JSON.map(json.dumps), st.text(max_size=64), st.binary(max_size=64)
@@ -220,6 +238,54 @@ def test_fuzzed_control_messages_never_crash_or_move(server: RunningServer) -> N
     assert status["input"]["frames_rejected"] > rejected0
     assert status["teleop"]["state"] != "engaged"
     assert np.linalg.norm(ee(server) - p0) < 0.001
+
+
+# The outside probe's messages, each answered (error or ack) on a socket that stays open.
+HAND = synthetic_hand((0.2, 1.2, -0.3))
+PROBE = [
+    ('{"type": "scale", "scale": ' + "9" * 400 + "}", "bad_value"),
+    ('{"type": "scale", "scale": -' + "9" * 400 + "}", "bad_value"),
+    ('{"type": "scale", "scale": 1e999}', "bad_value"),
+    ('{"type": "scale", "scale": NaN}', "bad_value"),
+    ('{"type": "scale", "scale": "0.5"}', "bad_value"),
+    ('{"type": "ping", "t_ms": ' + "9" * 400 + "}", "pong"),
+    ('{"type": "ping", "t_ms": NaN}', "pong"),
+    ('{"type": "record_start", "task": "a\\u0000b"}', "bad_task"),
+    ('{"type": "record_start", "task": "\\u001b]0;x\\u0007"}', "bad_task"),
+    ('{"type": "record_stop", "keep": "yes"}', "bad_value"),
+    ('{"type": "webrtc_answer", "sdp": {"a": [1, 2]}}', None),
+    ('{"type": "video_stats", "fps": 1e999, "rtt_ms": NaN}', None),
+    ('{"type": "\\ud800"}', "unknown_type"),
+    ("[" * 5000 + "]" * 5000, "bad_json"),
+    ('{"type": ' + "[" * 5000 + "]" * 5000 + "}", None),  # bad_json, rate-limited: 1/s
+]
+
+
+def test_the_probe_corpus_gets_answers_and_the_socket_stays(server: RunningServer) -> None:
+    server.post("/api/estop/clear")
+    p0 = ee(server)
+    with connect(server.ws_url) as ws:
+        recv_json(ws, "hello")
+        for i, (raw, expected) in enumerate(PROBE):
+            # A tracked hand first, so this socket holds the lease and the values are looked at.
+            ws.send(encode_frame(seq=i + 1, t_ms=0, head=head_pose(), right_hand=HAND))
+            ws.send(raw)
+            ws.send(json.dumps({"type": "ping", "t_ms": i}))
+            answers = []
+            while True:  # everything up to this message's ping: the socket is still open
+                msg = recv_json(ws, timeout=5)
+                if msg.get("type") == "pong" and msg.get("t_ms") == i:
+                    break
+                if msg.get("type") != "status":
+                    answers.append(msg)
+            codes = [m.get("code") or m.get("type") for m in answers]
+            assert "server_error" not in codes, (raw[:60], answers)
+            if expected is not None:  # a video message may get an error or nothing (no peer)
+                assert expected in codes, (raw[:60], codes)
+    status = server.status()
+    assert status["teleop"]["state"] != "engaged" and not status["recording"]["active"]
+    assert np.linalg.norm(ee(server) - p0) < 0.001
+    assert "Traceback" not in server.log()
 
 
 def test_unstable_simulation_resets_home_with_a_clear_error() -> None:
