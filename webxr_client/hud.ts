@@ -17,12 +17,15 @@ import {
   type ButtonId,
 } from "./hud_layout";
 import type { Side } from "./protocol";
+import { inputsLine } from "./controllers";
 import { connectionText, type ClientState } from "./state";
 
 const CANVAS_W = 1024;
 const CANVAS_H = Math.round((CANVAS_W * PANEL_HEIGHT_M) / PANEL_WIDTH_M);
 /** Redraw the canvas at most this often [ms]; a texture upload is not free on a headset. */
 const REDRAW_MIN_MS = 250;
+/** How long the HUD confirms a controller button's action [ms]. */
+export const CONFIRM_MS = 2000;
 
 export interface HudView {
   labels: Record<ButtonId, string>;
@@ -40,14 +43,21 @@ export function hudView(s: ClientState, nowMs: number, gestureProgress: number):
     teleop: s.teleop,
     lines: [
       connectionText(s, nowMs),
-      `teleop: ${s.teleop}   scale ${s.scale.toFixed(2)}${s.scale < 0.99 ? " (precision)" : ""}`,
+      s.robotFault !== null
+        ? `ROBOT FAULT: ${s.robotFault} (check the robot, press Recover twice)`
+        : `teleop: ${s.teleop}${s.homing ? " (homing)" : ""}   scale ${s.scale.toFixed(2)}${s.scale < 0.99 ? " (precision)" : ""}`,
       `input: ${s.serverRateHz.toFixed(0)} Hz at server, ${s.sendRateHz.toFixed(0)} Hz sent, ${s.framesDropped} dropped`,
       `latency p50 ${s.latencyP50.toFixed(1)} ms  p99 ${s.latencyP99.toFixed(1)} ms`,
       rec,
-      s.lastError && nowMs - s.lastError.atMs < 5000 ? `error ${s.lastError.code}: ${s.lastError.message}` : s.videoLine,
+      inputsLine(s.inputs),
+      s.lastError && nowMs - s.lastError.atMs < 5000
+        ? `error ${s.lastError.code}: ${s.lastError.message}`
+        : s.controllerAction && nowMs - s.controllerAction.atMs < CONFIRM_MS
+          ? s.controllerAction.text
+          : s.videoLine,
     ],
     labels: {
-      engage: s.teleop === "engaged" ? "Pause" : "Engage",
+      engage: s.teleop === "engaged" ? "Pause" : s.robotFault !== null ? "Recover" : "Engage",
       precision: s.scale < 0.99 ? "Scale 1.0" : "Precise 0.3",
       record: s.recording ? "Keep" : "Record",
       discard: "Discard",
