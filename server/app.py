@@ -10,13 +10,16 @@ from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.responses import HTMLResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from server.api import router
 from server.auth import new_token, require_token_middleware
 from server.config import Settings
+from server.dashboard.gate import dashboard_socket
+from server.dashboard.gate import router as dashboard_router
+from server.hardening import RequestLimits, SecurityHeaders
 from server.recording.routes import router as recording_router
 from server.runtime import Runtime
 from server.session import SessionError
@@ -33,26 +36,35 @@ _MISSING_PAGE = """<!doctype html><meta charset="utf-8"><title>xrteach</title>
 <p>API docs: <a href="/docs">/docs</a>, live status: <a href="/api/status">/api/status</a>.</p>"""
 
 
+# /docs without inline script (the CSP allows scripts from this server only, see hardening.py).
+_DOCS_PAGE = """<!doctype html><html lang="en"><head><meta charset="utf-8">
+<title>xrteach API</title><link rel="stylesheet" href="/swagger/swagger-ui.css"></head>
+<body><div id="swagger-ui"></div><script src="/swagger/swagger-ui-bundle.js"></script>
+<script src="/docs/init.js"></script></body></html>"""
+_DOCS_INIT = """window.ui = SwaggerUIBundle({url: "/openapi.json", dom_id: "#swagger-ui",
+  deepLinking: true, presets: [SwaggerUIBundle.presets.apis]});"""
+_NO_SWAGGER = """<!doctype html><meta charset="utf-8"><title>xrteach API</title>
+<p>Swagger UI is not built: run <code>make install</code> (it copies it from the npm package
+swagger-ui-dist into static/swagger/). The API description is at
+<a href="/openapi.json">/openapi.json</a>.</p>"""
+
+
 def _error(status: int, code: str, message: str) -> JSONResponse:
     return JSONResponse({"error": {"code": code, "message": message}}, status_code=status)
 
 
+def dashboard_url(settings: Settings) -> str:
+    """The dashboard's address on this server (without the token)."""
+    return f"{settings.scheme()}://localhost:{settings.port}/dashboard/"
+
+
 def _start_dashboard(runtime: Runtime, settings: Settings) -> Any:
-    """The viser dashboard on its own port (an observer: see server/dashboard)."""
+    """viser on a private loopback port, reached only through /dashboard (server/dashboard)."""
     from server.dashboard import Dashboard
 
-    dashboard = Dashboard(runtime, host=settings.dashboard_host, port=settings.dashboard_port)
-    if settings.dashboard_host not in ("127.0.0.1", "localhost", "::1"):
-        print(
-            "  WARNING: the dashboard (no login, with robot controls) is reachable on "
-            f"{settings.dashboard_host}",
-            flush=True,
-        )
+    dashboard = Dashboard(runtime, port=settings.dashboard_port, public_url=dashboard_url(settings))
     dashboard.start()
     runtime.dashboard = dashboard
-    if dashboard.port != settings.dashboard_port and settings.dashboard_port != 0:
-        print(f"  dashboard port {settings.dashboard_port} was busy", flush=True)
-    print(f"  Dashboard (viser):                      {dashboard.url}", flush=True)
     return dashboard
 
 
@@ -100,12 +112,26 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
         description="WebXR hand-tracking teleoperation: REST control and live status. "
         "The hand stream and JSON control messages use WS /ws (docs/protocol.md).",
         lifespan=lifespan,
+        docs_url=None,  # our own /docs: Swagger UI from static/swagger/, no CDN
+        redoc_url=None,
     )
     app.state.runtime = runtime
     app.state.settings = settings
     app.state.twin = twin
     app.state.token = settings.token
     app.middleware("http")(require_token_middleware(settings.token))
+    app.add_middleware(RequestLimits, body_timeout_s=settings.request_timeout)
+    app.add_middleware(SecurityHeaders)  # outermost: on every response, errors included
+
+    @app.get("/docs", include_in_schema=False)
+    def docs() -> HTMLResponse:
+        if not (STATIC_DIR / "swagger" / "swagger-ui-bundle.js").exists():
+            return HTMLResponse(_NO_SWAGGER, status_code=503)
+        return HTMLResponse(_DOCS_PAGE)
+
+    @app.get("/docs/init.js", include_in_schema=False)
+    def docs_init() -> Response:
+        return Response(_DOCS_INIT, media_type="application/javascript")
 
     @app.exception_handler(SessionError)
     async def session_error(_: Request, exc: SessionError) -> JSONResponse:
@@ -119,6 +145,15 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
             parts.append(f"{where}: {err.get('msg', 'invalid')}")
         return _error(422, "bad_request", "; ".join(parts) or "invalid request body")
 
+    @app.exception_handler(Exception)
+    async def unexpected_error(request: Request, exc: Exception) -> JSONResponse:
+        log.exception("%s %s failed", request.method, request.url.path)
+        return _error(
+            500,
+            "server_error",
+            f"the server failed on this request ({type(exc).__name__}); see its log",
+        )
+
     @app.exception_handler(StarletteHTTPException)
     async def http_error(_: Request, exc: StarletteHTTPException) -> JSONResponse:
         code = {404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, "http_error")
@@ -127,7 +162,9 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
     app.include_router(router)
     app.include_router(recording_router)
     app.include_router(twin_router)
+    app.include_router(dashboard_router)
     app.add_api_websocket_route("/ws", websocket_endpoint)
+    app.add_api_websocket_route("/dashboard", dashboard_socket)
 
     static_dir = STATIC_DIR
     if (static_dir / "index.html").exists():

@@ -5,6 +5,7 @@
 
 import {
   FRAME_REJECTION_CODES,
+  type Role,
   type ServerMessage,
   type ServerStatus,
   type Side,
@@ -27,7 +28,7 @@ export interface ClientState {
   connection: ConnectionState;
   /** Reconnect attempts since the last successful open. */
   reconnects: number;
-  role: "operator" | "viewer" | null;
+  role: Role | null;
   setup: string | null;
   teleop: TeleopState | "unknown";
   scale: number;
@@ -138,6 +139,7 @@ export function applyMessage(s: ClientState, msg: ServerMessage, nowMs: number):
       break;
     case "status":
       applyStatus(s, msg, nowMs);
+      if (msg.role) s.role = msg.role;
       break;
     case "ack":
       if (msg.state) s.teleop = msg.state;
