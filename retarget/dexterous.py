@@ -38,6 +38,14 @@ TIP_JOINT = {
     "ring": Joint.RING_TIP,
     "pinky": Joint.PINKY_TIP,
 }
+# Each finger's WebXR joints from its base (thumb CMC, finger MCP) to its tip.
+FINGER_CHAIN = {
+    "thumb": (1, 2, 3, 4),
+    "index": (6, 7, 8, 9),
+    "middle": (11, 12, 13, 14),
+    "ring": (16, 17, 18, 19),
+    "pinky": (21, 22, 23, 24),
+}
 # Wrist → fingertip bone chains (WebXR joints) whose summed length is the hand size.
 CHAIN = {
     "index": (0, 5, 6, 7, 8, 9),
@@ -45,6 +53,14 @@ CHAIN = {
     "ring": (0, 15, 16, 17, 18, 19),
 }
 DEFAULT_HAND_LENGTH = 0.19  # [m] wrist → middle tip of an average adult hand, until measured
+# Base → tip lengths [m] of an average adult's fingers, until measured.
+DEFAULT_FINGER_LENGTH = {
+    "thumb": 0.10,
+    "index": 0.085,
+    "middle": 0.095,
+    "ring": 0.085,
+    "pinky": 0.068,
+}
 
 
 def fingertips_in_wrist(joints: Array, side: str = "right") -> Array:
@@ -56,28 +72,42 @@ def fingertips_in_wrist(joints: Array, side: str = "right") -> Array:
     return local
 
 
-def hand_length(joints: Array, finger: str = "middle") -> float:
-    """Wrist → fingertip bone-chain length [m] (independent of how curled the finger is)."""
-    p = joints[list(CHAIN[finger]), :3]
+def _chain_length(joints: Array, rows: tuple[int, ...]) -> float:
+    p = joints[list(rows), :3]
     return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
 
 
+def hand_length(joints: Array, finger: str = "middle") -> float:
+    """Wrist → fingertip bone-chain length [m] (independent of how curled the finger is)."""
+    return _chain_length(joints, CHAIN[finger])
+
+
+def finger_length(joints: Array, finger: str) -> float:
+    """A finger's base → tip bone-chain length [m] (thumb: from the CMC joint)."""
+    return _chain_length(joints, FINGER_CHAIN[finger])
+
+
 class HandSizeEstimator:
-    """Operator hand length: the median over the first `window_s` of tracking, then frozen."""
+    """Operator hand and finger lengths: medians over the first `window_s` of tracking, then frozen."""
 
     def __init__(self, *, finger: str = "middle", window_s: float = 1.0) -> None:
         self.finger = finger
         self.window_s = window_s
         self._t0: float | None = None
         self._samples: list[float] = []
+        self._finger_samples: dict[str, list[float]] = {f: [] for f in FINGER_CHAIN}
         self.length: float = DEFAULT_HAND_LENGTH
+        self.finger_lengths: dict[str, float] = dict(DEFAULT_FINGER_LENGTH)
         self.ready = False
 
     def reset(self) -> None:
         """Measure again (a new operator)."""
         self._t0 = None
         self._samples.clear()
+        for samples in self._finger_samples.values():
+            samples.clear()
         self.length = DEFAULT_HAND_LENGTH
+        self.finger_lengths = dict(DEFAULT_FINGER_LENGTH)
         self.ready = False
 
     def observe(self, joints: Array, t_s: float) -> None:
@@ -89,6 +119,9 @@ class HandSizeEstimator:
         if 0.08 < length < 0.35:  # reject a garbled frame
             self._samples.append(length)
             self.length = float(np.median(self._samples))
+            for f, samples in self._finger_samples.items():
+                samples.append(finger_length(joints, f))
+                self.finger_lengths[f] = float(np.median(samples))
         if t_s - self._t0 >= self.window_s and len(self._samples) >= 5:
             self.ready = True
 
@@ -100,49 +133,135 @@ class FingerTargets:
     tips: dict[str, Array]  # finger → position
     pinch: dict[str, tuple[Array, float]]  # finger → (thumb → finger vector, task cost)
     tip_costs: dict[str, float]  # finger → position-task cost (lowered for a pinching pair)
+    # Fingers whose thumb–finger collision limit is on (hysteresis on the operator's tip gap).
+    guarded: frozenset[str] = frozenset()
 
 
-def robot_hand_length(model: mujoco.MjModel, hand: HandSpec) -> float:
-    """Palm site → `size_finger` tip with the fingers straight (joints at 0, clipped to range)."""
+def _open_data(model: mujoco.MjModel, hand: HandSpec) -> mujoco.MjData:
+    """The hand with its joints at 0 (clipped to range): fingers straight."""
     data = mujoco.MjData(model)
     for j in hand.joint_names:
         jid = model.joint(j).id
         lo, hi = model.jnt_range[jid]
         data.qpos[model.jnt_qposadr[jid]] = np.clip(0.0, lo, hi) if lo < hi else 0.0
     mujoco.mj_kinematics(model, data)
+    return data
+
+
+def robot_hand_length(model: mujoco.MjModel, hand: HandSpec) -> float:
+    """Palm site → `size_finger` tip with the fingers straight (joints at 0, clipped to range)."""
+    data = _open_data(model, hand)
     site = dict(hand.fingertip_sites)[hand.size_finger]
     return float(np.linalg.norm(data.site(site).xpos - data.site(hand.palm_site).xpos))
 
 
+def finger_bodies(model: mujoco.MjModel, hand: HandSpec, finger: str) -> list[int]:
+    """Body ids of one finger from its tip body up to its root (the palm's child)."""
+    body = int(model.site_bodyid[model.site(dict(hand.fingertip_sites)[finger]).id])
+    palm = int(model.site_bodyid[model.site(hand.palm_site).id])
+    chain = []
+    while body not in (palm, 0):
+        chain.append(body)
+        body = int(model.body_parentid[body])
+    return chain
+
+
+@dataclass(frozen=True)
+class HandGeometry:
+    """The robot hand measured on its model with straight fingers, in the palm-site frame [m]."""
+
+    length: float  # palm site → `size_finger` tip: the hand scale's numerator
+    bases: dict[str, Array]  # finger → its first joint's anchor (thumb CMC, finger MCP)
+    finger_lengths: dict[str, float]  # finger → base → tip site, straight
+    # finger → rotation taking the operator's straight-finger direction (−Z) onto the robot's
+    # (base → tip, straight): the robot's splay and pad offset; identity for the thumb.
+    alignment: dict[str, Array]
+
+    @classmethod
+    def measure(cls, model: mujoco.MjModel, hand: HandSpec) -> HandGeometry:
+        data = _open_data(model, hand)
+        palm = model.site(hand.palm_site).id
+        p0, R = data.site_xpos[palm], data.site_xmat[palm].reshape(3, 3)
+        bases, lengths, align = {}, {}, {}
+        for finger, site in hand.fingertip_sites:
+            root = finger_bodies(model, hand, finger)[-1]
+            jnt = int(model.body_jntadr[root])
+            anchor = data.xanchor[jnt] if jnt >= 0 else data.xpos[root]
+            bases[finger] = np.asarray(R.T @ (anchor - p0))
+            tip = R.T @ (data.site(site).xpos - p0)
+            lengths[finger] = float(np.linalg.norm(tip - bases[finger]))
+            align[finger] = (
+                np.eye(3)
+                if finger == "thumb"
+                else _rotation_between(np.array([0.0, 0.0, -1.0]), tip - bases[finger])
+            )
+        return cls(robot_hand_length(model, hand), bases, lengths, align)
+
+
+def _rotation_between(a: Array, b: Array) -> Array:
+    """The smallest rotation taking direction a onto direction b."""
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    v, c = np.cross(a, b), float(np.dot(a, b))
+    if c < -0.999999:
+        return -np.eye(3)
+    K = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    return np.asarray(np.eye(3) + K + K @ K / (1.0 + c))
+
+
 class DexterousRetargeter:
-    """Per-frame fingertip targets for one robot hand (targets only; `ik.ArmIK` solves them)."""
+    """Per-frame fingertip targets for one robot hand (targets only; `ik.ArmIK` solves them).
+
+    Each finger is scaled on its own: the operator's base → tip vector (thumb from its CMC joint,
+    fingers from their MCP), times robot / operator finger length, starts at the robot finger's
+    base. A straight operator finger thus asks for exactly a straight robot finger, whatever the
+    two hands' proportions; a curled one for a proportionally curled one.
+    """
 
     def __init__(
         self,
         hand: HandSpec,
-        robot_length: float,
+        geometry: HandGeometry,
         *,
         low_pass: float | None = None,
         pinch_cost: float = 4.0,
         pinch_near: float = 0.02,
         pinch_far: float = 0.05,
+        guard_on: float = 0.06,
+        guard_off: float = 0.075,
     ) -> None:
-        """`low_pass` in (0, 1]: weight of the new frame in an exponential average (None: off)."""
+        """`low_pass` in (0, 1]: weight of the new frame in an exponential average (None: off).
+
+        A thumb–finger pair's vector task ramps in as the operator's tips close from `pinch_far`
+        to `pinch_near`; its collision limit turns on below `guard_on` and off above `guard_off`.
+        """
         self.hand = hand
         self.side = hand.hand
-        self.robot_length = robot_length
+        self.geometry = geometry
+        self.robot_length = geometry.length
         self.size = HandSizeEstimator(finger=hand.size_finger)
         self.low_pass = low_pass
         self.pinch_cost = pinch_cost
         self.pinch_near = pinch_near
         self.pinch_far = pinch_far
+        self.guard_on = guard_on
+        self.guard_off = guard_off
         self.fingers = hand.fingers
-        self._rows = [TIP_JOINT[f] for f in self.fingers]
+        self._tip_rows = [TIP_JOINT[f] for f in self.fingers]
+        self._base_rows = [FINGER_CHAIN[f][0] for f in self.fingers]
+        self._bases = np.array([geometry.bases[f] for f in self.fingers])
+        self._robot_lengths = np.array([geometry.finger_lengths[f] for f in self.fingers])
+        self._align = np.array([geometry.alignment[f] for f in self.fingers])
         self._filtered: Array | None = None
+        self._guarded: set[str] = set()
 
     @property
     def scale(self) -> float:
+        """Hand scale (robot / operator hand length): the scaled human pinch point uses it."""
         return self.robot_length / self.size.length
+
+    def finger_scales(self) -> Array:
+        human = np.array([self.size.finger_lengths[f] for f in self.fingers])
+        return np.asarray(self._robot_lengths / human)
 
     def observe(self, joints: Array, t_s: float) -> None:
         """Feed every tracked frame (engaged or not): the first second measures the hand size."""
@@ -150,13 +269,20 @@ class DexterousRetargeter:
 
     def reset_filter(self) -> None:
         self._filtered = None
+        self._guarded.clear()
 
     def human_tips(self, joints: Array) -> Array:
         """(n_fingers, 3) operator fingertips in their wrist frame [m], unscaled."""
-        return fingertips_in_wrist(joints, self.side)[self._rows]
+        return fingertips_in_wrist(joints, self.side)[self._tip_rows]
+
+    def mapped_tips(self, joints: Array) -> Array:
+        """(n_fingers, 3) per-finger scaled fingertips in the robot palm frame [m]."""
+        local = fingertips_in_wrist(joints, self.side)
+        rel = np.einsum("fij,fj->fi", self._align, local[self._tip_rows] - local[self._base_rows])
+        return np.asarray(self._bases + self.finger_scales()[:, None] * rel)
 
     def targets(self, joints: Array) -> FingerTargets:
-        tips = self.scale * self.human_tips(joints)
+        tips = self.mapped_tips(joints)
         if self.low_pass is not None:
             if self._filtered is None:
                 self._filtered = tips
@@ -166,23 +292,40 @@ class DexterousRetargeter:
         by_finger = dict(zip(self.fingers, tips, strict=True))
         pinch = {}
         costs = dict.fromkeys(self.fingers, 1.0)
-        if "thumb" in by_finger:
-            thumb = by_finger["thumb"]
-            span = self.pinch_far - self.pinch_near
-            for finger, tip in by_finger.items():
-                if finger == "thumb":
-                    continue
-                v = tip - thumb
-                d_human = float(np.linalg.norm(v)) / self.scale
-                closeness = float(np.clip((self.pinch_far - d_human) / span, 0.0, 1.0))
-                # A closing pair: where the tips meet matters less than that they meet (the
-                # scaled meeting point is often outside the robot's reach), so the vector task
-                # takes over, and its target shrinks to contact as the operator's tips touch.
-                pinch[finger] = (v * (1.0 - closeness), self.pinch_cost * closeness)
-                relax = 1.0 - 0.8 * closeness
-                costs[finger] = min(costs[finger], relax)
-                costs["thumb"] = min(costs["thumb"], relax)
-        return FingerTargets(tips=by_finger, pinch=pinch, tip_costs=costs)
+        if "thumb" not in by_finger:
+            return FingerTargets(tips=by_finger, pinch={}, tip_costs=costs)
+        human = dict(zip(self.fingers, self.human_tips(joints), strict=True))
+        thumb = by_finger["thumb"]
+        span = self.pinch_far - self.pinch_near
+        thumb_shift, weight = np.zeros(3), 0.0
+        out = dict(by_finger)
+        for finger, tip in by_finger.items():
+            if finger == "thumb":
+                continue
+            d_human = float(np.linalg.norm(human[finger] - human["thumb"]))
+            if d_human < self.guard_on:
+                self._guarded.add(finger)
+            elif d_human > self.guard_off:
+                self._guarded.discard(finger)
+            closeness = float(np.clip((self.pinch_far - d_human) / span, 0.0, 1.0))
+            if closeness <= 0.0:
+                continue
+            # DexPilot-style: the thumb → finger vector shrinks to contact as the operator's
+            # tips close, about the midpoint of the two mapped tips; both tip targets move
+            # with it, so the position and vector tasks agree instead of pulling apart.
+            v = (tip - thumb) * (1.0 - closeness)
+            # The pair meets where the operator's does, at the hand scale (not each finger's).
+            mid = 0.5 * self.scale * (human[finger] + human["thumb"])
+            mid = (1.0 - closeness) * 0.5 * (tip + thumb) + closeness * mid
+            pinch[finger] = (v, self.pinch_cost * closeness)
+            out[finger] = mid + 0.5 * v
+            thumb_shift += closeness * (mid - 0.5 * v - thumb)
+            weight += closeness
+        if weight > 0.0:  # the thumb meets each closing finger; several: their weighted mean
+            out["thumb"] = thumb + thumb_shift / weight
+        return FingerTargets(
+            tips=out, pinch=pinch, tip_costs=costs, guarded=frozenset(self._guarded)
+        )
 
 
 class PinchVectorTask(mink.Task):
@@ -263,6 +406,30 @@ class CoreDistanceTask(mink.Task):
         return np.asarray(u @ (self._jb - self._ja))[None, :]
 
 
+class JointCouplingTask(mink.Task):
+    """Each finger's last flexion joint follows `ratio` × the one before (q_dip ≈ ⅔ q_pip, as in
+    human fingers): the fingertip task alone leaves a 3-joint finger free to reach its target with
+    a bent PIP and a hyper-extended DIP. e_i = q_a − ratio · q_b; the Jacobian is constant."""
+
+    def __init__(self, model: mujoco.MjModel, pairs: list[tuple[str, str]], ratio: float, cost: float):
+        self.k = len(pairs)
+        super().__init__(cost=np.full(self.k, cost), gain=1.0, lm_damping=0.0)
+        self._a = np.array([model.joint(a).qposadr[0] for a, _ in pairs], dtype=int)
+        self._b = np.array([model.joint(b).qposadr[0] for _, b in pairs], dtype=int)
+        self.ratio = ratio
+        self._J = np.zeros((self.k, model.nv))
+        for i, (a, b) in enumerate(pairs):
+            self._J[i, model.joint(a).dofadr[0]] = 1.0
+            self._J[i, model.joint(b).dofadr[0]] = -ratio
+
+    def compute_error(self, configuration: mink.Configuration) -> Array:
+        q = configuration.q
+        return np.asarray(q[self._a] - self.ratio * q[self._b])
+
+    def compute_jacobian(self, configuration: mink.Configuration) -> Array:
+        return self._J
+
+
 class FingertipTasks:
     """The mink tasks of one hand: fingertip RelativeFrameTasks and thumb–finger pinch vectors."""
 
@@ -300,22 +467,68 @@ class FingertipTasks:
                 # which left the pads stuck ~15 mm apart instead of facing each other.
                 d = sum(_tip_radius(model, c) for c in cores) + hand.self_collision_distance
                 self.core_tasks[finger] = CoreDistanceTask(model, cores[0], cores[1], d)
-        self._active = False
+        # One collision limit per thumb–finger pair (the last three bodies of each chain),
+        # switched on by `FingerTargets.guarded`; `self_collision_pairs` are always on.
+        thumb = finger_bodies(model, hand, "thumb")[:3] if "thumb" in sites else []
+        self.guard_limits: dict[str, mink.CollisionAvoidanceLimit] = {}
+        for finger in self.pinch_tasks:
+            pair = (_body_geoms(model, thumb), _body_geoms(model, finger_bodies(model, hand, finger)[:3]))
+            self.guard_limits[finger] = self._limit(model, [pair])
+        self.fixed_limits = (
+            [self._limit(model, [(_named_geoms(model, a), _named_geoms(model, b)) for a, b in hand.self_collision_pairs])]
+            if hand.self_collision_pairs
+            else []
+        )
+        self._guarded: frozenset[str] = frozenset()
+        self._pinching: set[str] = set()
+        couples = [(js[-1], js[-2]) for _, js in hand.flexion_joints if len(js) >= 3]
+        self.coupling = (
+            [JointCouplingTask(model, couples, hand.dip_pip_ratio, hand.coupling_cost)]
+            if couples and hand.coupling_cost > 0
+            else []
+        )
+
+    def _limit(self, model: mujoco.MjModel, pairs: list[tuple[list[int], list[int]]]) -> mink.CollisionAvoidanceLimit:
+        d = self.hand.self_collision_distance
+        return mink.CollisionAvoidanceLimit(
+            model, pairs, minimum_distance_from_collisions=d, collision_detection_distance=d + 0.02
+        )
 
     @property
     def tasks(self) -> list[mink.Task]:
-        return [*self.tip_tasks.values(), *self.pinch_tasks.values(), *self.core_tasks.values()]
+        return [
+            *self.tip_tasks.values(),
+            *self.coupling,
+            *self.pinch_tasks.values(),
+            *self.core_tasks.values(),
+        ]
+
+    def active_tasks(self) -> list[mink.Task]:
+        """The tasks with a non-zero cost this tick (pinch and core tasks of closing pairs)."""
+        return [
+            *self.tip_tasks.values(),
+            *self.coupling,
+            *(self.pinch_tasks[f] for f in self._pinching),
+            *(self.core_tasks[f] for f in self._pinching if f in self.core_tasks),
+        ]
+
+    def limits(self) -> list[mink.Limit]:
+        return [*self.fixed_limits, *(self.guard_limits[f] for f in sorted(self._guarded))]
 
     def set_targets(self, targets: FingerTargets) -> None:
         for finger, p in targets.tips.items():
             task = self.tip_tasks[finger]
             task.set_target(mink.SE3.from_translation(p))
             task.set_position_cost(self.tip_cost * targets.tip_costs.get(finger, 1.0))
-        for finger, (v, cost) in targets.pinch.items():
-            self.pinch_tasks[finger].set_target(v, cost)
+        self._pinching = set()
+        for finger, pinch in self.pinch_tasks.items():
+            v, cost = targets.pinch.get(finger, (np.zeros(3), 0.0))
+            pinch.set_target(v, cost)
             if finger in self.core_tasks:
                 self.core_tasks[finger].set_cost(cost)
-        self._active = True
+            if cost > 0.0:
+                self._pinching.add(finger)
+        self._guarded = targets.guarded & set(self.guard_limits)
 
     def hold(self, configuration: mink.Configuration) -> None:
         """Targets = the current fingertips (before the first operator targets arrive)."""
@@ -325,6 +538,7 @@ class FingertipTasks:
             pinch.set_target(np.zeros(3), 0.0)
         for core in self.core_tasks.values():
             core.set_cost(0.0)
+        self._pinching = set()
 
     def tip_positions(self, configuration: mink.Configuration) -> dict[str, Array]:
         """Robot fingertips in the palm-site frame [m]."""
@@ -334,6 +548,24 @@ class FingertipTasks:
             ).translation()
             for finger, task in self.tip_tasks.items()
         }
+
+
+def _body_geoms(model: mujoco.MjModel, bodies: list[int]) -> list[int]:
+    """Colliding geoms of the given bodies."""
+    return [
+        g
+        for g in range(model.ngeom)
+        if model.geom_bodyid[g] in bodies and (model.geom_contype[g] or model.geom_conaffinity[g])
+    ]
+
+
+def _named_geoms(model: mujoco.MjModel, names: tuple[str, ...]) -> list[int]:
+    """Colliding geoms named, or of the bodies named."""
+    ids: list[int] = []
+    for name in names:
+        gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+        ids += [gid] if gid >= 0 else _body_geoms(model, [int(model.body(name).id)])
+    return ids
 
 
 def _tip_radius(model: mujoco.MjModel, site: str) -> float:

@@ -110,19 +110,6 @@ class ArmIK:
                     collision_detection_distance=collision_min_distance + 0.1,
                 )
             )
-        for hand in self.hands:
-            if hand.self_collision_pairs:
-                self.limits.append(
-                    mink.CollisionAvoidanceLimit(
-                        model,
-                        [
-                            (_geoms(model, a), _geoms(model, b))
-                            for a, b in hand.self_collision_pairs
-                        ],
-                        minimum_distance_from_collisions=hand.self_collision_distance,
-                        collision_detection_distance=hand.self_collision_distance + 0.02,
-                    )
-                )
         self.finger_tasks = {hand.name: FingertipTasks(model, hand) for hand in self.hands}
         for ft in self.finger_tasks.values():
             ft.hold(self.configuration)
@@ -172,17 +159,23 @@ class ArmIK:
             T = mink.SE3.from_rotation_and_translation(mink.SO3(wxyz=mat_to_quat(R)), p)
             self.frame_tasks[name].set_target(T)
         q_before = self.configuration.q.copy()
+        # Zero-cost pinch tasks and the collision limits of open thumb–finger pairs are left out.
+        tasks = [*self.frame_tasks.values(), self.posture_task]
+        limits = list(self.limits)
+        for ft in self.finger_tasks.values():
+            tasks += ft.active_tasks()
+            limits += ft.limits()
         # The velocity limit bounds the whole tick, so iterations share one dt budget.
         step_dt = self.dt / self.max_iters
         try:
             for _ in range(self.max_iters):
                 v = mink.solve_ik(
                     self.configuration,
-                    self.tasks,
+                    tasks,
                     step_dt,
                     self.solver,
                     damping=1e-3,
-                    limits=self.limits,
+                    limits=limits,
                 )
                 if not np.isfinite(v).all():
                     raise IKFailed("the IK returned a non-finite velocity")

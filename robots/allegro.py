@@ -100,14 +100,14 @@ def make_hand(arm: str | None) -> HandSpec:
         hand="right",
         arm=arm,
         max_joint_velocity=8.0,
-        self_collision_pairs=tuple(
-            (
-                tuple(f"{PREFIX}th_{b}" for b in ("medial", "distal", "tip")),
-                tuple(f"{PREFIX}{f}_{b}" for b in ("medial", "distal", "tip")),
-            )
-            for f in ("ff",)  # the pinch partner; more pairs can trap curling fingers on the thumb
-        )
-        + (((f"{PREFIX}palm",), tuple(f"{PREFIX}th_{b}" for b in ("medial", "distal", "tip"))),),
+        flexion_joints=tuple(
+            (finger, tuple(f"{PREFIX}{f}j{i}" for i in (1, 2, 3)))
+            for finger, f in (("index", "ff"), ("middle", "mf"), ("ring", "rf"))
+        ),
+        # Thumb vs each finger is guarded by retarget/dexterous.py (limits with hysteresis).
+        self_collision_pairs=(
+            ((f"{PREFIX}palm",), tuple(f"{PREFIX}th_{b}" for b in ("medial", "distal", "tip"))),
+        ),
     )
 
 

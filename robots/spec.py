@@ -47,6 +47,11 @@ class HandSpec:
     # Body-name groups the IK keeps from crossing through each other (thumb vs fingers).
     self_collision_pairs: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = ()
     self_collision_distance: float = 0.002  # [m]
+    # (finger, its flexion joints): what "open" and "closed" are measured on (tests, benchmarks).
+    flexion_joints: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    # Last flexion joint ≈ ratio × the one before (0 cost: off); see JointCouplingTask.
+    dip_pip_ratio: float = 0.67
+    coupling_cost: float = 0.05
 
     @property
     def fingers(self) -> tuple[str, ...]:

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from retarget.arm import ClutchedArmMapper
-from retarget.dexterous import DexterousRetargeter, FingerTargets, robot_hand_length
+from retarget.dexterous import DexterousRetargeter, FingerTargets, HandGeometry
 from retarget.filters import OneEuroFilter
 from retarget.gripper import PinchGripper
 from retarget.hand import pinch_distance, wrist_pose
@@ -77,7 +77,7 @@ class ControlLoop:
                 collision_min_distance=spec.collision_min_distance,
             )
         self.dexterous = {
-            hand.name: DexterousRetargeter(hand, robot_hand_length(kinematic, hand))
+            hand.name: DexterousRetargeter(hand, HandGeometry.measure(kinematic, hand))
             for hand in spec.hands
         }
         self.mappers = {

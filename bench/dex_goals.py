@@ -1,0 +1,289 @@
+"""Dexterous-retargeting goals measured on every hand setup (issue 15), for tests and benchmarks.
+
+Each setup's own kinematic model and HandSpec go through the production path (`ArmIK` with the
+setup's arms and hands, `DexterousRetargeter`), one frame per control tick, the arm's end-effector
+target held at its home pose. Measured:
+
+- `open_max_flex_rad`: the largest finger flexion joint after an open, flat hand is held 1 s;
+- `fist_min_closure`: the least-closed finger's flexion (sum of its flexion joints) as a fraction
+  of its range (sum of upper limits), after a fist is held 1 s;
+- per opposition (thumb with index, middle, ring; synthetic and IWER-derived poses):
+  `gap_mm` (tip collision geometries, after the pose is held), `penetration_mm` (the deepest
+  thumb–finger interpenetration on any tick of the approach and hold) and `contact_offset_mm`
+  (robot contact point — the midpoint of the two pads — to the scaled human pinch point, the
+  midpoint of the operator's two tips times the hand scale, palm frame);
+- `rest_max_step_rad`, `rest_chatter`: the largest per-frame joint change over 4 s of a held pose
+  (after 1 s to settle), and how many frames moved any joint by more than 0.002 rad.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import numpy.typing as npt
+
+REPO = Path(__file__).resolve().parent.parent
+_shared = REPO.parent / "shared" / "menagerie"
+if "MENAGERIE_ROOT" not in os.environ and _shared.is_dir():
+    os.environ["MENAGERIE_ROOT"] = str(_shared)
+
+from retarget.dexterous import DexterousRetargeter, HandGeometry, fingertips_in_wrist  # noqa: E402
+from retarget.hand import Joint  # noqa: E402
+from retarget.ik import ArmIK  # noqa: E402
+from retarget.synthetic_hand import synthetic_hand  # noqa: E402
+from retarget.transforms import mat_to_quat  # noqa: E402
+from robots.spec import HandSpec, RobotSpec  # noqa: E402
+
+Array = npt.NDArray[np.float64]
+HAND_SETUPS = ("allegro", "franka-allegro", "kinova-allegro", "xarm7-leap")
+IWER_POSES = REPO / "node_modules" / "iwer" / "lib" / "device" / "configs" / "hand"
+REST_STEP = 0.002  # [rad] per frame
+TIP_ROWS = {"index": 9, "middle": 14, "ring": 19}
+
+
+def iwer_poses() -> dict[str, Array]:
+    """IWER's shipped hand poses (relaxed, pinch, point) as (25, 7) right-hand arrays."""
+    out: dict[str, Array] = {}
+    names = [j.name.lower().replace("_", "-") for j in Joint]
+    for path in sorted(IWER_POSES.glob("*.js")):
+        text = path.read_text()
+        joints = np.zeros((25, 7))
+        found = 0
+        for k, name in enumerate(names):
+            key = name if name == "wrist" or name.startswith("thumb") else None
+            if key is None:  # WebXR names the fingers "index-finger-…"
+                finger, rest = name.split("-", 1)
+                key = f"{finger}-finger-{rest}"
+            m = re.search(
+                rf"['\"]?{re.escape(key)}['\"]?\s*:\s*\{{\s*offsetMatrix:\s*\[([^\]]+)\]", text
+            )
+            if m is None:
+                break
+            M = np.array([float(v) for v in m.group(1).split(",") if v.strip()]).reshape(4, 4).T
+            joints[k, :3] = M[:3, 3]
+            joints[k, 3:7] = mat_to_quat(M[:3, :3])
+            found += 1
+        if found == 25:
+            out[path.stem] = as_right_hand(joints)
+    return out
+
+
+def as_right_hand(joints: Array) -> Array:
+    """The pose in its own wrist frame (identity wrist at the origin), mirrored into a right hand."""
+    local = fingertips_in_wrist(joints, "right")
+    if local[Joint.THUMB_TIP, 0] > 0:  # thumb on +X of the wrist frame: a left hand
+        local = local * np.array([-1.0, 1.0, 1.0])
+    out = np.zeros_like(joints)
+    out[:, :3] = local
+    out[:, 3:7] = [1.0, 0.0, 0.0, 0.0]
+    return out
+
+
+def iwer_opposition(finger: str) -> Array | None:
+    """IWER's pinch pose (thumb on index); for middle/ring its relaxed pose with the thumb tip and
+    that fingertip brought to 5 mm apart, as `synthetic_hand(pinch=1)` does."""
+    poses = iwer_poses()
+    if finger == "index":
+        return poses.get("pinch")
+    if "relaxed" not in poses:
+        return None
+    j = poses["relaxed"].copy()
+    t, f = j[Joint.THUMB_TIP, :3].copy(), j[TIP_ROWS[finger], :3].copy()
+    gap = f - t
+    closing = (1.0 - 0.005 / np.linalg.norm(gap)) / 2.0
+    j[Joint.THUMB_TIP, :3] = t + closing * gap
+    j[TIP_ROWS[finger], :3] = f - closing * gap
+    return j
+
+
+@dataclass
+class Rig:
+    """One setup's IK problem and retargeter, ticked with operator hand poses."""
+
+    spec: RobotSpec
+    hand: HandSpec
+    ik: ArmIK
+    dex: DexterousRetargeter
+    home_targets: dict[str, tuple[Array, Array]]
+
+    @classmethod
+    def build(cls, spec: RobotSpec) -> Rig:
+        model = spec.kinematic_model()
+        hand = spec.hands[0]
+        ik = ArmIK(
+            model,
+            spec.arms,
+            dt=1.0 / spec.control_rate_hz,
+            hands=spec.hands,
+            collision_pairs=spec.collision_pairs,
+            collision_min_distance=spec.collision_min_distance,
+        )
+        dex = DexterousRetargeter(hand, HandGeometry.measure(model, hand))
+        dex.observe(synthetic_hand([0, 0, 0]), 0.0)
+        dex.size.ready = True
+        return cls(spec, hand, ik, dex, {a.name: ik.ee_pose(a.name) for a in spec.arms})
+
+    @property
+    def model(self) -> mujoco.MjModel:
+        return self.ik.model
+
+    def tick(self, joints: Array) -> Array:
+        self.ik.solve(self.home_targets, {self.hand.name: self.dex.targets(joints)})
+        return self.ik.hand_q()[self.hand.name]
+
+    def joint_index(self, name: str) -> int:
+        return self.hand.joint_names.index(name)
+
+    def palm_frame(self) -> tuple[Array, Array]:
+        d = self.ik.configuration.data
+        sid = self.model.site(self.hand.palm_site).id
+        return d.site_xpos[sid].copy(), d.site_xmat[sid].reshape(3, 3).copy()
+
+    def tip_geoms(self, finger: str, *, whole: bool = False) -> list[int]:
+        """Collision geoms of a finger's tip body (`whole`: every body from the tip up to, not
+        including, the palm)."""
+        m = self.model
+        body = int(m.site_bodyid[m.site(dict(self.hand.fingertip_sites)[finger]).id])
+        palm = int(m.site_bodyid[m.site(self.hand.palm_site).id])
+        bodies = [body]
+        if whole:
+            b = int(m.body_parentid[body])
+            while b not in (palm, 0):
+                bodies.append(b)
+                b = int(m.body_parentid[b])
+            bodies = bodies[:3]  # tip, distal, medial: what can meet the other finger
+        return [
+            g
+            for g in range(m.ngeom)
+            if m.geom_bodyid[g] in bodies and (m.geom_contype[g] or m.geom_conaffinity[g])
+        ]
+
+    def distance(self, a: list[int], b: list[int]) -> float:
+        d = self.ik.configuration.data
+        return min(
+            float(mujoco.mj_geomDistance(self.model, d, ga, gb, 0.1, None))
+            for ga in a
+            for gb in b
+        )
+
+
+def _flexion(rig: Rig, q: Array) -> dict[str, float]:
+    """Per finger: summed flexion / summed upper limits."""
+    out = {}
+    for finger, joints in rig.hand.flexion_joints:
+        idx = [rig.joint_index(j) for j in joints]
+        hi = [rig.model.jnt_range[rig.model.joint(j).id][1] for j in joints]
+        out[finger] = float(np.sum(q[idx]) / np.sum(hi))
+    return out
+
+
+def _hold(rig: Rig, joints: Array, ticks: int) -> list[Array]:
+    return [rig.tick(joints) for _ in range(ticks)]
+
+
+def open_and_fist(rig: Rig) -> dict[str, float]:
+    rate = int(rig.spec.control_rate_hz)
+    q_open = _hold(rig, synthetic_hand([0, 0, 0]), rate)[-1]
+    flex = [q_open[rig.joint_index(j)] for _, js in rig.hand.flexion_joints for j in js]
+    q_fist = _hold(rig, synthetic_hand([0, 0, 0], curl=1.0), rate)[-1]
+    closure = _flexion(rig, q_fist)
+    return {
+        "open_max_flex_rad": round(float(np.max(np.abs(flex))), 3),
+        "fist_min_closure": round(min(closure.values()), 3),
+    }
+
+
+def opposition(rig: Rig, pose: Array, finger: str) -> dict[str, float]:
+    """Approach the pose from an open hand (1/2 s), hold it (1 s); tips gap, depth, offset."""
+    rate = int(rig.spec.control_rate_hz)
+    open_hand = synthetic_hand([0, 0, 0])
+    _hold(rig, open_hand, rate // 2)
+    thumb_tip, finger_tip = rig.tip_geoms("thumb"), rig.tip_geoms(finger)
+    thumb_all, finger_all = rig.tip_geoms("thumb", whole=True), rig.tip_geoms(finger, whole=True)
+    depth = 0.0
+    n = rate // 2
+    for k in range(n + rate):
+        a = min(1.0, (k + 1) / n)
+        frame = open_hand.copy()
+        frame[:, :3] = (1 - a) * open_hand[:, :3] + a * pose[:, :3]
+        rig.tick(frame)
+        depth = max(depth, -rig.distance(thumb_all, finger_all))
+    gap = rig.distance(thumb_tip, finger_tip)
+    tips = rig.ik.finger_tasks[rig.hand.name].tip_positions(rig.ik.configuration)
+    contact = 0.5 * (tips["thumb"] + tips[finger])
+    local = fingertips_in_wrist(pose, "right")
+    human = 0.5 * (local[Joint.THUMB_TIP] + local[TIP_ROWS[finger]]) * rig.dex.scale
+    return {
+        "gap_mm": round(gap * 1e3, 2),
+        "penetration_mm": round(max(depth, 0.0) * 1e3, 2),
+        "contact_offset_mm": round(float(np.linalg.norm(contact - human)) * 1e3, 1),
+    }
+
+
+def rest(rig: Rig, pose: Array) -> dict[str, float]:
+    """Settle 1 s on the pose, then hold it 4 s: the largest per-frame joint change."""
+    rate = int(rig.spec.control_rate_hz)
+    _hold(rig, pose, rate)
+    qs = np.array(_hold(rig, pose, 4 * rate))
+    steps = np.abs(np.diff(qs, axis=0)).max(axis=1)
+    return {
+        "max_step_rad": round(float(steps.max()), 5),
+        "chatter_frames": int((steps > REST_STEP).sum()),
+    }
+
+
+def rest_poses() -> dict[str, Array]:
+    poses = {
+        "open": synthetic_hand([0, 0, 0]),
+        "fist": synthetic_hand([0, 0, 0], curl=1.0),
+    }
+    for finger in TIP_ROWS:
+        poses[f"pinch_{finger}"] = synthetic_hand([0, 0, 0], pinch=1.0, pinch_with=finger, curl=0.3)
+    for name, pose in iwer_poses().items():
+        poses[f"iwer_{name}"] = pose
+    return poses
+
+
+def opposition_poses() -> dict[str, tuple[str, Array]]:
+    out: dict[str, tuple[str, Array]] = {}
+    for finger in TIP_ROWS:
+        out[f"synthetic_{finger}"] = (
+            finger,
+            synthetic_hand([0, 0, 0], pinch=1.0, pinch_with=finger, curl=0.3),
+        )
+        iwer = iwer_opposition(finger)
+        if iwer is not None:
+            out[f"iwer_{finger}"] = (finger, iwer)
+    return out
+
+
+def measure(setup: str) -> dict[str, Any]:
+    from robots.registry import get_setup
+
+    spec = get_setup(setup).spec
+    out: dict[str, Any] = open_and_fist(Rig.build(spec))
+    out["opposition"] = {
+        name: opposition(Rig.build(spec), pose, finger)
+        for name, (finger, pose) in opposition_poses().items()
+    }
+    rig = Rig.build(spec)
+    out["rest"] = {name: rest(rig, pose) for name, pose in rest_poses().items()}
+    return out
+
+
+def run() -> dict[str, Any]:
+    return {setup: measure(setup) for setup in HAND_SETUPS}
+
+
+if __name__ == "__main__":
+    import json
+    import sys
+
+    names = sys.argv[1:] or list(HAND_SETUPS)
+    print(json.dumps({s: measure(s) for s in names}, indent=1))
