@@ -108,6 +108,13 @@ def _stretch_sim() -> MujocoSim:
     return MujocoSim(stretch.SPEC, stretch.build_scene(), grippers)
 
 
+def _xarm7_leap_sim() -> MujocoSim:
+    from robots import xarm_leap
+    from robots.sim import MujocoSim
+
+    return MujocoSim(xarm_leap.SPEC, xarm_leap.build_scene(), {})
+
+
 def _setups() -> dict[str, Setup]:
     from robots import allegro, arm_hand, panda, stretch, xarm_bimanual
 
@@ -118,7 +125,14 @@ def _setups() -> dict[str, Setup]:
         "xarm7-bimanual": Setup(spec=xarm_bimanual.SPEC, make_sim=_xarm_bimanual_sim),
         "stretch": Setup(spec=stretch.SPEC, make_sim=_stretch_sim),
         "allegro": Setup(spec=allegro.SPEC, make_sim=_allegro_sim),
+        "xarm7-leap": Setup(spec=_xarm7_leap_spec(), make_sim=_xarm7_leap_sim),
     }
+
+
+def _xarm7_leap_spec() -> RobotSpec:
+    from robots import xarm_leap
+
+    return xarm_leap.SPEC
 
 
 def setup_names() -> list[str]:
