@@ -27,7 +27,15 @@ from retarget.synthetic_hand import head_pose, synthetic_hand  # noqa: E402
 from retarget.transforms import mat_to_quat, quat_from_axis_angle  # noqa: E402
 
 Array = npt.NDArray[np.float64]
-SETUPS = ("panda", "franka-allegro", "kinova-allegro", "xarm7-bimanual", "stretch", "allegro")
+SETUPS = (
+    "panda",
+    "franka-allegro",
+    "kinova-allegro",
+    "xarm7-bimanual",
+    "stretch",
+    "allegro",
+    "xarm7-leap",
+)
 IWER_POSES = REPO / "node_modules" / "iwer" / "lib" / "device" / "configs" / "hand"
 
 
@@ -102,14 +110,14 @@ def dexterous(n_repeat: int = 3) -> dict[str, Any]:
     import mujoco
 
     from retarget.baseline_allegro import ReferenceAllegroMapping, hand_basis_coords
-    from retarget.dexterous import DexterousRetargeter, robot_hand_length
+    from retarget.dexterous import DexterousRetargeter, HandGeometry
     from retarget.hand import Joint
     from retarget.ik import ArmIK
     from robots import allegro
 
     model = allegro.hand_only_model()
     hand = allegro.make_hand(None)
-    L = robot_hand_length(model, hand)
+    L = HandGeometry.measure(model, hand)
     seqs = synthetic_sequences()
     for name, pose in iwer_poses().items():
         right = _as_right_hand(pose)
@@ -253,9 +261,12 @@ def pipeline(setup_name: str, duration_s: float = 2.0) -> dict[str, Any]:
 
 
 def run() -> dict[str, Any]:
+    from bench import dex_goals
+
     return {
         "pipeline": {name: pipeline(name) for name in SETUPS},
         "dexterous": dexterous(),
+        "dexterous_goals": dex_goals.run(),
     }
 
 

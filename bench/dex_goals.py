@@ -167,9 +167,7 @@ class Rig:
     def distance(self, a: list[int], b: list[int]) -> float:
         d = self.ik.configuration.data
         return min(
-            float(mujoco.mj_geomDistance(self.model, d, ga, gb, 0.1, None))
-            for ga in a
-            for gb in b
+            float(mujoco.mj_geomDistance(self.model, d, ga, gb, 0.1, None)) for ga in a for gb in b
         )
 
 

@@ -411,7 +411,9 @@ class JointCouplingTask(mink.Task):
     human fingers): the fingertip task alone leaves a 3-joint finger free to reach its target with
     a bent PIP and a hyper-extended DIP. e_i = q_a − ratio · q_b; the Jacobian is constant."""
 
-    def __init__(self, model: mujoco.MjModel, pairs: list[tuple[str, str]], ratio: float, cost: float):
+    def __init__(
+        self, model: mujoco.MjModel, pairs: list[tuple[str, str]], ratio: float, cost: float
+    ):
         self.k = len(pairs)
         super().__init__(cost=np.full(self.k, cost), gain=1.0, lm_damping=0.0)
         self._a = np.array([model.joint(a).qposadr[0] for a, _ in pairs], dtype=int)
@@ -472,10 +474,21 @@ class FingertipTasks:
         thumb = finger_bodies(model, hand, "thumb")[:3] if "thumb" in sites else []
         self.guard_limits: dict[str, mink.CollisionAvoidanceLimit] = {}
         for finger in self.pinch_tasks:
-            pair = (_body_geoms(model, thumb), _body_geoms(model, finger_bodies(model, hand, finger)[:3]))
+            pair = (
+                _body_geoms(model, thumb),
+                _body_geoms(model, finger_bodies(model, hand, finger)[:3]),
+            )
             self.guard_limits[finger] = self._limit(model, [pair])
         self.fixed_limits = (
-            [self._limit(model, [(_named_geoms(model, a), _named_geoms(model, b)) for a, b in hand.self_collision_pairs])]
+            [
+                self._limit(
+                    model,
+                    [
+                        (_named_geoms(model, a), _named_geoms(model, b))
+                        for a, b in hand.self_collision_pairs
+                    ],
+                )
+            ]
             if hand.self_collision_pairs
             else []
         )
@@ -488,7 +501,9 @@ class FingertipTasks:
             else []
         )
 
-    def _limit(self, model: mujoco.MjModel, pairs: list[tuple[list[int], list[int]]]) -> mink.CollisionAvoidanceLimit:
+    def _limit(
+        self, model: mujoco.MjModel, pairs: list[tuple[list[int], list[int]]]
+    ) -> mink.CollisionAvoidanceLimit:
         d = self.hand.self_collision_distance
         return mink.CollisionAvoidanceLimit(
             model, pairs, minimum_distance_from_collisions=d, collision_detection_distance=d + 0.02

@@ -53,6 +53,7 @@ class ArmIK:
         tolerance_m: float = 5e-4,
         hands: Sequence[HandSpec] = (),
         hand_posture_cost: float = 2e-3,
+        hand_damping_cost: float = 0.1,
         collision_pairs: Sequence[tuple[Sequence[str], Sequence[str]]] = (),
         collision_min_distance: float = 0.03,
     ) -> None:
@@ -94,6 +95,13 @@ class ArmIK:
                 posture[model.joint(j).dofadr[0]] = hand_posture_cost
         self.posture_task = mink.PostureTask(model, cost=posture)
         self.posture_task.set_target(q_home)
+        # Velocity damping on the hand joints: a held pose whose targets the hand cannot reach
+        # (contact, joint limits) settles instead of alternating between two solutions.
+        damping = np.zeros(model.nv)
+        for hand in self.hands:
+            for j in hand.joint_names:
+                damping[model.joint(j).dofadr[0]] = hand_damping_cost
+        self.damping_task = mink.DampingTask(model, cost=damping) if self.hands else None
         velocities = {j: arm.max_joint_velocity for arm in self.arms for j in arm.joint_names}
         velocities.update({j: h.max_joint_velocity for h in self.hands for j in h.joint_names})
         # Passing limits= replaces mink's default, so the joint range limit is listed explicitly.
@@ -160,7 +168,9 @@ class ArmIK:
             self.frame_tasks[name].set_target(T)
         q_before = self.configuration.q.copy()
         # Zero-cost pinch tasks and the collision limits of open thumb–finger pairs are left out.
-        tasks = [*self.frame_tasks.values(), self.posture_task]
+        tasks: list[mink.Task] = [*self.frame_tasks.values(), self.posture_task]
+        if self.damping_task is not None:
+            tasks.append(self.damping_task)
         limits = list(self.limits)
         for ft in self.finger_tasks.values():
             tasks += ft.active_tasks()

@@ -40,8 +40,12 @@ R_PALM_SITE = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 # Palm axes (columns) in the attachment frame: fingers (+X) along +Z, back of the hand (+Z) +X.
 R_MOUNT_PALM = np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])
 # Pads, in the tip bodies' frames: on the flexion side (−x) of the tip meshes, near their ends.
-_PADS = {"if_ds": (-0.010, -0.042, 0.0145), "mf_ds": (-0.010, -0.042, 0.0145),
-         "rf_ds": (-0.010, -0.042, 0.0145), "th_ds": (-0.010, -0.054, -0.0145)}
+_PADS = {
+    "if_ds": (-0.010, -0.042, 0.0145),
+    "mf_ds": (-0.010, -0.042, 0.0145),
+    "rf_ds": (-0.010, -0.042, 0.0145),
+    "th_ds": (-0.010, -0.054, -0.0145),
+}
 
 
 def hand_spec() -> mujoco.MjSpec:

@@ -22,7 +22,7 @@ from tests.setup_helpers import (
     wait_for,
 )
 
-HAND_SETUPS = ["franka-allegro", "allegro", "kinova-allegro"]
+HAND_SETUPS = ["franka-allegro", "allegro", "kinova-allegro", "xarm7-leap"]
 
 
 @pytest.fixture(scope="module", params=HAND_SETUPS)
