@@ -172,9 +172,9 @@ class ArmIK:
         if self.damping_task is not None:
             tasks.append(self.damping_task)
         limits = list(self.limits)
-        for ft in self.finger_tasks.values():
-            tasks += ft.active_tasks()
-            limits += ft.limits()
+        for hand_tasks in self.finger_tasks.values():
+            tasks += hand_tasks.active_tasks()
+            limits += hand_tasks.limits()
         # The velocity limit bounds the whole tick, so iterations share one dt budget.
         step_dt = self.dt / self.max_iters
         try:

@@ -6,6 +6,7 @@ import mink
 import numpy as np
 import pytest
 
+from bench import dex_goals
 from retarget.dexterous import (
     CoreDistanceTask,
     DexterousRetargeter,
@@ -15,7 +16,6 @@ from retarget.dexterous import (
     hand_length,
     robot_hand_length,
 )
-from bench import dex_goals
 from retarget.ik import ArmIK
 from retarget.synthetic_hand import synthetic_hand
 from robots import allegro
