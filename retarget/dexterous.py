@@ -313,7 +313,11 @@ class DexterousRetargeter:
             # DexPilot-style: the thumb → finger vector shrinks to contact as the operator's
             # tips close, about the midpoint of the two mapped tips; both tip targets move
             # with it, so the position and vector tasks agree instead of pulling apart.
-            v = (tip - thumb) * (1.0 - closeness)
+            # At contact the pads stay `pad_contact_distance` apart: the pad sites sit inside
+            # the collision geometry, so a zero target would ask the tips into each other.
+            gap = tip - thumb
+            unit = gap / max(float(np.linalg.norm(gap)), 1e-9)
+            v = gap * (1.0 - closeness) + closeness * self.hand.pad_contact_distance * unit
             # The pair meets where the operator's does, at the hand scale (not each finger's).
             mid = 0.5 * self.scale * (human[finger] + human["thumb"])
             mid = (1.0 - closeness) * 0.5 * (tip + thumb) + closeness * mid
@@ -326,6 +330,50 @@ class DexterousRetargeter:
         return FingerTargets(
             tips=out, pinch=pinch, tip_costs=costs, guarded=frozenset(self._guarded)
         )
+
+
+class FingertipsTask(mink.Task):
+    """Every fingertip site's position in the palm-site frame tracks a target [m] (one task).
+
+    e_i = R_pᵀ (p_i − p_p) − t_i; de_i = R_pᵀ (J_i − J_p + [p_i − p_p]× J_ω,p) dq, so motion of
+    the whole hand leaves it unchanged. One stacked task instead of a mink.RelativeFrameTask per
+    tip: the palm Jacobian is computed once and no SE(3) algebra is done (most of the IK time).
+    """
+
+    def __init__(self, model: mujoco.MjModel, sites: list[str], palm_site: str) -> None:
+        self.k = 3 * len(sites)
+        super().__init__(cost=np.ones(self.k), gain=1.0, lm_damping=1e-3)
+        self._sites = [int(model.site(s).id) for s in sites]
+        self._palm = int(model.site(palm_site).id)
+        nv = model.nv
+        self._jp, self._jr, self._ji = np.zeros((3, nv)), np.zeros((3, nv)), np.zeros((3, nv))
+        self.targets = np.zeros((len(sites), 3))
+
+    def set_target(self, i: int, position: Array, cost: float) -> None:
+        self.targets[i] = position
+        self.cost[3 * i : 3 * i + 3] = cost
+
+    def positions(self, configuration: mink.Configuration) -> Array:
+        """(n, 3) tip positions in the palm-site frame [m]."""
+        d = configuration.data
+        R = d.site_xmat[self._palm].reshape(3, 3)
+        return np.asarray((d.site_xpos[self._sites] - d.site_xpos[self._palm]) @ R)
+
+    def compute_error(self, configuration: mink.Configuration) -> Array:
+        return np.asarray((self.positions(configuration) - self.targets).ravel())
+
+    def compute_jacobian(self, configuration: mink.Configuration) -> Array:
+        m, d = configuration.model, configuration.data
+        mujoco.mj_jacSite(m, d, self._jp, self._jr, self._palm)
+        R = d.site_xmat[self._palm].reshape(3, 3)
+        p0 = d.site_xpos[self._palm]
+        rows = []
+        for sid in self._sites:
+            mujoco.mj_jacSite(m, d, self._ji, None, sid)
+            v = d.site_xpos[sid] - p0
+            skew = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+            rows.append(R.T @ (self._ji - self._jp + skew @ self._jr))
+        return np.vstack(rows)
 
 
 class PinchVectorTask(mink.Task):
@@ -435,22 +483,22 @@ class JointCouplingTask(mink.Task):
 class FingertipTasks:
     """The mink tasks of one hand: fingertip RelativeFrameTasks and thumb–finger pinch vectors."""
 
-    def __init__(self, model: mujoco.MjModel, hand: HandSpec, *, tip_cost: float = 1.0) -> None:
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        hand: HandSpec,
+        *,
+        tip_cost: float = 1.0,
+        collision_gain: float = 0.85,
+    ) -> None:
         self.hand = hand
+        self.collision_gain = collision_gain
         self.tip_cost = tip_cost
         sites = dict(hand.fingertip_sites)
-        self.tip_tasks = {
-            finger: mink.RelativeFrameTask(
-                frame_name=site,
-                frame_type="site",
-                root_name=hand.palm_site,
-                root_type="site",
-                position_cost=tip_cost,
-                orientation_cost=0.0,
-                lm_damping=1e-3,
-            )
-            for finger, site in hand.fingertip_sites
-        }
+        self.tip_fingers = [f for f, _ in hand.fingertip_sites]
+        self.tips_task = FingertipsTask(
+            model, [site for _, site in hand.fingertip_sites], hand.palm_site
+        )
         self.pinch_tasks = (
             {
                 finger: PinchVectorTask(model, sites["thumb"], site, hand.palm_site)
@@ -506,13 +554,17 @@ class FingertipTasks:
     ) -> mink.CollisionAvoidanceLimit:
         d = self.hand.self_collision_distance
         return mink.CollisionAvoidanceLimit(
-            model, pairs, minimum_distance_from_collisions=d, collision_detection_distance=d + 0.02
+            model,
+            pairs,
+            gain=self.collision_gain,
+            minimum_distance_from_collisions=d,
+            collision_detection_distance=d + 0.02,
         )
 
     @property
     def tasks(self) -> list[mink.Task]:
         return [
-            *self.tip_tasks.values(),
+            self.tips_task,
             *self.coupling,
             *self.pinch_tasks.values(),
             *self.core_tasks.values(),
@@ -521,7 +573,7 @@ class FingertipTasks:
     def active_tasks(self) -> list[mink.Task]:
         """The tasks with a non-zero cost this tick (pinch and core tasks of closing pairs)."""
         return [
-            *self.tip_tasks.values(),
+            self.tips_task,
             *self.coupling,
             *(self.pinch_tasks[f] for f in self._pinching),
             *(self.core_tasks[f] for f in self._pinching if f in self.core_tasks),
@@ -531,10 +583,9 @@ class FingertipTasks:
         return [*self.fixed_limits, *(self.guard_limits[f] for f in sorted(self._guarded))]
 
     def set_targets(self, targets: FingerTargets) -> None:
-        for finger, p in targets.tips.items():
-            task = self.tip_tasks[finger]
-            task.set_target(mink.SE3.from_translation(p))
-            task.set_position_cost(self.tip_cost * targets.tip_costs.get(finger, 1.0))
+        for i, finger in enumerate(self.tip_fingers):
+            cost = self.tip_cost * targets.tip_costs.get(finger, 1.0)
+            self.tips_task.set_target(i, targets.tips[finger], cost)
         self._pinching = set()
         for finger, pinch in self.pinch_tasks.items():
             v, cost = targets.pinch.get(finger, (np.zeros(3), 0.0))
@@ -547,8 +598,8 @@ class FingertipTasks:
 
     def hold(self, configuration: mink.Configuration) -> None:
         """Targets = the current fingertips (before the first operator targets arrive)."""
-        for task in self.tip_tasks.values():
-            task.set_target_from_configuration(configuration)
+        for i, p in enumerate(self.tips_task.positions(configuration)):
+            self.tips_task.set_target(i, p, self.tip_cost)
         for pinch in self.pinch_tasks.values():
             pinch.set_target(np.zeros(3), 0.0)
         for core in self.core_tasks.values():
@@ -557,12 +608,12 @@ class FingertipTasks:
 
     def tip_positions(self, configuration: mink.Configuration) -> dict[str, Array]:
         """Robot fingertips in the palm-site frame [m]."""
-        return {
-            finger: configuration.get_transform(
-                task.frame_name, "site", self.hand.palm_site, "site"
-            ).translation()
-            for finger, task in self.tip_tasks.items()
-        }
+        return dict(zip(self.tip_fingers, self.tips_task.positions(configuration), strict=True))
+
+    def max_tip_error(self, configuration: mink.Configuration) -> float:
+        """The largest fingertip position error [m]."""
+        e = self.tips_task.compute_error(configuration).reshape(-1, 3)
+        return float(np.linalg.norm(e, axis=1).max())
 
 
 def _body_geoms(model: mujoco.MjModel, bodies: list[int]) -> list[int]:

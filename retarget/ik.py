@@ -93,6 +93,8 @@ class ArmIK:
         for hand in self.hands:
             for j in hand.joint_names:
                 posture[model.joint(j).dofadr[0]] = hand_posture_cost
+            for j in hand.abduction_joints:
+                posture[model.joint(j).dofadr[0]] = hand.abduction_posture_cost
         self.posture_task = mink.PostureTask(model, cost=posture)
         self.posture_task.set_target(q_home)
         # Velocity damping on the hand joints: a held pose whose targets the hand cannot reach
@@ -190,10 +192,12 @@ class ArmIK:
                 if not np.isfinite(v).all():
                     raise IKFailed("the IK returned a non-finite velocity")
                 self.configuration.integrate_inplace(v, step_dt)
-                tip_tasks = (t for ft in self.finger_tasks.values() for t in ft.tip_tasks.values())
                 if all(
                     np.linalg.norm(task.compute_error(self.configuration)[:3]) < self.tolerance_m
-                    for task in (*self.frame_tasks.values(), *tip_tasks)
+                    for task in self.frame_tasks.values()
+                ) and all(
+                    ft.max_tip_error(self.configuration) < self.tolerance_m
+                    for ft in self.finger_tasks.values()
                 ):
                     break
         except mink.NoSolutionFound as exc:

@@ -100,6 +100,7 @@ def make_hand(arm: str | None) -> HandSpec:
         hand="right",
         arm=arm,
         max_joint_velocity=8.0,
+        abduction_joints=tuple(f"{PREFIX}{f}j0" for f in ("ff", "mf", "rf")),
         flexion_joints=tuple(
             (finger, tuple(f"{PREFIX}{f}j{i}" for i in (1, 2, 3)))
             for finger, f in (("index", "ff"), ("middle", "mf"), ("ring", "rf"))

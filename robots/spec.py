@@ -47,8 +47,15 @@ class HandSpec:
     # Body-name groups the IK keeps from crossing through each other (thumb vs fingers).
     self_collision_pairs: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = ()
     self_collision_distance: float = 0.002  # [m]
+    # Pad site → pad site [m] when the two tips' collision geometry is `self_collision_distance`
+    # apart (the pinch vector's target at contact).
+    pad_contact_distance: float = 0.004
     # (finger, its flexion joints): what "open" and "closed" are measured on (tests, benchmarks).
     flexion_joints: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    # Finger side-to-side joints: a firmer posture prior (towards home) keeps them from
+    # splaying or twisting to reach a fingertip target the flexion joints cannot.
+    abduction_joints: tuple[str, ...] = ()
+    abduction_posture_cost: float = 0.05
     # Last flexion joint ≈ ratio × the one before (0 cost: off); see JointCouplingTask.
     dip_pip_ratio: float = 0.67
     coupling_cost: float = 0.05
