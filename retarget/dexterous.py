@@ -228,6 +228,7 @@ class DexterousRetargeter:
         pinch_far: float = 0.05,
         guard_on: float = 0.06,
         guard_off: float = 0.075,
+        pinch_relax: float = 0.4,
     ) -> None:
         """`low_pass` in (0, 1]: weight of the new frame in an exponential average (None: off).
 
@@ -245,6 +246,7 @@ class DexterousRetargeter:
         self.pinch_far = pinch_far
         self.guard_on = guard_on
         self.guard_off = guard_off
+        self.pinch_relax = pinch_relax
         self.fingers = hand.fingers
         self._tip_rows = [TIP_JOINT[f] for f in self.fingers]
         self._base_rows = [FINGER_CHAIN[f][0] for f in self.fingers]
@@ -322,6 +324,12 @@ class DexterousRetargeter:
             mid = 0.5 * self.scale * (human[finger] + human["thumb"])
             mid = (1.0 - closeness) * 0.5 * (tip + thumb) + closeness * mid
             pinch[finger] = (v, self.pinch_cost * closeness)
+            # That the pads meet matters more than where: the meeting point is often beyond
+            # the robot thumb's reach, and tip tasks at full cost left the tips touching side
+            # by side, pads 15 mm apart.
+            relax = 1.0 - self.pinch_relax * closeness
+            costs[finger] = min(costs[finger], relax)
+            costs["thumb"] = min(costs["thumb"], relax)
             out[finger] = mid + 0.5 * v
             thumb_shift += closeness * (mid - 0.5 * v - thumb)
             weight += closeness

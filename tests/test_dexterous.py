@@ -106,11 +106,12 @@ def test_open_hand_is_open_and_a_fist_closes(setup: str) -> None:
 
 
 # (setup, opposition): the pairs that meet; the Allegro thumb cannot reach the ring fingertip
-# (nor the middle one in IWER's pose) from its base — see docs/robots.md.
+# from its base — see docs/robots.md.
 MEETING = [
     ("allegro", "synthetic_index"),
     ("allegro", "iwer_index"),
     ("allegro", "synthetic_middle"),
+    ("allegro", "iwer_middle"),
     ("xarm7-leap", "synthetic_index"),
     ("xarm7-leap", "iwer_index"),
     ("xarm7-leap", "synthetic_middle"),
