@@ -144,7 +144,8 @@ def dexterous(n_repeat: int = 3) -> dict[str, Any]:
         return np.asarray(R_pb.T @ (p_ps + R_ps @ v - p_pb))
 
     human_quad = np.array([hand_basis_coords(j[:, :3])[Joint.THUMB_TIP][:2] for j in calib])
-    robot_quad = np.array([site_to_palm_body(probe.targets(j).tips["thumb"])[1:3] for j in calib])
+    thumb_row = hand.fingers.index("thumb")
+    robot_quad = np.array([site_to_palm_body(probe.mapped_tips(j)[thumb_row])[1:3] for j in calib])
     zs = [hand_basis_coords(j[:, :3])[Joint.THUMB_TIP][2] for s in seqs.values() for j in s]
     baseline = ReferenceAllegroMapping(
         model,
@@ -167,6 +168,9 @@ def dexterous(n_repeat: int = 3) -> dict[str, Any]:
     times: list[float] = []
     err_ours: dict[str, list[float]] = {}
     err_base: dict[str, list[float]] = {}
+    # The same errors against the tips at one hand scale (the metric before per-finger scaling).
+    glob_ours: list[float] = []
+    glob_base: list[float] = []
     for name, seq in seqs.items():
         ik = ArmIK(model, [], dt=1 / 90, hands=[hand])
         dex = DexterousRetargeter(hand, L)
@@ -183,9 +187,15 @@ def dexterous(n_repeat: int = 3) -> dict[str, Any]:
                 ours = ik.finger_tasks["right"].tip_positions(ik.configuration)
                 q_base = baseline(joints)
                 base = tips_at(q_base)
+                # Reference: the operator's fingertips mapped finger by finger (before the pinch
+                # terms move them towards each other), the same for both methods.
+                ref = dict(zip(hand.fingers, dex.mapped_tips(joints), strict=True))
+                glob = dict(zip(hand.fingers, dex.scale * dex.human_tips(joints), strict=True))
                 for f in hand.fingers:
-                    eo.append(float(np.linalg.norm(ours[f] - targets.tips[f])) * 1e3)
-                    eb.append(float(np.linalg.norm(base[f] - targets.tips[f])) * 1e3)
+                    eo.append(float(np.linalg.norm(ours[f] - ref[f])) * 1e3)
+                    eb.append(float(np.linalg.norm(base[f] - ref[f])) * 1e3)
+                    glob_ours.append(float(np.linalg.norm(ours[f] - glob[f])) * 1e3)
+                    glob_base.append(float(np.linalg.norm(base[f] - glob[f])) * 1e3)
 
     def summary(errs: dict[str, list[float]]) -> dict[str, float]:
         out = {k: round(float(np.mean(v)), 1) for k, v in errs.items()}
@@ -197,6 +207,7 @@ def dexterous(n_repeat: int = 3) -> dict[str, Any]:
         "allegro_retarget_ms": _pct(times),
         "fingertip_error_mm_mean": {"ours": ours_s, "reference_baseline": base_s},
         "error_ratio_ours_over_baseline": round(ours_s["all"] / base_s["all"], 3),
+        "error_ratio_at_hand_scale": round(float(np.mean(glob_ours) / np.mean(glob_base)), 3),
         "sequences": list(seqs),
     }
 

@@ -224,10 +224,10 @@ def opposition(rig: Rig, pose: Array, finger: str) -> dict[str, float]:
     }
 
 
-def rest(rig: Rig, pose: Array) -> dict[str, float]:
-    """Settle 1 s on the pose, then hold it 4 s: the largest per-frame joint change."""
+def rest(rig: Rig, pose: Array, settle_s: float = 1.0) -> dict[str, float]:
+    """Settle `settle_s` on the pose, then hold it 4 s: the largest per-frame joint change."""
     rate = int(rig.spec.control_rate_hz)
-    _hold(rig, pose, rate)
+    _hold(rig, pose, int(settle_s * rate))
     qs = np.array(_hold(rig, pose, 4 * rate))
     steps = np.abs(np.diff(qs, axis=0)).max(axis=1)
     return {

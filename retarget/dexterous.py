@@ -212,8 +212,8 @@ class DexterousRetargeter:
     """Per-frame fingertip targets for one robot hand (targets only; `ik.ArmIK` solves them).
 
     Each finger is scaled on its own: the operator's base → tip vector (thumb from its CMC joint,
-    fingers from their MCP), times robot / operator finger length, starts at the robot finger's
-    base. A straight operator finger thus asks for exactly a straight robot finger, whatever the
+    fingers from their MCP), times robot / operator finger length (the thumb: the hand scale),
+    starts at the robot finger's base. A straight operator finger thus asks for exactly a straight robot finger, whatever the
     two hands' proportions; a curled one for a proportionally curled one.
     """
 
@@ -263,7 +263,13 @@ class DexterousRetargeter:
 
     def finger_scales(self) -> Array:
         human = np.array([self.size.finger_lengths[f] for f in self.fingers])
-        return np.asarray(self._robot_lengths / human)
+        scales = self._robot_lengths / human
+        if "thumb" in self.fingers:
+            # The thumb takes the hand scale: robot thumbs are long for what they can reach
+            # (the Allegro's is 1.9× a human's), and its own length ratio put its targets out
+            # of its workspace (Allegro fingertip error 39 → 27 mm).
+            scales[self.fingers.index("thumb")] = self.scale
+        return np.asarray(scales)
 
     def observe(self, joints: Array, t_s: float) -> None:
         """Feed every tracked frame (engaged or not): the first second measures the hand size."""
