@@ -531,14 +531,15 @@ class FingertipTasks:
                 # which left the pads stuck ~15 mm apart instead of facing each other.
                 d = sum(_tip_radius(model, c) for c in cores) + hand.self_collision_distance
                 self.core_tasks[finger] = CoreDistanceTask(model, cores[0], cores[1], d)
-        # One collision limit per thumb–finger pair (the last three bodies of each chain),
+        # One collision limit per thumb–finger pair (the last `guard_bodies` of each chain),
         # switched on by `FingerTargets.guarded`; `self_collision_pairs` are always on.
-        thumb = finger_bodies(model, hand, "thumb")[:3] if "thumb" in sites else []
+        n = hand.guard_bodies
+        thumb = finger_bodies(model, hand, "thumb")[:n] if "thumb" in sites else []
         self.guard_limits: dict[str, mink.CollisionAvoidanceLimit] = {}
         for finger in self.pinch_tasks:
             pair = (
                 _body_geoms(model, thumb),
-                _body_geoms(model, finger_bodies(model, hand, finger)[:3]),
+                _body_geoms(model, finger_bodies(model, hand, finger)[:n]),
             )
             self.guard_limits[finger] = self._limit(model, [pair])
         self.fixed_limits = (

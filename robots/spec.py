@@ -47,6 +47,8 @@ class HandSpec:
     # Body-name groups the IK keeps from crossing through each other (thumb vs fingers).
     self_collision_pairs: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = ()
     self_collision_distance: float = 0.002  # [m]
+    # How many bodies of each finger, from the tip, the thumb–finger collision limits cover.
+    guard_bodies: int = 3
     # Pad site → pad site [m] when the two tips' collision geometry is `self_collision_distance`
     # apart (the pinch vector's target at contact).
     pad_contact_distance: float = 0.004
