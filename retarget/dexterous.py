@@ -228,7 +228,7 @@ class DexterousRetargeter:
         pinch_far: float = 0.05,
         guard_on: float = 0.06,
         guard_off: float = 0.075,
-        pinch_relax: float = 0.4,
+        pinch_relax: float | None = None,
     ) -> None:
         """`low_pass` in (0, 1]: weight of the new frame in an exponential average (None: off).
 
@@ -246,7 +246,7 @@ class DexterousRetargeter:
         self.pinch_far = pinch_far
         self.guard_on = guard_on
         self.guard_off = guard_off
-        self.pinch_relax = pinch_relax
+        self.pinch_relax = hand.pinch_relax if pinch_relax is None else pinch_relax
         self.fingers = hand.fingers
         self._tip_rows = [TIP_JOINT[f] for f in self.fingers]
         self._base_rows = [FINGER_CHAIN[f][0] for f in self.fingers]

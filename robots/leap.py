@@ -104,7 +104,8 @@ def make_hand(arm: str | None) -> HandSpec:
             ((f"{PREFIX}palm",), tuple(f"{PREFIX}th_{b}" for b in ("px", "ds"))),
         ),
         self_collision_distance=0.001,
-        pad_contact_distance=0.0,  # the LEAP pad sites touch when the meshes do
+        pad_contact_distance=0.0,
+        pinch_relax=0.4,  # at 0.8 its thumb–ring and thumb–middle tips interpenetrate 2–3 mm  # the LEAP pad sites touch when the meshes do
         abduction_joints=tuple(f"{PREFIX}{f}_rot" for _, f in _FINGERS),
         flexion_joints=tuple(
             (finger, tuple(f"{PREFIX}{f}_{j}" for j in ("mcp", "pip", "dip")))

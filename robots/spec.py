@@ -49,6 +49,9 @@ class HandSpec:
     self_collision_distance: float = 0.002  # [m]
     # How many bodies of each finger, from the tip, the thumb–finger collision limits cover.
     guard_bodies: int = 3
+    # A pinching pair's tip-task cost drops to 1 − pinch_relax × closeness: how much more the
+    # pads meeting matters than where they meet.
+    pinch_relax: float = 0.8
     # Pad site → pad site [m] when the two tips' collision geometry is `self_collision_distance`
     # apart (the pinch vector's target at contact).
     pad_contact_distance: float = 0.004
