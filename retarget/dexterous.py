@@ -110,6 +110,12 @@ class HandSizeEstimator:
         self.finger_lengths = dict(DEFAULT_FINGER_LENGTH)
         self.ready = False
 
+    def set_from(self, joints: Array) -> None:
+        """Take the sizes of one known hand (a model hand) and stop measuring."""
+        self.length = hand_length(joints, self.finger)
+        self.finger_lengths = {f: finger_length(joints, f) for f in FINGER_CHAIN}
+        self.ready = True
+
     def observe(self, joints: Array, t_s: float) -> None:
         if self.ready:
             return

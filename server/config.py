@@ -15,6 +15,26 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="XRTEACH_", extra="forbid")
 
     robot: str = Field("panda", description="robot setup to serve (see `xrteach robots`)")
+    # Real robots (docs/real-robots.md): which backend drives the setup, and where it is.
+    backend: str = Field(
+        "sim",
+        pattern=r"^[a-z0-9_\-]+$",
+        description="sim, or a driver the setup lists (franka, xarm; see `xrteach robots`)",
+    )
+    robot_host: str = Field(
+        "", description="the robot's address for a driver backend (two arms: LEFT_IP,RIGHT_IP)"
+    )
+    # UFACTORY xArm driver (--backend xarm, robots/drivers/xarm.py).
+    xarm_gripper: Literal["xarm", "none"] = Field(
+        "xarm", description="xArm: drive the xArm Gripper through the SDK, or none"
+    )
+    xarm_gripper_speed: int = Field(3000, ge=1, le=5000, description="xArm Gripper speed [r/min]")
+    xarm_max_joint_speed: float = Field(
+        2.0, gt=0, le=3.1416, description="xArm: streamed joint targets move at most this [rad/s]"
+    )
+    home_speed: float = Field(
+        0.3, gt=0.0, le=1.0, description="joint speed of the Home motion [rad/s]"
+    )
     host: str | None = Field(
         None, description="interface to bind; default all interfaces (localhost only with --http)"
     )
@@ -72,6 +92,11 @@ class Settings(BaseSettings):
     precision_scale: float = Field(0.3, gt=0.0, le=2.0, description="scale of precision mode")
     gripper_mode: Literal["continuous", "toggle"] = Field(
         "continuous", description="pinch → gripper: width follows the pinch, or each pinch toggles"
+    )
+    controller_clutch: Literal["hold", "session"] = Field(
+        "hold",
+        description="controllers: hold = an arm follows only while its grip is held; "
+        "session = whenever engaged, like a hand",
     )
     facing_operator: bool = Field(False, description="the robot faces the operator (mirror map)")
     filter: bool = Field(False, description="One Euro filter on the end-effector target")

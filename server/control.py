@@ -5,22 +5,32 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
 
 from retarget.arm import ClutchedArmMapper
+from retarget.controller import SynergyHands, stick_value
 from retarget.dexterous import DexterousRetargeter, FingerTargets, HandGeometry
 from retarget.filters import OneEuroFilter
 from retarget.gripper import PinchGripper
-from retarget.hand import pinch_distance, wrist_pose
+from retarget.hand import pinch_distance
 from retarget.ik import ArmIK, IKFailed
 from retarget.safety import JumpGuard, limit_pose_step
 from retarget.stretch import StretchMapper
 from retarget.transforms import quat_to_mat, yaw_about_y
-from robots.base import Robot
-from robots.spec import RobotCommand
+from robots.base import Robot, RobotHealth
+from robots.spec import Array, EndEffectorPose, RobotCommand, RobotState
 from server.config import Settings
+from server.homing import HomingPlan, home_q
+from server.inputs import (
+    InputSelector,
+    JointLimitMonitor,
+    SideInput,
+    controller_closure,
+)
 from server.protocol import HandFrame
 from server.session import Session, TeleopState
 from server.slots import LatestSlot
@@ -38,6 +48,33 @@ class ReceivedFrame:
     frame: HandFrame
     t_recv_ns: int
     t_decoded_ns: int
+
+
+@dataclass(frozen=True)
+class ControlSnapshot:
+    """What the control loop publishes once per tick; every observer reads only this.
+
+    Status, twin, dashboard and recorder take the newest one from `ControlLoop.published`
+    (a latest-value slot): they never read the loop's working attributes or wait for it.
+    """
+
+    t_ns: int  # time.monotonic_ns() of the tick
+    tick: int
+    state: RobotState  # the robot's newest measurement at the tick
+    health: RobotHealth
+    targets: Mapping[str, tuple[Array, Array]]  # end-effector (position, rotation matrix) per arm
+    command: RobotCommand | None  # the newest command handed to the robot (None: none since home)
+    last_error: str | None
+    homing: bool  # a Home motion is being streamed
+    # Per operator side: what drove it at this tick (server/inputs.py), and its status summary.
+    inputs: Mapping[str, SideInput] = field(default_factory=dict)
+    input_summary: Mapping[str, Mapping[str, object]] = field(default_factory=dict)
+
+
+def _wxyz(R: Array) -> Array:
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).reshape(9))
+    return q
 
 
 class ControlLoop:
@@ -80,6 +117,17 @@ class ControlLoop:
             hand.name: DexterousRetargeter(hand, HandGeometry.measure(kinematic, hand))
             for hand in spec.hands
         }
+        # Hand or controller per operator side, hold-to-move clutch (server/inputs.py).
+        self.inputs = InputSelector(
+            tuple(sorted({a.hand for a in spec.arms} | {h.hand for h in spec.hands})),
+            hold_to_move=settings.controller_clutch == "hold",
+        )
+        self.synergy = SynergyHands(
+            spec.hands, {h.name: self.dexterous[h.name].geometry for h in spec.hands}
+        )
+        self.joint_limits = JointLimitMonitor(spec, kinematic)
+        self._sides: dict[str, SideInput] = self.inputs.current
+        self._side_epochs: dict[str, int] = {}  # per arm: the input epoch it is anchored to
         self.mappers = {
             arm.name: ClutchedArmMapper(
                 scale=session.scale,
@@ -97,7 +145,10 @@ class ControlLoop:
         self.max_ee_speed = settings.max_ee_speed
         self.max_ee_angular_speed = settings.max_ee_angular_speed
         self._last_command_ns = 0
-        self._robot_resets = self._resets()
+        self.home_speed = settings.home_speed
+        self._homing: HomingPlan | None = None
+        self._home_requested = threading.Event()
+        self._tick = 0
         self._closures = {arm.gripper: 0.0 for arm in spec.arms if arm.gripper}
         self._anchored_epoch = -1
         self._last_version = 0
@@ -107,9 +158,47 @@ class ControlLoop:
         self.last_error: str | None = None
         # The newest command handed to the robot (None before the first one, or after a reset).
         self.last_command: RobotCommand | None = None
+        self._health = robot.health()
+        self._faults_seen = self._health.faults
+        self.published: LatestSlot[ControlSnapshot] = LatestSlot()
+
+    # -- what observers read ----------------------------------------------------------------------
+    def publish(self, now_ns: int) -> ControlSnapshot:
+        snapshot = ControlSnapshot(
+            t_ns=now_ns,
+            tick=self._tick,
+            state=self.robot.state(),
+            health=self._health,
+            targets=self.targets,
+            command=self.last_command,
+            last_error=self.last_error,
+            homing=self._homing is not None,
+            inputs=self._sides,
+            input_summary=self.inputs.summary(),
+        )
+        self.published.put(snapshot)
+        return snapshot
+
+    def snapshot(self) -> ControlSnapshot:
+        """The newest published snapshot (one is made now if the loop has not ticked yet)."""
+        snapshot, _ = self.published.get()
+        return snapshot if snapshot is not None else self.publish(time.monotonic_ns())
+
+    def forget_command(self) -> None:
+        """The robot was put home outside the command path (sim reset): no old command stands."""
+        self.last_command = None
+        self.targets = {}
+
+    def request_home(self) -> None:
+        """Start the Home motion at the next tick (the caller paused the session)."""
+        self._home_requested.set()
+        self.frames.wake()
 
     def start(self) -> None:
         self._stop.clear()
+        self._health = self.robot.health()
+        self._faults_seen = self._health.faults
+        self.publish(time.monotonic_ns())
         self._thread = threading.Thread(target=self._run, name="control-loop", daemon=True)
         self._thread.start()
 
@@ -119,9 +208,6 @@ class ControlLoop:
         if self._thread is not None:
             self._thread.join(timeout=2.0)
             self._thread = None
-
-    def _resets(self) -> int:
-        return int(getattr(self.robot, "resets", 0))
 
     # -- one tick -----------------------------------------------------------------------------------
     def _anchor(self, received: ReceivedFrame) -> None:
@@ -145,9 +231,10 @@ class ControlLoop:
         frame = received.frame
         head_yaw = yaw_about_y(quat_to_mat(frame.head[3:7])) if frame.head_valid else 0.0
         for arm in spec.arms:
-            joints = frame.hand(arm.hand)
-            assert joints is not None
-            p_hand, R_hand = wrist_pose(joints)
+            side = self._sides[arm.hand]
+            assert side.position is not None and side.rotation is not None
+            p_hand, R_hand = side.position, side.rotation
+            self._side_epochs[arm.name] = side.epoch
             if self.ik is not None:
                 p_ee, R_ee = self.ik.ee_pose(arm.name)
             else:
@@ -164,17 +251,31 @@ class ControlLoop:
         self._anchored_epoch = self.session.anchor_epoch
         self._last_command_ns = 0
 
+    def _reanchor_side(self, arm_name: str, side: SideInput) -> None:
+        """One arm's input switched (hand ↔ controller) or its grip closed again: clutch in at
+        its current target, so the end effector does not move at the switch."""
+        assert side.position is not None and side.rotation is not None
+        p_ee, R_ee = self.targets[arm_name]
+        self.mappers[arm_name].reanchor(side.position, side.rotation, p_ee, R_ee)
+        if self.stretch is not None:
+            self.stretch.reanchor(side.position, side.rotation)
+        if self.filters is not None:
+            self.filters[arm_name].reset()
+        self._side_epochs[arm_name] = side.epoch
+
     def step(self, received: ReceivedFrame | None, is_new: bool, now_ns: int) -> bool:
         """Run one tick; returns True when the robot was commanded."""
         spec = self.robot.spec
         frame = received.frame if received is not None else None
-        tracked = frame is not None and all(frame.hand(a.hand) is not None for a in spec.arms)
-        resets = self._resets()
-        if resets != self._robot_resets:  # the sim went unstable and reset itself to home
-            self._robot_resets = resets
-            self.session.pause("the simulation became unstable and was reset to home")
-            self.last_error = str(getattr(self.robot, "last_error", "robot reset"))
+        if is_new or frame is None:
+            self._sides = self.inputs.update(frame)
+        sides = self._sides
+        tracked = frame is not None and all(sides[a.hand].tracked for a in spec.arms)
+        if not self._robot_ok():
+            return False
         self.session.watchdog(now_ns, tracked)
+        if self._home_requested.is_set() or self._homing is not None:
+            return self._home_tick(now_ns)
         if frame is not None and is_new:
             for hand in spec.hands:  # the first second of tracking measures the hand size
                 hand_joints = frame.hand(hand.hand)
@@ -189,9 +290,11 @@ class ControlLoop:
                 guard.reset()  # a new clutch-in: where the hand was while paused is no jump
         usable = True
         for arm in spec.arms:
-            joints = frame.hand(arm.hand)
-            assert joints is not None
-            ok, settled = self.jump_guards[arm.name].check(joints[0, :3], t_s)
+            side = sides[arm.hand]
+            assert side.position is not None
+            if self._side_epochs.get(arm.name) != side.epoch:
+                self.jump_guards[arm.name].reset()  # a new input or re-grip is no jump
+            ok, settled = self.jump_guards[arm.name].check(side.position, t_s)
             usable &= ok
             if settled:  # the wrist jumped and has settled somewhere else: clutch in there
                 self._anchored_epoch = -1
@@ -199,43 +302,59 @@ class ControlLoop:
             return False  # hold while a jumped wrist settles
         if self._anchored_epoch != self.session.anchor_epoch:
             self._anchor(received)
+        for arm in spec.arms:
+            if self._side_epochs.get(arm.name) != sides[arm.hand].epoch:
+                self._reanchor_side(arm.name, sides[arm.hand])
         dt = self.period_s
         if self._last_command_ns:
             dt = min(2 * self.period_s, max(0.0, (now_ns - self._last_command_ns) / 1e9))
         targets = {}
         for arm in spec.arms:
-            joints = frame.hand(arm.hand)
-            assert joints is not None
-            p_hand, R_hand = wrist_pose(joints)
-            p, R = self.mappers[arm.name].target_in_base(p_hand, R_hand)
-            if self.filters is not None:
-                p = self.filters[arm.name](p, t_s)
+            side = sides[arm.hand]
             p_prev, R_prev = self.targets[arm.name]
-            p, R = limit_pose_step(
-                p_prev,
-                R_prev,
-                p,
-                R,
-                max_speed=self.max_ee_speed,
-                max_angular_speed=self.max_ee_angular_speed,
-                dt=dt,
-            )
-            targets[arm.name] = (p, R)
-            if arm.gripper is not None:
-                self._closures[arm.gripper] = self.grippers[arm.name].update(pinch_distance(joints))
+            if not side.clutched:  # hold-to-move: grip released, this arm holds
+                targets[arm.name] = (p_prev, R_prev)
+            else:
+                assert side.position is not None and side.rotation is not None
+                p, R = self.mappers[arm.name].target_in_base(side.position, side.rotation)
+                if self.filters is not None:
+                    p = self.filters[arm.name](p, t_s)
+                targets[arm.name] = limit_pose_step(
+                    p_prev,
+                    R_prev,
+                    p,
+                    R,
+                    max_speed=self.max_ee_speed,
+                    max_angular_speed=self.max_ee_angular_speed,
+                    dt=dt,
+                )
+            if arm.gripper is not None:  # the trigger of a controller, else the pinch
+                closure = controller_closure(side)
+                if closure is None and side.joints is not None:
+                    closure = self.grippers[arm.name].update(pinch_distance(side.joints))
+                if closure is not None:
+                    self._closures[arm.gripper] = closure
         hand_targets: dict[str, FingerTargets] = {}
         for hand in spec.hands:
-            hand_joints = frame.hand(hand.hand)
-            assert hand_joints is not None
-            hand_targets[hand.name] = self.dexterous[hand.name].targets(hand_joints)
+            side = sides[hand.hand]
+            if side.controller is not None:  # trigger → power grasp
+                hand_targets[hand.name] = self.synergy.targets(hand.name, side.controller.trigger)
+            elif side.joints is not None:
+                hand_targets[hand.name] = self.dexterous[hand.name].targets(side.joints)
         t_retargeted = time.monotonic_ns()
         hand_q = {}
         try:
             if self.stretch is not None:
                 arm = spec.arms[0]
-                joints = frame.hand(arm.hand)
-                assert joints is not None
-                arm_q = self.stretch.solve(joints, self.mappers[arm.name].scale)
+                side = sides[arm.hand]
+                if not side.clutched:
+                    arm_q = {arm.name: self.stretch.q.copy()}
+                else:
+                    assert side.position is not None and side.rotation is not None
+                    if side.controller is not None:  # thumbstick x → base left/right
+                        self.stretch.drive_base(-stick_value(side.controller.stick[0]))
+                    scale = self.mappers[arm.name].scale
+                    arm_q = self.stretch.solve_pose(side.position, side.rotation, scale)
             else:
                 assert self.ik is not None
                 arm_q = self.ik.solve(targets, hand_targets)
@@ -245,15 +364,83 @@ class ControlLoop:
             self.last_error = str(exc)
             return False  # hold: the robot keeps its last command
         t_ik = time.monotonic_ns()
+        for arm in spec.arms:  # for the haptic limit pulse (docs/operator.md, controllers)
+            q_arm = arm_q.get(arm.name)
+            at_limit = self.mappers[arm.name].clipped or (
+                q_arm is not None and self.joint_limits.near_limit(arm.name, q_arm)
+            )
+            self.inputs.set_limit(arm.hand, bool(at_limit and sides[arm.hand].clutched))
         self.targets = targets
         self._last_command_ns = now_ns
-        command = RobotCommand(arm_q=arm_q, grippers=dict(self._closures), hand_q=hand_q)
+        command = RobotCommand(
+            arm_q=arm_q,
+            grippers=dict(self._closures),
+            hand_q=hand_q,
+            ee_targets={
+                name: EndEffectorPose(position=p, wxyz=_wxyz(R)) for name, (p, R) in targets.items()
+            },
+            t_ns=now_ns,
+        )
         self.last_command = command  # read by the recorder (latest value, never blocks)
         self.robot.command(command)
         t_cmd = time.monotonic_ns()
         self.telemetry.frame_commanded(
             received.t_recv_ns, received.t_decoded_ns, t_retargeted, t_ik, t_cmd
         )
+        return True
+
+    def _robot_ok(self) -> bool:
+        """Read the robot's health; a new fault pauses teleop and stops homing. False: hold."""
+        health = self._health = self.robot.health()
+        if health.faults != self._faults_seen:
+            self._faults_seen = health.faults
+            what = health.fault_text or health.last_error or "robot fault"
+            self.session.pause(f"robot fault: {what}")
+            self.last_error = what
+            self._abort_homing()
+        if not health.ok:
+            what = health.fault_text or health.last_error or "not connected"
+            self.session.pause(f"robot fault: {what}")
+            self._abort_homing()
+            return False
+        return True
+
+    def _abort_homing(self) -> None:
+        self._home_requested.clear()
+        self._homing = None
+
+    def _home_tick(self, now_ns: int) -> bool:
+        """Stream one sample of the Home motion; engage or e-stop ends it."""
+        if self.session.state in (TeleopState.ENGAGED, TeleopState.ESTOPPED):
+            self._abort_homing()
+            return False
+        if self._home_requested.is_set():
+            self._home_requested.clear()
+            q_now = self.robot.state().q
+            self._homing = HomingPlan(q_now, home_q(self.robot.spec), self.home_speed, now_ns)
+        assert self._homing is not None
+        q, done = self._homing.at(now_ns)
+        spec = self.robot.spec
+        arm_q: dict[str, Array] = {}
+        hand_q: dict[str, Array] = {}
+        offset = 0
+        for arm in spec.arms:
+            n = len(arm.joint_names)
+            arm_q[arm.name] = q[offset : offset + n]
+            offset += n
+        for hand in spec.hands:
+            n = len(hand.joint_names)
+            hand_q[hand.name] = q[offset : offset + n]
+            offset += n
+        command = RobotCommand(
+            arm_q=arm_q, grippers=dict(self._closures), hand_q=hand_q, t_ns=now_ns
+        )
+        self.last_command = command
+        self.targets = {}
+        self.robot.command(command)
+        if done:
+            self._homing = None
+            log.info("home motion done")
         return True
 
     def _run(self) -> None:
@@ -284,6 +471,8 @@ class ControlLoop:
                 log.exception("control tick failed; the robot holds")
                 self.last_error = f"control tick failed: {exc}"
                 self.session.pause("internal error in the control loop (see server log)")
+            self._tick += 1
+            self.publish(now)
             done = time.monotonic_ns()
             self.telemetry.tick((now - last_tick) / 1e6, (done - now) / 1e6, missed)
             last_tick = now

@@ -7,11 +7,15 @@ from typing import Any
 
 import pyarrow as pa
 
+from retarget.controller import VALUE_NAMES
 from robots.spec import RobotSpec
+from server.inputs import SOURCES
 from server.protocol import NUM_HAND_JOINTS
 
 POSE_NAMES = ["px", "py", "pz", "qw", "qx", "qy", "qz"]  # position [m], then wxyz
 TELEOP_STATES = ["idle", "engaged", "paused", "estopped"]
+# A controller sample: grip pose, then the xr-standard values (retarget/controller.py).
+CONTROLLER_NAMES = POSE_NAMES + list(VALUE_NAMES)
 INDEX_FEATURES = ("frame_index", "episode_index", "index", "task_index")
 VIDEO_PREFIX = "observation.images."
 
@@ -75,9 +79,14 @@ def build_features(
         "names": ["joints", "pose"],
         "info": {"frame": "WebXR local-floor", "pose": POSE_NAMES},
     }
+    controller = {
+        **_vector(CONTROLLER_NAMES),
+        "info": {"frame": "WebXR local-floor (grip space)", "pose": POSE_NAMES},
+    }
     features: dict[str, dict[str, Any]] = {
         "observation.state": _vector(state_names(spec)),
         "action": _vector(state_names(spec)),
+        "observation.velocity": _vector(list(spec.joint_names)),
         "observation.ee_pose": _vector(ee_names(spec)),
         "observation.ee_target": _vector(ee_names(spec)),
         "observation.hand.left": hand,
@@ -87,13 +96,27 @@ def build_features(
             "info": {"frame": "WebXR local-floor"},
         },
         "observation.input_valid": _vector(["left_hand", "right_hand", "head"]),
+        # Controllers (docs/recording.md): grip pose + buttons/axes, and what drove each side.
+        "observation.controller.left": controller,
+        "observation.controller.right": dict(controller),
+        "observation.controller_valid": _vector(["left_controller", "right_controller"]),
+        "observation.input_source": {
+            "dtype": "int64",
+            "shape": [2],
+            "names": ["left", "right"],
+            "info": {"values": list(SOURCES), "clutch": "observation.input_clutch"},
+        },
+        "observation.input_clutch": _vector(["left", "right"]),
         "observation.teleop.state": {
             **_scalar("int64", "state"),
             "info": {"values": TELEOP_STATES},
         },
         "observation.teleop.scale": _scalar("float32", "scale"),
         "observation.capture_time": _scalar("float64", "unix_time_s"),
+        # The robot's own clock of the measurement (libfranka's, the SDK's, sim time) [s].
+        "observation.robot_time": _scalar("float64", "robot_time_s"),
         "observation.hand.capture_time": _scalar("float64", "unix_time_s"),
+        "action.command_time": _scalar("float64", "unix_time_s"),  # 0: never commanded
     }
     for name in cameras:
         features[f"observation.camera_time.{name}"] = _scalar("float64", "unix_time_s")
