@@ -166,6 +166,7 @@ def dexterous(n_repeat: int = 3) -> dict[str, Any]:
         }
 
     times: list[float] = []
+    cpu_times: list[float] = []
     err_ours: dict[str, list[float]] = {}
     err_base: dict[str, list[float]] = {}
     # The same errors against the tips at one hand scale (the metric before per-finger scaling).
@@ -180,10 +181,11 @@ def dexterous(n_repeat: int = 3) -> dict[str, Any]:
         eo, eb = err_ours.setdefault(name, []), err_base.setdefault(name, [])
         for _ in range(n_repeat):
             for joints in seq:
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.thread_time()
                 targets = dex.targets(joints)
                 ik.solve({}, {"right": targets})
                 times.append(time.perf_counter() - t0)
+                cpu_times.append(time.thread_time() - c0)
                 ours = ik.finger_tasks["right"].tip_positions(ik.configuration)
                 q_base = baseline(joints)
                 base = tips_at(q_base)
@@ -205,6 +207,7 @@ def dexterous(n_repeat: int = 3) -> dict[str, Any]:
     ours_s, base_s = summary(err_ours), summary(err_base)
     return {
         "allegro_retarget_ms": _pct(times),
+        "allegro_retarget_cpu_ms": _pct(cpu_times),
         "fingertip_error_mm_mean": {"ours": ours_s, "reference_baseline": base_s},
         "error_ratio_ours_over_baseline": round(ours_s["all"] / base_s["all"], 3),
         "error_ratio_at_hand_scale": round(float(np.mean(glob_ours) / np.mean(glob_base)), 3),
@@ -251,14 +254,16 @@ def pipeline(setup_name: str, duration_s: float = 2.0) -> dict[str, Any]:
         session.input_seen(time.monotonic_ns())
         session.engage()
         times: list[float] = []
+        cpu: list[float] = []
         n = int(duration_s * spec.control_rate_hz)
         next_t = time.perf_counter()
         for k in range(n):
             received = frame(k)
             session.input_seen(received.t_recv_ns)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             loop.step(received, True, time.monotonic_ns())
             times.append(time.perf_counter() - t0)
+            cpu.append(time.thread_time() - c0)
             next_t += period
             time.sleep(max(0.0, next_t - time.perf_counter()))
     finally:
@@ -266,6 +271,9 @@ def pipeline(setup_name: str, duration_s: float = 2.0) -> dict[str, Any]:
     return {
         "rate_hz": spec.control_rate_hz,
         "step_ms": _pct(times),
+        # CPU time of the step's thread: what the step costs, without the waits for a core that
+        # a loaded machine adds to the wall time.
+        "step_cpu_ms": _pct(cpu),
         "ik_failures": loop.telemetry.ik_failures,
         "ticks": len(times),
     }

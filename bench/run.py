@@ -137,7 +137,8 @@ def _setups_rows(r: dict[str, Any]) -> list[str]:
         base = dex["fingertip_error_mm_mean"]["reference_baseline"]
         rows += [
             "",
-            f"Allegro retargeting per frame: {_pp(dex['allegro_retarget_ms'])} (goal p99 ≤ 1 ms).",
+            f"Allegro retargeting per frame: {_pp(dex['allegro_retarget_ms'])} (goal p99 ≤ 1 ms); "
+            f"CPU time {_pp(dex.get('allegro_retarget_cpu_ms', {}))}.",
             "",
             "| fingertip error, mean [mm] | " + " | ".join(ours) + " |",
             "|---|" + "---|" * len(ours),
