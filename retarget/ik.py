@@ -51,6 +51,7 @@ class ArmIK:
         posture_cost: float = 1e-2,
         max_iters: int = 3,
         tolerance_m: float = 5e-4,
+        stall_rad: float = 1e-4,
         hands: Sequence[HandSpec] = (),
         hand_posture_cost: float = 2e-3,
         hand_damping_cost: float = 0.1,
@@ -63,6 +64,7 @@ class ArmIK:
         self.solver = solver
         self.max_iters = max_iters
         self.tolerance_m = tolerance_m
+        self.stall_rad = stall_rad
         self.configuration = mink.Configuration(model)
         self._qadr = {
             arm.name: np.array([model.joint(j).qposadr[0] for j in arm.joint_names], dtype=int)
@@ -192,6 +194,8 @@ class ArmIK:
                 if not np.isfinite(v).all():
                     raise IKFailed("the IK returned a non-finite velocity")
                 self.configuration.integrate_inplace(v, step_dt)
+                if float(np.abs(v).max()) * step_dt < self.stall_rad:
+                    break  # converged as far as the limits allow: more iterations won't move it
                 if all(
                     np.linalg.norm(task.compute_error(self.configuration)[:3]) < self.tolerance_m
                     for task in self.frame_tasks.values()
