@@ -27,7 +27,15 @@ from retarget.synthetic_hand import head_pose, synthetic_hand  # noqa: E402
 from retarget.transforms import mat_to_quat, quat_from_axis_angle  # noqa: E402
 
 Array = npt.NDArray[np.float64]
-SETUPS = ("panda", "franka-allegro", "kinova-allegro", "xarm7-bimanual", "stretch", "allegro")
+SETUPS = (
+    "panda",
+    "franka-allegro",
+    "kinova-allegro",
+    "xarm7-bimanual",
+    "stretch",
+    "allegro",
+    "xarm7-leap",
+)
 IWER_POSES = REPO / "node_modules" / "iwer" / "lib" / "device" / "configs" / "hand"
 
 
@@ -102,14 +110,14 @@ def dexterous(n_repeat: int = 3) -> dict[str, Any]:
     import mujoco
 
     from retarget.baseline_allegro import ReferenceAllegroMapping, hand_basis_coords
-    from retarget.dexterous import DexterousRetargeter, robot_hand_length
+    from retarget.dexterous import DexterousRetargeter, HandGeometry
     from retarget.hand import Joint
     from retarget.ik import ArmIK
     from robots import allegro
 
     model = allegro.hand_only_model()
     hand = allegro.make_hand(None)
-    L = robot_hand_length(model, hand)
+    L = HandGeometry.measure(model, hand)
     seqs = synthetic_sequences()
     for name, pose in iwer_poses().items():
         right = _as_right_hand(pose)
@@ -136,7 +144,8 @@ def dexterous(n_repeat: int = 3) -> dict[str, Any]:
         return np.asarray(R_pb.T @ (p_ps + R_ps @ v - p_pb))
 
     human_quad = np.array([hand_basis_coords(j[:, :3])[Joint.THUMB_TIP][:2] for j in calib])
-    robot_quad = np.array([site_to_palm_body(probe.targets(j).tips["thumb"])[1:3] for j in calib])
+    thumb_row = hand.fingers.index("thumb")
+    robot_quad = np.array([site_to_palm_body(probe.mapped_tips(j)[thumb_row])[1:3] for j in calib])
     zs = [hand_basis_coords(j[:, :3])[Joint.THUMB_TIP][2] for s in seqs.values() for j in s]
     baseline = ReferenceAllegroMapping(
         model,
@@ -157,8 +166,12 @@ def dexterous(n_repeat: int = 3) -> dict[str, Any]:
         }
 
     times: list[float] = []
+    cpu_times: list[float] = []
     err_ours: dict[str, list[float]] = {}
     err_base: dict[str, list[float]] = {}
+    # The same errors against the tips at one hand scale (the metric before per-finger scaling).
+    glob_ours: list[float] = []
+    glob_base: list[float] = []
     for name, seq in seqs.items():
         ik = ArmIK(model, [], dt=1 / 90, hands=[hand])
         dex = DexterousRetargeter(hand, L)
@@ -168,16 +181,23 @@ def dexterous(n_repeat: int = 3) -> dict[str, Any]:
         eo, eb = err_ours.setdefault(name, []), err_base.setdefault(name, [])
         for _ in range(n_repeat):
             for joints in seq:
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.thread_time()
                 targets = dex.targets(joints)
                 ik.solve({}, {"right": targets})
                 times.append(time.perf_counter() - t0)
+                cpu_times.append(time.thread_time() - c0)
                 ours = ik.finger_tasks["right"].tip_positions(ik.configuration)
                 q_base = baseline(joints)
                 base = tips_at(q_base)
+                # Reference: the operator's fingertips mapped finger by finger (before the pinch
+                # terms move them towards each other), the same for both methods.
+                ref = dict(zip(hand.fingers, dex.mapped_tips(joints), strict=True))
+                glob = dict(zip(hand.fingers, dex.scale * dex.human_tips(joints), strict=True))
                 for f in hand.fingers:
-                    eo.append(float(np.linalg.norm(ours[f] - targets.tips[f])) * 1e3)
-                    eb.append(float(np.linalg.norm(base[f] - targets.tips[f])) * 1e3)
+                    eo.append(float(np.linalg.norm(ours[f] - ref[f])) * 1e3)
+                    eb.append(float(np.linalg.norm(base[f] - ref[f])) * 1e3)
+                    glob_ours.append(float(np.linalg.norm(ours[f] - glob[f])) * 1e3)
+                    glob_base.append(float(np.linalg.norm(base[f] - glob[f])) * 1e3)
 
     def summary(errs: dict[str, list[float]]) -> dict[str, float]:
         out = {k: round(float(np.mean(v)), 1) for k, v in errs.items()}
@@ -187,8 +207,10 @@ def dexterous(n_repeat: int = 3) -> dict[str, Any]:
     ours_s, base_s = summary(err_ours), summary(err_base)
     return {
         "allegro_retarget_ms": _pct(times),
+        "allegro_retarget_cpu_ms": _pct(cpu_times),
         "fingertip_error_mm_mean": {"ours": ours_s, "reference_baseline": base_s},
         "error_ratio_ours_over_baseline": round(ours_s["all"] / base_s["all"], 3),
+        "error_ratio_at_hand_scale": round(float(np.mean(glob_ours) / np.mean(glob_base)), 3),
         "sequences": list(seqs),
     }
 
@@ -232,14 +254,16 @@ def pipeline(setup_name: str, duration_s: float = 2.0) -> dict[str, Any]:
         session.input_seen(time.monotonic_ns())
         session.engage()
         times: list[float] = []
+        cpu: list[float] = []
         n = int(duration_s * spec.control_rate_hz)
         next_t = time.perf_counter()
         for k in range(n):
             received = frame(k)
             session.input_seen(received.t_recv_ns)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             loop.step(received, True, time.monotonic_ns())
             times.append(time.perf_counter() - t0)
+            cpu.append(time.thread_time() - c0)
             next_t += period
             time.sleep(max(0.0, next_t - time.perf_counter()))
     finally:
@@ -247,15 +271,21 @@ def pipeline(setup_name: str, duration_s: float = 2.0) -> dict[str, Any]:
     return {
         "rate_hz": spec.control_rate_hz,
         "step_ms": _pct(times),
+        # CPU time of the step's thread: what the step costs, without the waits for a core that
+        # a loaded machine adds to the wall time.
+        "step_cpu_ms": _pct(cpu),
         "ik_failures": loop.telemetry.ik_failures,
         "ticks": len(times),
     }
 
 
 def run() -> dict[str, Any]:
+    from bench import dex_goals
+
     return {
         "pipeline": {name: pipeline(name) for name in SETUPS},
         "dexterous": dexterous(),
+        "dexterous_goals": dex_goals.run(),
     }
 
 

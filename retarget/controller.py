@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from retarget.dexterous import DexterousRetargeter, FingerTargets, hand_length
+from retarget.dexterous import DexterousRetargeter, FingerTargets, HandGeometry
 from retarget.synthetic_hand import synthetic_hand
 from retarget.transforms import quat_to_mat
 from robots.spec import HandSpec
@@ -131,13 +131,12 @@ class SynergyHands:
     open pose whatever the operator's hand measured.
     """
 
-    def __init__(self, hands: tuple[HandSpec, ...], robot_lengths: dict[str, float]) -> None:
+    def __init__(self, hands: tuple[HandSpec, ...], geometries: dict[str, HandGeometry]) -> None:
         self.synergies = {h.name: GraspSynergy(h.hand) for h in hands}
         self.retargeters = {}
         for h in hands:
-            r = DexterousRetargeter(h, robot_lengths[h.name])
-            r.size.length = hand_length(self.synergies[h.name].hand(0.0), h.size_finger)
-            r.size.ready = True
+            r = DexterousRetargeter(h, geometries[h.name])
+            r.size.set_from(self.synergies[h.name].hand(0.0))
             self.retargeters[h.name] = r
 
     def targets(self, hand: str, trigger: float) -> FingerTargets:

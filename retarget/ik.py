@@ -51,8 +51,10 @@ class ArmIK:
         posture_cost: float = 1e-2,
         max_iters: int = 3,
         tolerance_m: float = 5e-4,
+        stall_rad: float = 1e-4,
         hands: Sequence[HandSpec] = (),
         hand_posture_cost: float = 2e-3,
+        hand_damping_cost: float = 0.1,
         collision_pairs: Sequence[tuple[Sequence[str], Sequence[str]]] = (),
         collision_min_distance: float = 0.03,
     ) -> None:
@@ -62,6 +64,7 @@ class ArmIK:
         self.solver = solver
         self.max_iters = max_iters
         self.tolerance_m = tolerance_m
+        self.stall_rad = stall_rad
         self.configuration = mink.Configuration(model)
         self._qadr = {
             arm.name: np.array([model.joint(j).qposadr[0] for j in arm.joint_names], dtype=int)
@@ -92,8 +95,17 @@ class ArmIK:
         for hand in self.hands:
             for j in hand.joint_names:
                 posture[model.joint(j).dofadr[0]] = hand_posture_cost
+            for j in hand.abduction_joints:
+                posture[model.joint(j).dofadr[0]] = hand.abduction_posture_cost
         self.posture_task = mink.PostureTask(model, cost=posture)
         self.posture_task.set_target(q_home)
+        # Velocity damping on the hand joints: a held pose whose targets the hand cannot reach
+        # (contact, joint limits) settles instead of alternating between two solutions.
+        damping = np.zeros(model.nv)
+        for hand in self.hands:
+            for j in hand.joint_names:
+                damping[model.joint(j).dofadr[0]] = hand_damping_cost
+        self.damping_task = mink.DampingTask(model, cost=damping) if self.hands else None
         velocities = {j: arm.max_joint_velocity for arm in self.arms for j in arm.joint_names}
         velocities.update({j: h.max_joint_velocity for h in self.hands for j in h.joint_names})
         # Passing limits= replaces mink's default, so the joint range limit is listed explicitly.
@@ -110,19 +122,6 @@ class ArmIK:
                     collision_detection_distance=collision_min_distance + 0.1,
                 )
             )
-        for hand in self.hands:
-            if hand.self_collision_pairs:
-                self.limits.append(
-                    mink.CollisionAvoidanceLimit(
-                        model,
-                        [
-                            (_geoms(model, a), _geoms(model, b))
-                            for a, b in hand.self_collision_pairs
-                        ],
-                        minimum_distance_from_collisions=hand.self_collision_distance,
-                        collision_detection_distance=hand.self_collision_distance + 0.02,
-                    )
-                )
         self.finger_tasks = {hand.name: FingertipTasks(model, hand) for hand in self.hands}
         for ft in self.finger_tasks.values():
             ft.hold(self.configuration)
@@ -172,25 +171,37 @@ class ArmIK:
             T = mink.SE3.from_rotation_and_translation(mink.SO3(wxyz=mat_to_quat(R)), p)
             self.frame_tasks[name].set_target(T)
         q_before = self.configuration.q.copy()
+        # Zero-cost pinch tasks and the collision limits of open thumb–finger pairs are left out.
+        tasks: list[mink.Task] = [*self.frame_tasks.values(), self.posture_task]
+        if self.damping_task is not None:
+            tasks.append(self.damping_task)
+        limits = list(self.limits)
+        for hand_tasks in self.finger_tasks.values():
+            tasks += hand_tasks.active_tasks()
+            limits += hand_tasks.limits()
         # The velocity limit bounds the whole tick, so iterations share one dt budget.
         step_dt = self.dt / self.max_iters
         try:
             for _ in range(self.max_iters):
                 v = mink.solve_ik(
                     self.configuration,
-                    self.tasks,
+                    tasks,
                     step_dt,
                     self.solver,
                     damping=1e-3,
-                    limits=self.limits,
+                    limits=limits,
                 )
                 if not np.isfinite(v).all():
                     raise IKFailed("the IK returned a non-finite velocity")
                 self.configuration.integrate_inplace(v, step_dt)
-                tip_tasks = (t for ft in self.finger_tasks.values() for t in ft.tip_tasks.values())
+                if float(np.abs(v).max()) * step_dt < self.stall_rad:
+                    break  # converged as far as the limits allow: more iterations won't move it
                 if all(
                     np.linalg.norm(task.compute_error(self.configuration)[:3]) < self.tolerance_m
-                    for task in (*self.frame_tasks.values(), *tip_tasks)
+                    for task in self.frame_tasks.values()
+                ) and all(
+                    ft.max_tip_error(self.configuration) < self.tolerance_m
+                    for ft in self.finger_tasks.values()
                 ):
                     break
         except mink.NoSolutionFound as exc:

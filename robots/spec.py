@@ -47,6 +47,23 @@ class HandSpec:
     # Body-name groups the IK keeps from crossing through each other (thumb vs fingers).
     self_collision_pairs: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = ()
     self_collision_distance: float = 0.002  # [m]
+    # How many bodies of each finger, from the tip, the thumb–finger collision limits cover.
+    guard_bodies: int = 3
+    # A pinching pair's tip-task cost drops to 1 − pinch_relax × closeness: how much more the
+    # pads meeting matters than where they meet.
+    pinch_relax: float = 0.8
+    # Pad site → pad site [m] when the two tips' collision geometry is `self_collision_distance`
+    # apart (the pinch vector's target at contact).
+    pad_contact_distance: float = 0.004
+    # (finger, its flexion joints): what "open" and "closed" are measured on (tests, benchmarks).
+    flexion_joints: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    # Finger side-to-side joints: a firmer posture prior (towards home) keeps them from
+    # splaying or twisting to reach a fingertip target the flexion joints cannot.
+    abduction_joints: tuple[str, ...] = ()
+    abduction_posture_cost: float = 0.05
+    # Last flexion joint ≈ ratio × the one before (0 cost: off); see JointCouplingTask.
+    dip_pip_ratio: float = 0.67
+    coupling_cost: float = 0.05
 
     @property
     def fingers(self) -> tuple[str, ...]:

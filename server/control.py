@@ -13,7 +13,7 @@ import numpy as np
 
 from retarget.arm import ClutchedArmMapper
 from retarget.controller import SynergyHands, stick_value
-from retarget.dexterous import DexterousRetargeter, FingerTargets, robot_hand_length
+from retarget.dexterous import DexterousRetargeter, FingerTargets, HandGeometry
 from retarget.filters import OneEuroFilter
 from retarget.gripper import PinchGripper
 from retarget.hand import pinch_distance
@@ -114,7 +114,7 @@ class ControlLoop:
                 collision_min_distance=spec.collision_min_distance,
             )
         self.dexterous = {
-            hand.name: DexterousRetargeter(hand, robot_hand_length(kinematic, hand))
+            hand.name: DexterousRetargeter(hand, HandGeometry.measure(kinematic, hand))
             for hand in spec.hands
         }
         # Hand or controller per operator side, hold-to-move clutch (server/inputs.py).
@@ -123,7 +123,7 @@ class ControlLoop:
             hold_to_move=settings.controller_clutch == "hold",
         )
         self.synergy = SynergyHands(
-            spec.hands, {h.name: self.dexterous[h.name].robot_length for h in spec.hands}
+            spec.hands, {h.name: self.dexterous[h.name].geometry for h in spec.hands}
         )
         self.joint_limits = JointLimitMonitor(spec, kinematic)
         self._sides: dict[str, SideInput] = self.inputs.current
