@@ -205,6 +205,7 @@ def pipeline(setup_name: str, duration_s: float = 2.0) -> dict[str, Any]:
     from server.telemetry import Telemetry
 
     setup = get_setup(setup_name)
+    assert setup.make_sim is not None
     robot = setup.make_sim()
     spec = robot.spec
     session = Session()

@@ -39,7 +39,9 @@ def _triangles(glb: bytes) -> int:
 
 
 def _setup(name: str, sample_s: float) -> dict[str, Any]:
-    robot = get_setup(name).make_sim()
+    make_sim = get_setup(name).make_sim
+    assert make_sim is not None
+    robot = make_sim()
     model = robot.model
     spec = robot.spec
     info = SceneInfo(model, spec)
@@ -99,7 +101,11 @@ def _page_frame_time() -> dict[str, Any]:
 def run(sample_s: float = SAMPLE_S) -> dict[str, Any]:
     return {
         "sample_s": sample_s,
-        "setups": {name: _setup(name, sample_s) for name in setup_names()},
+        "setups": {
+            name: _setup(name, sample_s)
+            for name in setup_names()
+            if get_setup(name).make_sim is not None  # libero: bench_libero
+        },
         "page_swiftshader_panda": _page_frame_time(),
     }
 

@@ -53,11 +53,12 @@ def _child(mode: str, arg: str) -> dict[str, Any]:
 
 def render_rate(size: str, seconds: float = RENDER_S) -> dict[str, Any]:
     """(child process) frames/s of the render thread on the scene camera."""
+    from robots.base import DriverRequest
     from robots.registry import get_setup
     from server.cameras import SimRenderThread, parse_size
 
     width, height = parse_size(size)
-    robot: Any = get_setup("panda").make_sim()
+    robot: Any = get_setup("panda").default_robot(DriverRequest(host=""))
     thread = SimRenderThread(robot.model, robot.qpos_snapshot, fps=200.0, always_on=True)
     thread.reuse_still = False
     cam = thread.add("scene", width=width, height=height)
@@ -80,11 +81,12 @@ def encode_cost(frames: int = ENCODE_FRAMES) -> dict[str, Any]:
     from aiortc.codecs import get_encoder
     from aiortc.rtcrtpparameters import RTCRtpCodecParameters
 
+    from robots.base import DriverRequest
     from robots.registry import get_setup
     from server.cameras import SimRenderThread
     from server.cameras.stamp import stamped
 
-    robot: Any = get_setup("panda").make_sim()
+    robot: Any = get_setup("panda").default_robot(DriverRequest(host=""))
     thread = SimRenderThread(robot.model, robot.qpos_snapshot, fps=30.0, always_on=True)
     cam = thread.add("scene", width=640, height=480)
     thread.start()

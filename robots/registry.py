@@ -24,12 +24,26 @@ class Setup:
     """
 
     spec: RobotSpec
-    make_sim: Callable[[], MujocoSim]
+    # None where no MuJoCo scene of ours stands behind the setup (libero: its simulation is
+    # the worker, a driver): the first driver is then the default backend.
+    make_sim: Callable[[], MujocoSim] | None
     drivers: Mapping[str, DriverFactory] = field(default_factory=dict)
+    # Extra lines `xrteach robots` prints under the setup (libero: its suites and tasks).
+    details: Callable[[], list[str]] | None = None
 
     @property
     def backends(self) -> tuple[str, ...]:
-        return ("sim", *self.drivers)
+        return (("sim",) if self.make_sim is not None else ()) + tuple(self.drivers)
+
+    @property
+    def default_backend(self) -> str:
+        return self.backends[0]
+
+    def default_robot(self, request: DriverRequest) -> Robot:
+        """The robot of the default backend: our sim, or (libero) the first driver."""
+        if self.make_sim is not None:
+            return self.make_sim()
+        return self.drivers[self.default_backend](request)
 
 
 class UnknownSetup(KeyError):
@@ -160,8 +174,21 @@ def _stretch_sim() -> MujocoSim:
     return MujocoSim(stretch.SPEC, stretch.build_scene(), grippers)
 
 
+def _libero_robot(request: DriverRequest) -> Robot:
+    from robots import libero
+
+    robot: Robot = libero.make_robot(request.options)
+    return robot
+
+
+def _libero_details() -> list[str]:
+    from robots.libero.tasks import listing
+
+    return listing()
+
+
 def _setups() -> dict[str, Setup]:
-    from robots import allegro, arm_hand, fr3, panda, stretch, xarm7, xarm_bimanual
+    from robots import allegro, arm_hand, fr3, libero, panda, stretch, xarm7, xarm_bimanual
 
     return {
         "panda": Setup(spec=panda.SPEC, make_sim=_panda_sim),
@@ -176,6 +203,12 @@ def _setups() -> dict[str, Setup]:
         ),
         "stretch": Setup(spec=stretch.SPEC, make_sim=_stretch_sim),
         "allegro": Setup(spec=allegro.SPEC, make_sim=_allegro_sim),
+        "libero": Setup(
+            spec=libero.SPEC,
+            make_sim=None,
+            drivers={"libero": _libero_robot},
+            details=_libero_details,
+        ),
     }
 
 

@@ -53,7 +53,7 @@ class HandSpec:
         return tuple(f for f, _ in self.fingertip_sites)
 
 
-Mapping = Literal["ik", "stretch"]
+Mapping = Literal["ik", "stretch", "cartesian"]
 
 
 @dataclass(frozen=True)
@@ -70,7 +70,8 @@ class RobotSpec:
     workspace_max: tuple[float, float, float] = (1.0, 1.0, 1.5)
     cameras: tuple[str, ...] = ()
     hands: tuple[HandSpec, ...] = ()
-    # "ik": end-effector targets through mink; "stretch": the paper's direct joint mapping.
+    # "ik": end-effector targets through mink; "stretch": the paper's direct joint mapping;
+    # "cartesian": no IK, the backend takes the end-effector targets (LIBERO's OSC_POSE).
     mapping: Mapping = "ik"
     # Groups of geoms (geom or body names in the kinematic model) kept apart by a mink
     # CollisionAvoidanceLimit.
@@ -113,6 +114,20 @@ class EndEffectorPose:
 
 
 @dataclass(frozen=True)
+class TaskState:
+    """The task a simulation checks (LIBERO's benchmark tasks): its episode and success."""
+
+    name: str  # "libero_90/0"
+    language: str  # the instruction ("close the top drawer of the cabinet")
+    episode: int  # counts resets (1 = the first episode since start)
+    step: int  # control steps since the episode began
+    success: bool  # the task's success check passed in this episode (it stays True)
+    success_step: int = -1  # the step it first passed, -1 before
+    # Poses of the scene's objects and fixtures [m, world frame]: for scripted operators.
+    objects: dict[str, EndEffectorPose] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
 class RobotState:
     """A snapshot of the robot, taken by the backend's own thread."""
 
@@ -129,6 +144,8 @@ class RobotState:
     gripper_widths: dict[str, float] = field(default_factory=dict)
     # Fingertip positions [m] in the robot base frame, per hand and finger.
     fingertips: dict[str, dict[str, Array]] = field(default_factory=dict)
+    # The task and its success check, where the backend has one (LIBERO).
+    task: TaskState | None = None
 
 
 @dataclass(frozen=True)

@@ -221,7 +221,8 @@ def robots_cmd(_: argparse.Namespace) -> int:
     from robots.registry import get_setup, setup_names
 
     for name in setup_names():
-        spec = get_setup(name).spec
+        setup = get_setup(name)
+        spec = setup.spec
         dof = len(spec.arm_joint_names)
         grippers = len(spec.gripper_names)
         cams = ", ".join(spec.cameras) or "none"
@@ -232,6 +233,8 @@ def robots_cmd(_: argparse.Namespace) -> int:
             f"{spec.control_rate_hz:.0f} Hz, cameras: {cams}, backends: {backends} — "
             f"{spec.description}"
         )
+        for line in setup.details() if setup.details is not None else ():
+            print(line)
     return 0
 
 

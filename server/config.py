@@ -58,6 +58,7 @@ class Settings(BaseSettings):
     home_speed: float = Field(
         0.3, gt=0.0, le=1.0, description="joint speed of the Home motion [rad/s]"
     )
+    libero_task: str = Field("libero_90/20", description="--robot libero: SUITE/INDEX or language")
     host: str | None = Field(
         None, description="interface to bind; default all interfaces (localhost only with --http)"
     )

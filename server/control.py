@@ -99,12 +99,14 @@ class ControlLoop:
         self.telemetry = telemetry
         spec = robot.spec
         self.period_s = 1.0 / spec.control_rate_hz
-        kinematic = spec.kinematic_model()
+        # "cartesian" (LIBERO): no kinematic model, no IK; the backend takes the EE targets.
+        kinematic = spec.kinematic_model() if spec.mapping != "cartesian" else None
         self.stretch: StretchMapper | None = None
         self.ik: ArmIK | None = None
         if spec.mapping == "stretch":
+            assert kinematic is not None
             self.stretch = StretchMapper(spec, kinematic, dt=self.period_s)
-        else:
+        elif kinematic is not None:
             self.ik = ArmIK(
                 kinematic,
                 spec.arms,
@@ -116,6 +118,7 @@ class ControlLoop:
         self.dexterous = {
             hand.name: DexterousRetargeter(hand, robot_hand_length(kinematic, hand))
             for hand in spec.hands
+            if kinematic is not None
         }
         # Hand or controller per operator side, hold-to-move clutch (server/inputs.py).
         self.inputs = InputSelector(
@@ -125,7 +128,10 @@ class ControlLoop:
         self.synergy = SynergyHands(
             spec.hands, {h.name: self.dexterous[h.name].robot_length for h in spec.hands}
         )
-        self.joint_limits = JointLimitMonitor(spec, kinematic)
+        sim = robot.sim  # "cartesian": the robot's own scene has the joint ranges, if any
+        self.joint_limits = JointLimitMonitor(
+            spec, kinematic if kinematic is not None else (sim.model if sim is not None else None)
+        )
         self._sides: dict[str, SideInput] = self.inputs.current
         self._side_epochs: dict[str, int] = {}  # per arm: the input epoch it is anchored to
         self.mappers = {
@@ -355,10 +361,11 @@ class ControlLoop:
                         self.stretch.drive_base(-stick_value(side.controller.stick[0]))
                     scale = self.mappers[arm.name].scale
                     arm_q = self.stretch.solve_pose(side.position, side.rotation, scale)
-            else:
-                assert self.ik is not None
+            elif self.ik is not None:
                 arm_q = self.ik.solve(targets, hand_targets)
                 hand_q = self.ik.hand_q()
+            else:  # "cartesian": the backend servos to `ee_targets` itself
+                arm_q = {}
         except IKFailed as exc:
             self.telemetry.ik_failed()
             self.last_error = str(exc)

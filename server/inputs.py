@@ -185,12 +185,13 @@ class JointLimitMonitor:
     """Which arms are within `margin` × range of a joint limit (for the haptic limit pulse)."""
 
     def __init__(
-        self, spec: RobotSpec, model: mujoco.MjModel, margin: float = JOINT_LIMIT_MARGIN
+        self, spec: RobotSpec, model: mujoco.MjModel | None, margin: float = JOINT_LIMIT_MARGIN
     ) -> None:
         self._ranges: dict[str, tuple[Array, Array, Array]] = {}
         for arm in spec.arms:
             idx, lo, hi = [], [], []
-            for k, name in enumerate(arm.joint_names):
+            for k, name in enumerate(arm.joint_names if model is not None else ()):
+                assert model is not None
                 jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
                 if jid < 0 or not model.jnt_limited[jid]:
                     continue  # a tendon coordinate (Stretch's telescope) or an unlimited joint

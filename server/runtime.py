@@ -33,11 +33,14 @@ SWITCH_INTERVAL_S = 0.0005
 def make_robot(settings: Settings) -> Robot:
     """The robot `--robot` and `--backend` name (not started; drivers connect in `start()`)."""
     setup = get_setup(settings.robot)
-    if settings.backend == "sim":
+    backend = settings.backend
+    if backend == "sim" and setup.make_sim is None:  # libero: the worker is its simulation
+        backend = setup.default_backend
+    if backend == "sim" and setup.make_sim is not None:
         return setup.make_sim()
-    factory = setup.drivers.get(settings.backend)
+    factory = setup.drivers.get(backend)
     if factory is None:
-        raise UnknownBackend(settings.robot, settings.backend, setup.backends)
+        raise UnknownBackend(settings.robot, backend, setup.backends)
     return factory(DriverRequest(host=settings.robot_host, options=settings.model_dump()))
 
 
@@ -257,6 +260,20 @@ class Runtime:
             "robot_time_s": round(state.robot_time_s, 6),
             "workspace": {"min": self.spec.workspace_min, "max": self.spec.workspace_max},
         }
+        if state.task is not None:  # LIBERO: the task and its success check (HUD, dashboard)
+            task = state.task
+            robot["task"] = {
+                "name": task.name,
+                "language": task.language,
+                "episode": task.episode,
+                "step": task.step,
+                "success": task.success,
+                "success_step": task.success_step,
+                "objects": {
+                    name: [round(float(v), 5) for v in pose.position]
+                    for name, pose in task.objects.items()
+                },
+            }
         targets = snap.targets
         if targets:
             robot["targets"] = {

@@ -93,7 +93,10 @@ def replay_episode(
     ee_rec = column_numpy(table, "observation.ee_pose", (ee_dim,)).reshape(len(table), -1, 7)
     fps = int(info["fps"])
 
-    sim: Any = get_setup(setup_name).make_sim()
+    make_sim = get_setup(setup_name).make_sim
+    if make_sim is None:
+        raise ReplayError(f"setup {setup_name!r} has no MuJoCo scene of ours to replay in")
+    sim: Any = make_sim()
     model, data = sim.model, sim.data
     n_joints = len(spec.joint_names)
     for name, q in zip(spec.joint_names, states[0, :n_joints], strict=True):
