@@ -1,0 +1,158 @@
+"""LIBERO: the worker protocol, the OSC mapping, a scripted operator solving a task over /ws,
+and a killed worker being a fault (docs/libero.md). Needs `.venv-libero` (`make install`)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from robots import libero
+from robots.libero import osc, wire
+from robots.libero.driver import LiberoRobot, default_python
+from robots.libero.tasks import PAPER_TASKS, UnknownTask, catalog, resolve_task
+from robots.spec import EndEffectorPose, RobotCommand
+from tests.conftest import RunningServer, start_server
+from tests.setup_helpers import FORWARD, LEFT, LOADED_MACHINE, UP, start_operator, wait_for
+
+if not default_python().exists():  # pragma: no cover - `make install` creates it
+    pytest.fail(f"{default_python()} is missing: run `make install` (it creates .venv-libero)")
+
+DRAWER_TASK = "libero_90/0"  # "close the top drawer of the cabinet" (one of the paper's)
+DRAWER = "wooden_cabinet_1_cabinet_top"
+
+
+# -- no worker needed -------------------------------------------------------------------------
+def test_wire_round_trip_and_rejections() -> None:
+    q = np.arange(7, dtype=np.float64)
+    msg = wire.encode({"type": "state", "step": 3}, {"q": q, "img": np.zeros((2, 3, 3), np.uint8)})
+    header, arrays = wire.decode(msg[4:])
+    assert header == {"v": 1, "type": "state", "step": 3}
+    np.testing.assert_array_equal(arrays["q"], q)
+    assert arrays["img"].shape == (2, 3, 3) and arrays["img"].dtype == np.uint8
+    with pytest.raises(wire.WireError, match="version"):
+        wire.decode(wire.encode({"v": 2})[4:])
+    with pytest.raises(wire.WireError, match="trailing"):
+        wire.decode(msg[4:] + b"x")
+    with pytest.raises(wire.WireError, match="runs past"):
+        wire.decode(msg[4:-8])
+
+
+def test_osc_delta_points_at_the_target_and_stays_in_limits() -> None:
+    R = np.eye(3)
+    a = osc.delta_action(np.zeros(3), R, np.array([0.01, 0.0, -0.02]), R, 1.0)
+    np.testing.assert_allclose(a[:3], [0.2, 0.0, -0.4], atol=1e-12)  # error / 0.05 m
+    assert a[6] == 1.0  # closed
+    far = osc.delta_action(np.zeros(3), R, np.array([1.0, 0.5, 0.0]), R, 0.0)
+    np.testing.assert_allclose(far[:3], [1.0, 0.5, 0.0], atol=1e-12)  # shortened, same direction
+    assert far[6] == -1.0  # open
+    R_z = osc.quat_wxyz_to_mat(np.array([np.cos(0.1), 0.0, 0.0, np.sin(0.1)]))  # 0.2 rad about z
+    rot = osc.delta_action(np.zeros(3), R, np.zeros(3), R_z, 0.0)
+    np.testing.assert_allclose(rot[3:6], [0.0, 0.0, 0.4], atol=1e-9)  # 0.2 rad / 0.5 rad
+
+
+def test_catalog_has_the_suites_and_the_papers_tasks() -> None:
+    tasks = catalog()
+    assert {k: len(v) for k, v in tasks.items()} == {
+        "libero_spatial": 10, "libero_object": 10, "libero_goal": 10, "libero_90": 90,
+        "libero_10": 10,
+    }  # fmt: skip
+    languages = [resolve_task(k).language for k in PAPER_TASKS]
+    assert languages == [
+        "close the top drawer of the cabinet",
+        "turn on the stove",
+        "pick up the alphabet soup and put it in the basket",
+    ]
+    assert resolve_task("Turn on the  stove").key == "libero_90/20"  # the paper's, of three
+    with pytest.raises(UnknownTask, match="tasks 0…9"):
+        resolve_task("libero_goal/10")
+    with pytest.raises(UnknownTask, match="SUITE/INDEX"):
+        resolve_task("make coffee")
+
+
+# -- the worker ---------------------------------------------------------------------------------
+def test_worker_starts_stops_and_a_killed_worker_is_a_fault() -> None:
+    robot = LiberoRobot(libero.SPEC, resolve_task("libero_goal/7"))
+    try:
+        robot.start()
+        assert wait_for(lambda: robot.state().task is not None, timeout=5)
+        state = robot.state()
+        assert state.task is not None and state.task.language == "turn on the stove"
+        assert robot.health().ok and len(state.q) == 7
+        p0, wxyz = state.end_effectors["right"].position.copy(), state.end_effectors["right"].wxyz
+        goal = p0 + np.array([0.0, 0.0, 0.04])
+        for _ in range(30):  # 1.5 s of 20 Hz targets: the OSC servo gets there
+            robot.command(
+                RobotCommand({}, {"right": 0.0}, ee_targets={"right": EndEffectorPose(goal, wxyz)})
+            )
+            time.sleep(0.05)
+        np.testing.assert_allclose(robot.state().end_effectors["right"].position, goal, atol=0.005)
+        pid = int(robot.ready["pid"])
+        os.kill(pid, signal.SIGKILL)
+        assert wait_for(lambda: robot.health().fault, timeout=5)
+        health = robot.health()
+        assert health.fault_code == "worker_exited" and "recover" in (health.fault_text or "")
+        robot.command(
+            RobotCommand({}, {"right": 1.0}, ee_targets={"right": EndEffectorPose(p0, wxyz)})
+        )
+        robot.recover()  # a new worker on the same task
+        assert robot.health().ok and int(robot.ready["pid"]) != pid
+        assert wait_for(lambda: robot.state().task is not None and robot.health().ok, timeout=5)
+    finally:
+        robot.stop()
+    proc = robot._proc
+    assert proc is None  # joined, nothing left running
+
+
+# -- end to end over /ws --------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RunningServer]:
+    srv = start_server(
+        Path(tmp_path_factory.mktemp("libero")),
+        "--robot", "libero", "--libero-task", DRAWER_TASK, *LOADED_MACHINE,
+        timeout_s=180,
+    )  # fmt: skip
+    yield srv
+    srv.stop()
+
+
+def _xr(delta_base: np.ndarray) -> np.ndarray:
+    """A robot-base displacement as the operator's wrist motion (scale 1, head yaw 0)."""
+    return delta_base[0] * FORWARD + delta_base[1] * LEFT + delta_base[2] * UP
+
+
+def test_scripted_operator_closes_the_drawer(server: RunningServer) -> None:
+    status = server.status()
+    robot = status["robot"]
+    assert robot["backend"] == "libero" and robot["task"]["name"] == DRAWER_TASK
+    assert robot["task"]["success"] is False
+    drawer = np.array(robot["task"]["objects"][DRAWER])
+    streamer = start_operator(server)
+    try:
+        streamer.set_right(pinch=1.0)  # a closed gripper pushes
+        r = server.post("/api/teleop/engage")
+        assert r.status_code == 200, r.text
+        time.sleep(0.4)
+        ee = np.array(server.status()["robot"]["end_effectors"]["right"]["position"])
+        waypoints = [  # in front of the open drawer, down to its face height, push it home
+            np.array([drawer[0], drawer[1] + 0.19, ee[2]]),
+            np.array([drawer[0], drawer[1] + 0.19, drawer[2] + 0.18]),
+            np.array([drawer[0], drawer[1] - 0.06, drawer[2] + 0.18]),
+        ]
+        at = ee
+        for goal in waypoints:
+            streamer.move_right(_xr(goal - at), duration_s=float(np.linalg.norm(goal - at)) / 0.12)
+            at = goal
+            time.sleep(0.4)
+        assert wait_for(lambda: server.status()["robot"]["task"]["success"], timeout=5), (
+            server.status()["robot"]
+        )
+        task = server.status()["robot"]["task"]
+        assert task["success_step"] > 0
+    finally:
+        streamer.stop()
