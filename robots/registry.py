@@ -39,6 +39,13 @@ class Setup:
     def default_backend(self) -> str:
         return self.backends[0]
 
+    def backend_for(self, requested: str) -> str | None:
+        """What `--backend requested` selects: the default "sim" on a setup without a scene of
+        ours is its first driver (libero's worker); None when the setup has no such backend."""
+        if requested == "sim" and self.make_sim is None:
+            return self.default_backend
+        return requested if requested in self.backends else None
+
     def default_robot(self, request: DriverRequest) -> Robot:
         """The robot of the default backend: our sim, or (libero) the first driver."""
         if self.make_sim is not None:

@@ -155,7 +155,7 @@ def serve(args: argparse.Namespace) -> int:
     except UnknownSetup as exc:
         print(f"xrteach: --robot: {exc}", file=sys.stderr)
         return 2
-    if settings.backend not in setup.backends:
+    if setup.backend_for(settings.backend) is None:
         print(
             f"xrteach: --backend: setup {settings.robot!r} can be driven by "
             f"{', '.join(setup.backends)}, not {settings.backend!r} (see `xrteach robots`)",

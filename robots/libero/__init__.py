@@ -51,8 +51,12 @@ SPEC = RobotSpec(
 
 def make_robot(options: Mapping[str, Any]) -> Any:
     """The LIBERO robot for `--libero-task` (worker launched now: its model is needed early)."""
+    from robots.base import RobotUnavailable
     from robots.libero.driver import LiberoRobot
-    from robots.libero.tasks import DEFAULT_TASK, resolve_task
+    from robots.libero.tasks import DEFAULT_TASK, UnknownTask, resolve_task
 
-    task = resolve_task(str(options.get("libero_task") or DEFAULT_TASK))
+    try:
+        task = resolve_task(str(options.get("libero_task") or DEFAULT_TASK))
+    except UnknownTask as exc:
+        raise RobotUnavailable(str(exc)) from None
     return LiberoRobot(SPEC, task)
