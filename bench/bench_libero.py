@@ -46,6 +46,7 @@ def _task(key: str, duration_s: float, render_size: tuple[int, int]) -> dict[str
                 steps.append(status.step_ms)
                 last_step = status.step
             time.sleep(0.05)
+        steps_per_s = (robot.libero().step - first_step) / (time.monotonic() - t_end + duration_s)
         rtt = list(robot.round_trip_ms)
         assert robot.sim is not None
         model = robot.sim.model
@@ -79,7 +80,7 @@ def _task(key: str, duration_s: float, render_size: tuple[int, int]) -> dict[str
             "step_ms_p99": _pct(steps, 99),
             "round_trip_ms_p50": _pct(rtt, 50),
             "round_trip_ms_p99": _pct(rtt, 99),
-            "steps_per_s": round((robot.libero().step - first_step) / duration_s, 1),
+            "steps_per_s": round(steps_per_s, 1),
             f"render_two_cameras_{width}x{height}_ms_p50": _pct(times, 50),
         }
     finally:

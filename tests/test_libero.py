@@ -76,22 +76,44 @@ def test_catalog_has_the_suites_and_the_papers_tasks() -> None:
 
 
 # -- the worker ---------------------------------------------------------------------------------
-def test_worker_starts_stops_and_a_killed_worker_is_a_fault() -> None:
-    robot = LiberoRobot(libero.SPEC, resolve_task("libero_goal/7"))
+def _drive(robot: LiberoRobot, goal: np.ndarray, wxyz: np.ndarray, speed: float = 0.12) -> None:
+    """A driver-level scripted controller: 20 Hz pose targets along a straight line."""
+    start = robot.state().end_effectors["right"].position.copy()
+    n = max(1, int(np.linalg.norm(goal - start) / speed * 20))
+    for k in range(1, n + 1):
+        target = EndEffectorPose(start + (goal - start) * k / n, wxyz)
+        robot.command(RobotCommand({}, {"right": 1.0}, ee_targets={"right": target}))
+        time.sleep(0.05)
+    time.sleep(0.4)
+
+
+def test_worker_solves_replays_and_a_killed_worker_is_a_fault() -> None:
+    robot = LiberoRobot(libero.SPEC, resolve_task(DRAWER_TASK))
     try:
         robot.start()
         assert wait_for(lambda: robot.state().task is not None, timeout=5)
         state = robot.state()
-        assert state.task is not None and state.task.language == "turn on the stove"
-        assert robot.health().ok and len(state.q) == 7
+        assert (
+            state.task is not None and state.task.language == "close the top drawer of the cabinet"
+        )
+        assert robot.health().ok and len(state.q) == 7 and not state.task.success
         p0, wxyz = state.end_effectors["right"].position.copy(), state.end_effectors["right"].wxyz
-        goal = p0 + np.array([0.0, 0.0, 0.04])
-        for _ in range(30):  # 1.5 s of 20 Hz targets: the OSC servo gets there
-            robot.command(
-                RobotCommand({}, {"right": 0.0}, ee_targets={"right": EndEffectorPose(goal, wxyz)})
-            )
-            time.sleep(0.05)
-        np.testing.assert_allclose(robot.state().end_effectors["right"].position, goal, atol=0.005)
+        drawer = state.task.objects[DRAWER].position
+        _drive(robot, np.array([drawer[0], drawer[1] + 0.19, p0[2]]), wxyz)
+        reached = robot.state().end_effectors["right"].position
+        np.testing.assert_allclose(reached, [drawer[0], drawer[1] + 0.19, p0[2]], atol=0.01)
+        _drive(robot, np.array([drawer[0], drawer[1] + 0.19, drawer[2] + 0.18]), wxyz)
+        _drive(robot, np.array([drawer[0], drawer[1] - 0.06, drawer[2] + 0.18]), wxyz)
+        task = robot.state().task
+        assert task is not None and task.success and task.success_step > 0
+        # The episode's own OSC actions, replayed open-loop from its init state, succeed too.
+        init_index, actions = robot.episode_actions()
+        assert actions.shape[1] == 7 and len(actions) >= task.success_step
+        assert np.abs(actions).max() <= 1.0
+        replayed = robot.replay(init_index, actions)
+        assert replayed["success"], replayed
+        assert abs(replayed["success_step"] - task.success_step) <= 2
+        # A killed worker is a fault (commands ignored), and recover() starts a new one.
         pid = int(robot.ready["pid"])
         os.kill(pid, signal.SIGKILL)
         assert wait_for(lambda: robot.health().fault, timeout=5)
@@ -100,13 +122,12 @@ def test_worker_starts_stops_and_a_killed_worker_is_a_fault() -> None:
         robot.command(
             RobotCommand({}, {"right": 1.0}, ee_targets={"right": EndEffectorPose(p0, wxyz)})
         )
-        robot.recover()  # a new worker on the same task
+        robot.recover()
         assert robot.health().ok and int(robot.ready["pid"]) != pid
         assert wait_for(lambda: robot.state().task is not None and robot.health().ok, timeout=5)
     finally:
         robot.stop()
-    proc = robot._proc
-    assert proc is None  # joined, nothing left running
+    assert robot._proc is None  # joined, nothing left running
 
 
 # -- end to end over /ws --------------------------------------------------------------------------

@@ -35,6 +35,7 @@ log = logging.getLogger(__name__)
 WORKER = Path(__file__).with_name("worker.py")
 REPO = Path(__file__).resolve().parents[2]
 FINGER_OPEN = 0.04  # [m] each Panda finger's travel in robosuite's gripper
+MAX_EPISODE_STEPS = 20 * 60 * 30  # 30 min at 20 Hz
 
 
 def default_python() -> Path:
@@ -132,6 +133,10 @@ class LiberoRobot:
         self._faults = 0
         self.last_error: str | None = None
         self._stderr_tail: collections.deque[str] = collections.deque(maxlen=20)
+        # The OSC actions of the current episode, one per worker step (replay, datasets).
+        self._actions: collections.deque[np.ndarray] = collections.deque(maxlen=MAX_EPISODE_STEPS)
+        self._log_episode = -1
+        self._replayed: dict[str, Any] | None = None
         self.ready: dict[str, Any] = {}
         self._object_bodies: list[tuple[int, str]] = []
         self.round_trip_ms: collections.deque[float] = collections.deque(maxlen=200)
@@ -258,6 +263,13 @@ class LiberoRobot:
                 return
             header, arrays = message
             kind = header.get("type")
+            with self._lock:
+                self._last_state_ns = time.monotonic_ns()  # any message: the worker is alive
+            if kind == "replayed":
+                with self._episode_seen:
+                    self._replayed = header
+                    self._episode_seen.notify_all()
+                continue
             if kind == "error":
                 self.last_error = str(header.get("text"))
                 log.warning("LIBERO worker: %s", self.last_error)
@@ -314,6 +326,11 @@ class LiberoRobot:
             with self._lock:
                 self._state, self._status, self._qpos = state, status, arrays["qpos"]
                 self._last_state_ns = now
+                if status.episode != self._log_episode:
+                    self._log_episode = status.episode
+                    self._actions.clear()
+                if status.step > 0:  # one row per control step of this episode
+                    self._actions.append(status.action)
             with self._episode_seen:
                 self._episode_seen.notify_all()
 
@@ -423,6 +440,35 @@ class LiberoRobot:
                 },
             }
             self._wake.notify_all()
+
+    def episode_actions(self) -> tuple[int, np.ndarray]:
+        """(init state index, the OSC actions applied so far in this episode, steps × 7)."""
+        with self._lock:
+            rows = list(self._actions)
+            init_index = self._status.init_index
+        return init_index, np.array(rows).reshape(-1, 7)
+
+    def replay(
+        self, init_index: int, actions: np.ndarray, timeout_s: float = 120.0
+    ) -> dict[str, Any]:
+        """Step `actions` open-loop from init state `init_index` in the worker (a new episode
+        starts after it): {"success", "success_step", "steps", "seconds"}. Blocks."""
+        with self._episode_seen:
+            self._replayed = None
+        self._send_control(
+            {
+                "type": "replay",
+                "init_index": int(init_index),
+                "_arrays": {"actions": np.asarray(actions, dtype=np.float64).reshape(-1, 7)},
+            }
+        )
+        deadline = time.monotonic() + timeout_s
+        with self._episode_seen:
+            while self._replayed is None:
+                if time.monotonic() > deadline or self.health().fault:
+                    raise RuntimeError("the LIBERO worker did not finish the replay")
+                self._episode_seen.wait(0.1)
+            return dict(self._replayed)
 
     def halt(self) -> None:
         self._send_control({"type": "halt"})

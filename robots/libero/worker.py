@@ -92,11 +92,14 @@ class Worker:
         self.hold_target: tuple[np.ndarray, np.ndarray, float] | None = None
 
     # -- environment --------------------------------------------------------------------------
-    def reset(self) -> None:
+    def reset(self, init_index: int | None = None) -> None:
         """The next of the benchmark's init states (as LIBERO's evaluation cycles them)."""
         self.env.reset()
-        k = self.next_init % len(self.init_states)
-        self.next_init += 1
+        if init_index is None:
+            k = self.next_init % len(self.init_states)
+            self.next_init += 1
+        else:
+            k = init_index % len(self.init_states)
         self.obs = self.env.set_init_state(self.init_states[k])
         self.init_index = k
         self.episode += 1
@@ -131,6 +134,34 @@ class Worker:
         if not self.success and bool(self.env.check_success()):
             self.success = True
             self.success_step = self.steps
+
+    def replay(self, init_index: int, actions: np.ndarray) -> None:
+        """Step recorded OSC actions open-loop from an init state, as fast as it goes.
+
+        Answers `replayed` (success, success_step); then a fresh episode starts from the next
+        init state. Progress messages every 20 steps keep the server's watchdog quiet.
+        """
+        self.reset(init_index)
+        success_step = -1
+        t0 = time.monotonic()
+        for i, action in enumerate(np.asarray(actions, dtype=np.float64).reshape(-1, 7)):
+            self.obs, _r, _d, _info = self.env.step(action)
+            if success_step < 0 and bool(self.env.check_success()):
+                success_step = i + 1
+            if i % 20 == 19:
+                wire.send(self.sock, {"type": "progress", "step": i + 1})
+        wire.send(
+            self.sock,
+            {
+                "type": "replayed",
+                "init_index": init_index,
+                "steps": len(actions),
+                "success": success_step > 0,
+                "success_step": success_step,
+                "seconds": round(time.monotonic() - t0, 3),
+            },
+        )
+        self.reset()
 
     # -- messages -----------------------------------------------------------------------------
     def ready_message(self) -> dict[str, Any]:
@@ -196,6 +227,8 @@ class Worker:
             self.target = (p, R, self.target[2])
         elif kind == "reset":
             self.reset()
+        elif kind == "replay":
+            self.replay(int(header.get("init_index", 0)), arrays["actions"])
         elif kind == "stop":
             return False
         else:
