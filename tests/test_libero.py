@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from robots import libero
-from robots.libero import osc, wire
+from robots.libero import dataset, osc, wire
 from robots.libero.driver import LiberoRobot, default_python
 from robots.libero.tasks import PAPER_TASKS, UnknownTask, catalog, resolve_task
 from robots.spec import EndEffectorPose, RobotCommand
@@ -54,6 +54,22 @@ def test_osc_delta_points_at_the_target_and_stays_in_limits() -> None:
     R_z = osc.quat_wxyz_to_mat(np.array([np.cos(0.1), 0.0, 0.0, np.sin(0.1)]))  # 0.2 rad about z
     rot = osc.delta_action(np.zeros(3), R, np.zeros(3), R_z, 0.0)
     np.testing.assert_allclose(rot[3:6], [0.0, 0.0, 0.4], atol=1e-9)  # 0.2 rad / 0.5 rad
+
+
+def test_lerobot_libero_state_matches_robosuites_axis_angle() -> None:
+    # robosuite's eef quaternion with the gripper pointing down: w ≈ 0, x ≈ 1 (angle just over π).
+    wxyz = np.array([-0.0044, 0.99996, 0.0049, -0.006])
+    state = dataset.libero_state([0.1, 0.2, 1.1], wxyz, [0.02, -0.02])
+    assert state.shape == (8,)
+    angle = 2 * np.arccos(-0.0044)
+    np.testing.assert_allclose(
+        state[3:6], np.array([0.99996, 0.0049, -0.006]) * angle / np.sqrt(1 - 0.0044**2), rtol=1e-9
+    )
+    assert state[3] > 3.1  # no flip to −π near π, as robosuite's quat2axisangle
+    np.testing.assert_allclose(dataset.libero_state([0, 0, 0], [1, 0, 0, 0], [0, 0])[3:6], 0.0)
+    f = dataset.features()
+    assert f["observation.state"]["shape"] == [8] and f["action"]["shape"] == [7]
+    assert "observation.images.image" in f and "observation.images.wrist_image" in f
 
 
 def test_catalog_has_the_suites_and_the_papers_tasks() -> None:

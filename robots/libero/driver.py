@@ -70,6 +70,7 @@ class LiberoStatus:
     success: bool = False
     success_step: int = -1
     action: np.ndarray = field(default_factory=lambda: np.zeros(7))  # the OSC delta applied
+    gripper_qpos: np.ndarray = field(default_factory=lambda: np.zeros(2))  # finger joints [m]
     step_ms: float = 0.0
     body_pos: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     body_wxyz: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
@@ -319,6 +320,7 @@ class LiberoRobot:
                 success=bool(header.get("success", False)),
                 success_step=int(header.get("success_step", -1)),
                 action=arrays["action"],
+                gripper_qpos=arrays["gripper_qpos"],
                 step_ms=float(header.get("step_ms", 0.0)),
                 body_pos=arrays["body_pos"],
                 body_wxyz=arrays["body_wxyz"],

@@ -1,0 +1,56 @@
+"""What a LIBERO episode looks like in LeRobot's own LIBERO datasets (the layout to record in).
+
+LeRobot's LIBERO datasets (converted from LIBERO's demonstrations) carry, per step:
+`observation.images.image` and `observation.images.wrist_image` (agentview and eye-in-hand,
+256×256 RGB), `observation.state` (8: end-effector position, its orientation as robosuite's
+axis-angle, the two gripper finger joints), `action` (7: the OSC_POSE delta and the gripper
+command, each in [-1, 1]) and the language instruction as the task. `libero_sample` computes
+state and action from one worker step, exactly as robosuite's observations define them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+Array = npt.NDArray[np.float64]
+
+STATE_NAMES = ["x", "y", "z", "roll", "pitch", "yaw", "gripper", "gripper"]
+ACTION_NAMES = ["x", "y", "z", "roll", "pitch", "yaw", "gripper"]
+IMAGE_KEYS = {"scene": "observation.images.image", "wrist": "observation.images.wrist_image"}
+IMAGE_SIZE = (256, 256)  # (height, width) of LeRobot's LIBERO images
+
+
+def quat_to_axis_angle(wxyz: npt.ArrayLike) -> Array:
+    """robosuite's `quat2axisangle` (angle 2·acos(w), so in [0, 2π): no flip near π)."""
+    w, x, y, z = (float(v) for v in np.asarray(wxyz, dtype=np.float64))
+    w = float(np.clip(w, -1.0, 1.0))
+    den = float(np.sqrt(1.0 - w * w))
+    if den < 1e-8:
+        return np.zeros(3)
+    return np.array([x, y, z]) * 2.0 * float(np.arccos(w)) / den
+
+
+def libero_state(
+    ee_pos: npt.ArrayLike, ee_wxyz: npt.ArrayLike, gripper_qpos: npt.ArrayLike
+) -> Array:
+    """The 8-D `observation.state` of LeRobot's LIBERO datasets."""
+    return np.concatenate(
+        [
+            np.asarray(ee_pos, dtype=np.float64),
+            quat_to_axis_angle(ee_wxyz),
+            np.asarray(gripper_qpos, dtype=np.float64),
+        ]
+    )
+
+
+def features() -> dict[str, dict[str, object]]:
+    """The LeRobot features of the LIBERO layout (the recorder adds xrteach's own after these)."""
+    h, w = IMAGE_SIZE
+    image = {"dtype": "video", "shape": [h, w, 3], "names": ["height", "width", "rgb"]}
+    return {
+        IMAGE_KEYS["scene"]: dict(image),
+        IMAGE_KEYS["wrist"]: dict(image),
+        "observation.state": {"dtype": "float32", "shape": [8], "names": {"motors": STATE_NAMES}},
+        "action": {"dtype": "float32", "shape": [7], "names": {"motors": ACTION_NAMES}},
+    }
