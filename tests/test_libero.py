@@ -115,9 +115,13 @@ def test_worker_solves_replays_and_a_killed_worker_is_a_fault() -> None:
         assert robot.health().ok and len(state.q) == 7 and not state.task.success
         p0, wxyz = state.end_effectors["right"].position.copy(), state.end_effectors["right"].wxyz
         drawer = state.task.objects[DRAWER].position
-        _drive(robot, np.array([drawer[0], drawer[1] + 0.19, p0[2]]), wxyz)
-        reached = robot.state().end_effectors["right"].position
-        np.testing.assert_allclose(reached, [drawer[0], drawer[1] + 0.19, p0[2]], atol=0.01)
+        goal = np.array([drawer[0], drawer[1] + 0.19, p0[2]])
+        _drive(robot, goal, wxyz)
+        # The worker keeps servoing to the newest target: it gets within 1 cm (time: machine load).
+        assert wait_for(
+            lambda: np.linalg.norm(robot.state().end_effectors["right"].position - goal) < 0.01,
+            timeout=5,
+        ), robot.state().end_effectors["right"].position
         _drive(robot, np.array([drawer[0], drawer[1] + 0.19, drawer[2] + 0.18]), wxyz)
         _drive(robot, np.array([drawer[0], drawer[1] - 0.06, drawer[2] + 0.18]), wxyz)
         task = robot.state().task

@@ -378,6 +378,8 @@ class LiberoRobot:
             self._wake.notify_all()
         if proc is None:
             return
+        if self._fault is not None and self._fault[0] == "worker_hung":
+            proc.kill()  # a hung worker reads no `stop`
         if sock is not None and proc.poll() is None:
             with contextlib.suppress(OSError):
                 wire.send(sock, {"type": "stop"})
