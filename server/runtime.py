@@ -33,14 +33,12 @@ SWITCH_INTERVAL_S = 0.0005
 def make_robot(settings: Settings) -> Robot:
     """The robot `--robot` and `--backend` name (not started; drivers connect in `start()`)."""
     setup = get_setup(settings.robot)
-    backend = settings.backend
-    if backend == "sim" and setup.make_sim is None:  # libero: the worker is its simulation
-        backend = setup.default_backend
+    backend = setup.backend_for(settings.backend)  # libero: "sim" is its worker
+    if backend is None:
+        raise UnknownBackend(settings.robot, settings.backend, setup.backends)
     if backend == "sim" and setup.make_sim is not None:
         return setup.make_sim()
-    factory = setup.drivers.get(backend)
-    if factory is None:
-        raise UnknownBackend(settings.robot, backend, setup.backends)
+    factory = setup.drivers[backend]
     return factory(DriverRequest(host=settings.robot_host, options=settings.model_dump()))
 
 

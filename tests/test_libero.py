@@ -9,6 +9,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import httpx
 import numpy as np
 import pytest
 
@@ -167,6 +168,10 @@ def _xr(delta_base: np.ndarray) -> np.ndarray:
     return delta_base[0] * FORWARD + delta_base[1] * LEFT + delta_base[2] * UP
 
 
+def _ee(server: RunningServer) -> np.ndarray:
+    return np.array(server.status()["robot"]["end_effectors"]["right"]["position"])
+
+
 def test_scripted_operator_closes_the_drawer(server: RunningServer) -> None:
     status = server.status()
     robot = status["robot"]
@@ -186,10 +191,13 @@ def test_scripted_operator_closes_the_drawer(server: RunningServer) -> None:
             np.array([drawer[0], drawer[1] - 0.06, drawer[2] + 0.18]),
         ]
         at = ee
-        for goal in waypoints:
+        for i, goal in enumerate(waypoints):
             streamer.move_right(_xr(goal - at), duration_s=float(np.linalg.norm(goal - at)) / 0.12)
             at = goal
-            time.sleep(0.4)
+            if i < len(waypoints) - 1:  # (the last one pushes the drawer until it stops)
+                assert wait_for(
+                    lambda g=goal: np.linalg.norm(_ee(server) - g) < 0.015, timeout=5
+                ), f"waypoint {i}: at {_ee(server)}, wanted {goal}; {server.status()['teleop']}"
         assert wait_for(lambda: server.status()["robot"]["task"]["success"], timeout=5), (
             server.status()["robot"]
         )
@@ -197,3 +205,33 @@ def test_scripted_operator_closes_the_drawer(server: RunningServer) -> None:
         assert task["success_step"] > 0
     finally:
         streamer.stop()
+
+
+def _worker_pids(server: RunningServer) -> list[int]:
+    """The LIBERO worker(s) this test's server started (its child processes running worker.py)."""
+    pid = server.process.pid
+    children: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        text = (task / "children").read_text().split()
+        children += [int(c) for c in text]
+    return [c for c in children if b"worker.py" in Path(f"/proc/{c}/cmdline").read_bytes()]
+
+
+def test_a_killed_worker_is_a_fault_not_a_crash(server: RunningServer) -> None:
+    (pid,) = _worker_pids(server)
+    os.kill(pid, signal.SIGKILL)
+    assert wait_for(lambda: server.status()["robot"]["health"]["fault"], timeout=5)
+    status = server.status()  # the server still answers
+    assert status["robot"]["health"]["fault_code"] == "worker_exited"
+    assert status["teleop"]["state"] != "engaged"
+    assert server.post("/api/teleop/engage").status_code == 409  # blocked until recovered
+    # Recover starts a new worker (env build, seconds): a longer timeout than other calls.
+    r = httpx.post(
+        server.base_url + "/api/robot/recover",
+        json={"confirm": True},
+        headers=server.auth,
+        timeout=120,
+    )
+    assert r.status_code == 200, r.text
+    assert wait_for(lambda: server.status()["robot"]["health"]["ok"], timeout=10)
+    assert _worker_pids(server) != [pid]
