@@ -88,7 +88,15 @@ def _task(key: str, duration_s: float, render_size: tuple[int, int]) -> dict[str
 
 
 def run(duration_s: float = 6.0) -> dict[str, Any]:
-    return {key: _task(key, duration_s, (320, 240)) for key in PAPER_TASKS}
+    from bench.bench_setups import pipeline
+
+    out = {}
+    for key in PAPER_TASKS:
+        out[key] = _task(key, duration_s, (320, 240))
+        # ControlLoop.step at 20 Hz: clutched mapping → pose targets → command (no IK).
+        control = pipeline("libero", duration_s=4.0, libero_task=key)
+        out[key]["control_step_ms"] = control["step_ms"]
+    return out
 
 
 if __name__ == "__main__":

@@ -194,8 +194,10 @@ def dexterous(n_repeat: int = 3) -> dict[str, Any]:
 
 
 # -- the control pipeline ---------------------------------------------------------------------------
-def pipeline(setup_name: str, duration_s: float = 2.0) -> dict[str, Any]:
-    """`ControlLoop.step` (retarget + IK + command) at the setup's rate, with the sim running."""
+def pipeline(setup_name: str, duration_s: float = 2.0, **settings_extra: Any) -> dict[str, Any]:
+    """`ControlLoop.step` (retarget + IK + command) at the setup's rate, with the sim running
+    (libero: the worker; `settings_extra` e.g. libero_task="libero_90/0")."""
+    from robots.base import DriverRequest
     from robots.registry import get_setup
     from server.config import Settings
     from server.control import ControlLoop, ReceivedFrame
@@ -205,11 +207,11 @@ def pipeline(setup_name: str, duration_s: float = 2.0) -> dict[str, Any]:
     from server.telemetry import Telemetry
 
     setup = get_setup(setup_name)
-    assert setup.make_sim is not None
-    robot = setup.make_sim()
+    settings = Settings(robot=setup_name, **settings_extra)
+    robot = setup.default_robot(DriverRequest(host="", options=settings.model_dump()))
     spec = robot.spec
     session = Session()
-    loop = ControlLoop(robot, session, LatestSlot(), Telemetry(), Settings(robot=setup_name))
+    loop = ControlLoop(robot, session, LatestSlot(), Telemetry(), settings)
     two = len(spec.arms) == 2
     period = 1.0 / spec.control_rate_hz
 

@@ -31,6 +31,7 @@ SUITES = [
     "bench.bench_video",
     "bench.bench_twin",
     "bench.bench_franka",
+    "bench.bench_libero",
 ]
 RESULTS = REPO / "bench" / "results.json"
 DOC = REPO / "docs" / "benchmarks.md"
@@ -268,6 +269,20 @@ def _franka_rows(r: dict[str, Any]) -> list[str]:
             f"| command → handed to franky | {_pp(s['command_to_send_ms'])} | |",
             f"| franky-sim speed (robot clock / wall clock) | {s['franky_sim_realtime_factor']} | 1 |",
         ]
+
+
+def _libero_rows(r: dict[str, Any]) -> list[str]:
+    rows = [
+        "| task | launch | env.step | command → state | steps/s | control step | render 2 cams 320×240 |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for key, t in r.items():
+        c = t.get("control_step_ms", {})
+        rows.append(
+            f"| `{key}` {t['language']} | {t['launch_s']} s | p50 {t['step_ms_p50']} / p99 "
+            f"{t['step_ms_p99']} ms | p50 {t['round_trip_ms_p50']} / p99 {t['round_trip_ms_p99']} ms "
+            f"| {t['steps_per_s']} | {_pp(c)} | {t['render_two_cameras_320x240_ms_p50']} ms |"
+        )
     return rows
 
 
@@ -278,6 +293,7 @@ SECTIONS = {
     "video": ("Camera feeds over WebRTC", _video_rows),
     "twin": ("Robot twin in the headset", _twin_rows),
     "franka": ("Franka FR3 through franky, against franky-sim", _franka_rows),
+    "libero": ("LIBERO worker (the paper's three tasks, 20 Hz)", _libero_rows),
 }
 
 
