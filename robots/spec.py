@@ -79,6 +79,9 @@ class RobotSpec:
     collision_min_distance: float = 0.03  # [m]
     # What stands in for what, how the operator maps onto it (shown by `xrteach robots`, docs).
     notes: str = ""
+    # The backend reports a task with a success check (`RobotState.task`): episodes record it
+    # per frame (`next.success`) and end, kept, shortly after it first passes.
+    task_success: bool = False
 
     @property
     def joint_names(self) -> tuple[str, ...]:

@@ -3,6 +3,7 @@ and a killed worker being a fault (docs/libero.md). Needs `.venv-libero` (`make 
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import time
@@ -11,6 +12,7 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 
 from robots import libero
@@ -18,6 +20,7 @@ from robots.libero import dataset, osc, wire
 from robots.libero.driver import LiberoRobot, default_python
 from robots.libero.tasks import PAPER_TASKS, UnknownTask, catalog, resolve_task
 from robots.spec import EndEffectorPose, RobotCommand
+from server.recording.check import check_dataset
 from tests.conftest import RunningServer, start_server
 from tests.setup_helpers import FORWARD, LEFT, LOADED_MACHINE, UP, start_operator, wait_for
 
@@ -153,9 +156,14 @@ def test_worker_solves_replays_and_a_killed_worker_is_a_fault() -> None:
 
 # -- end to end over /ws --------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RunningServer]:
+def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return Path(tmp_path_factory.mktemp("libero"))
+
+
+@pytest.fixture(scope="module")
+def server(workdir: Path) -> Iterator[RunningServer]:
     srv = start_server(
-        Path(tmp_path_factory.mktemp("libero")),
+        workdir,
         "--robot", "libero", "--libero-task", DRAWER_TASK, *LOADED_MACHINE,
         timeout_s=180,
     )  # fmt: skip
@@ -172,13 +180,15 @@ def _ee(server: RunningServer) -> np.ndarray:
     return np.array(server.status()["robot"]["end_effectors"]["right"]["position"])
 
 
-def test_scripted_operator_closes_the_drawer(server: RunningServer) -> None:
+def test_scripted_operator_closes_the_drawer(server: RunningServer, workdir: Path) -> None:
     status = server.status()
     robot = status["robot"]
     assert robot["backend"] == "libero" and robot["task"]["name"] == DRAWER_TASK
     assert robot["task"]["success"] is False
     drawer = np.array(robot["task"]["objects"][DRAWER])
     streamer = start_operator(server)
+    r = server.post("/api/recording/start", {"task": robot["task"]["language"]})
+    assert r.status_code == 200, r.text
     try:
         streamer.set_right(pinch=1.0)  # a closed gripper pushes
         r = server.post("/api/teleop/engage")
@@ -203,8 +213,20 @@ def test_scripted_operator_closes_the_drawer(server: RunningServer) -> None:
         )
         task = server.status()["robot"]["task"]
         assert task["success_step"] > 0
+        # Success ends the episode (kept, after a 0.5 s tail), with `next.success` per frame.
+        assert wait_for(lambda: not server.status()["recording"]["active"], timeout=5)
     finally:
         streamer.stop()
+    dataset = workdir / "dataset"
+    assert wait_for(lambda: check_dataset(dataset) == [], timeout=5), check_dataset(dataset)
+    info = json.loads((dataset / "meta" / "info.json").read_text())
+    assert info["total_episodes"] == 1
+    assert info["features"]["next.success"]["dtype"] == "bool"
+    table = pq.read_table(next((dataset / "data").rglob("*.parquet")))
+    success = table["next.success"].to_pylist()
+    assert success[0] is False and success[-1] is True
+    tail = len(success) - success.index(True)
+    assert 0.3 * 30 <= tail <= 1.0 * 30, tail  # ended ~0.5 s after success (30 fps)
 
 
 def _worker_pids(server: RunningServer) -> list[int]:

@@ -45,6 +45,7 @@ SPEC = RobotSpec(
     workspace_max=(0.30, 0.45, 1.45),
     cameras=("scene", "wrist"),  # LIBERO's agentview and robot0_eye_in_hand
     mapping="cartesian",
+    task_success=True,
     notes="the clutched hand mapping gives pose targets; the worker turns them into OSC deltas",
 )
 

@@ -118,6 +118,8 @@ def build_features(
         "observation.hand.capture_time": _scalar("float64", "unix_time_s"),
         "action.command_time": _scalar("float64", "unix_time_s"),  # 0: never commanded
     }
+    if spec.task_success:  # LeRobot's name: the task's success check passed (LIBERO)
+        features["next.success"] = _scalar("bool", "success")
     for name in cameras:
         features[f"observation.camera_time.{name}"] = _scalar("float64", "unix_time_s")
     for name, (height, width) in cameras.items():

@@ -38,6 +38,7 @@ from server.slots import LatestSlot
 log = logging.getLogger(__name__)
 
 MAX_TASK_CHARS = 500
+SUCCESS_TAIL_NS = 500_000_000  # recorded after the task's success check first passes
 
 
 class RecordingError(SessionError):
@@ -81,6 +82,7 @@ class Recorder:
         self._stop = threading.Event()
         self._started_ns = 0
         self.dropped = 0
+        self.ended_on_success = 0  # episodes ended (kept) by their task's success
         self.error: str | None = None
         self.last_episode: CommittedEpisode | None = None
         # Measurements of the current/last episode's thread (benchmarks and logs read them).
@@ -325,6 +327,8 @@ class Recorder:
             if cmd is not None and cmd.t_ns
             else 0.0,
         }
+        if spec.task_success:
+            values["next.success"] = state.task is not None and state.task.success
         fresh = received is not None and now_ns - received.t_recv_ns <= self.session.stale_after_ns
         if received is not None and fresh:
             frame = received.frame
@@ -394,6 +398,8 @@ class Recorder:
         writer_thread.start()
         t0 = time.monotonic_ns()
         k = 0
+        unsolved_seen = False  # success must happen during this episode to end it
+        solved_ns = 0
         try:
             while not failure:
                 target = t0 + k * period_ns
@@ -404,6 +410,13 @@ class Recorder:
                     break
                 now = time.monotonic_ns()
                 values, images = self._sample(now, to_unix)
+                if "next.success" in values:
+                    if not values["next.success"]:
+                        unsolved_seen, solved_ns = True, 0
+                    elif unsolved_seen and not solved_ns:
+                        solved_ns = now
+                    elif solved_ns and now - solved_ns >= SUCCESS_TAIL_NS:
+                        self._end_on_success(writer)
                 due = (now - t0) // period_ns + 1  # grid slots up to now
                 n = max(1, due - k)
                 while not failure:
@@ -435,6 +448,21 @@ class Recorder:
             writer.discard()
             if self._writer is writer:  # no lock: stop() may hold it while joining this thread
                 self._writer = None
+
+    def _end_on_success(self, writer: EpisodeWriter) -> None:
+        """The task succeeded (and a short tail is recorded): keep the episode, from a helper
+        thread, since `stop()` joins this one."""
+        self.ended_on_success += 1
+        log.info("episode %d: the task succeeded; ending it (kept)", writer.episode_index)
+
+        def end() -> None:
+            try:
+                self.stop(keep=True)
+            except RecordingError as exc:  # the operator stopped it in the same instant
+                log.info("ending the succeeded episode: %s", exc.message)
+
+        self._stop.set()
+        threading.Thread(target=end, name="recorder-success", daemon=True).start()
 
     def _write(
         self,
