@@ -257,3 +257,23 @@ def test_a_killed_worker_is_a_fault_not_a_crash(server: RunningServer) -> None:
     assert r.status_code == 200, r.text
     assert wait_for(lambda: server.status()["robot"]["health"]["ok"], timeout=10)
     assert _worker_pids(server) != [pid]
+
+
+def test_estop_holds_the_pose_the_worker_measures(server: RunningServer) -> None:
+    streamer = start_operator(server)
+    try:
+        assert wait_for(lambda: server.post("/api/teleop/engage").status_code == 200, timeout=5)
+        time.sleep(0.3)
+        start = _ee(server)
+        streamer.move_right(_xr(np.array([0.0, 0.0, 0.08])), duration_s=0.4)  # up 8 cm, fast
+        r = server.post("/api/estop", {"reason": "test"})
+        assert r.status_code == 200, r.text
+        time.sleep(0.2)
+        at_stop = _ee(server)
+        time.sleep(0.8)
+        held = _ee(server)
+        assert np.linalg.norm(held - at_stop) < 0.01, (at_stop, held)  # holds, no drift
+        assert held[2] - start[2] < 0.07  # stopped short of the target, not carried on
+    finally:
+        server.post("/api/estop/clear")
+        streamer.stop()
