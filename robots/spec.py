@@ -82,6 +82,10 @@ class RobotSpec:
     # The backend reports a task with a success check (`RobotState.task`): episodes record it
     # per frame (`next.success`) and end, kept, shortly after it first passes.
     task_success: bool = False
+    # How episodes store `observation.state` / `action`: "joints" (positions + gripper
+    # closures, joint targets) or "libero" (LeRobot's LIBERO datasets: 8-D end-effector state,
+    # 7-D OSC_POSE delta action; robots/libero/dataset.py).
+    dataset_layout: Literal["joints", "libero"] = "joints"
 
     @property
     def joint_names(self) -> tuple[str, ...]:

@@ -222,7 +222,17 @@ def test_scripted_operator_closes_the_drawer(server: RunningServer, workdir: Pat
     info = json.loads((dataset / "meta" / "info.json").read_text())
     assert info["total_episodes"] == 1
     assert info["features"]["next.success"]["dtype"] == "bool"
+    # LeRobot's LIBERO layout: 8-D end-effector state, 7-D OSC delta action in [-1, 1].
+    assert info["features"]["observation.state"]["shape"] == [8]
+    assert info["features"]["action"]["shape"] == [7]
     table = pq.read_table(next((dataset / "data").rglob("*.parquet")))
+    state = np.array(table["observation.state"].to_pylist())
+    action = np.array(table["action"].to_pylist())
+    ee_path = np.array(table["observation.ee_pose"].to_pylist())[:, :3]
+    np.testing.assert_allclose(state[:, :3], ee_path, atol=1e-6)
+    assert np.abs(action).max() <= 1.0 + 1e-6
+    assert (action[len(action) // 2 :, 6] > 0.9).all()  # the closed gripper while pushing
+    assert np.abs(action[:, :3]).max() > 0.2  # it moved
     success = table["next.success"].to_pylist()
     assert success[0] is False and success[-1] is True
     tail = len(success) - success.index(True)

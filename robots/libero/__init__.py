@@ -46,6 +46,7 @@ SPEC = RobotSpec(
     cameras=("scene", "wrist"),  # LIBERO's agentview and robot0_eye_in_hand
     mapping="cartesian",
     task_success=True,
+    dataset_layout="libero",
     notes="the clutched hand mapping gives pose targets; the worker turns them into OSC deltas",
 )
 

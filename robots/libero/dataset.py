@@ -13,6 +13,9 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from robots.libero import osc
+from robots.spec import RobotCommand, RobotState
+
 Array = npt.NDArray[np.float64]
 
 STATE_NAMES = ["x", "y", "z", "roll", "pitch", "yaw", "gripper", "gripper"]
@@ -54,3 +57,27 @@ def features() -> dict[str, dict[str, object]]:
         "observation.state": {"dtype": "float32", "shape": [8], "names": {"motors": STATE_NAMES}},
         "action": {"dtype": "float32", "shape": [7], "names": {"motors": ACTION_NAMES}},
     }
+
+
+def libero_sample(state: RobotState, command: RobotCommand | None) -> tuple[Array, Array]:
+    """(8-D state, 7-D action) for one recorded sample of the `libero` setup.
+
+    The state is the worker's newest measurement; the action is the OSC delta the worker's next
+    step applies from it towards the newest command's target (osc.delta_action with LIBERO's
+    limits, as in the worker; recorded at the control rate these are its actions). Never
+    commanded: the worker holds its pose with the gripper open (zero delta, −1).
+    """
+    ee = state.end_effectors["right"]
+    width = state.gripper_widths.get("right", 0.0)
+    obs = libero_state(ee.position, ee.wxyz, [width / 2, -width / 2])
+    target = command.ee_targets.get("right") if command is not None else None
+    if command is None or target is None:
+        return obs, np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
+    action = osc.delta_action(
+        np.asarray(ee.position),
+        osc.quat_wxyz_to_mat(np.asarray(ee.wxyz)),
+        np.asarray(target.position),
+        osc.quat_wxyz_to_mat(np.asarray(target.wxyz)),
+        command.grippers.get("right", 0.0),
+    )
+    return obs, action

@@ -57,8 +57,21 @@ def _scalar(dtype: str, name: str) -> dict[str, Any]:
 
 
 def state_names(spec: RobotSpec) -> list[str]:
-    """Joint positions, then one closure (0 open … 1 closed) per gripper."""
+    """Joint positions, then one closure (0 open … 1 closed) per gripper (LIBERO: its 8-D)."""
+    if spec.dataset_layout == "libero":
+        from robots.libero.dataset import STATE_NAMES
+
+        return list(STATE_NAMES)
     return list(spec.joint_names) + [f"{g}_gripper" for g in spec.gripper_names]
+
+
+def action_names(spec: RobotSpec) -> list[str]:
+    """The action's names: the state's (joint targets), or LIBERO's 7-D OSC delta."""
+    if spec.dataset_layout == "libero":
+        from robots.libero.dataset import ACTION_NAMES
+
+        return list(ACTION_NAMES)
+    return state_names(spec)
 
 
 def ee_names(spec: RobotSpec) -> list[str]:
@@ -85,7 +98,7 @@ def build_features(
     }
     features: dict[str, dict[str, Any]] = {
         "observation.state": _vector(state_names(spec)),
-        "action": _vector(state_names(spec)),
+        "action": _vector(action_names(spec)),
         "observation.velocity": _vector(list(spec.joint_names)),
         "observation.ee_pose": _vector(ee_names(spec)),
         "observation.ee_target": _vector(ee_names(spec)),

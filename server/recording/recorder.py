@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from robots.base import Robot
+from robots.libero.dataset import libero_sample
 from robots.spec import RobotSpec
 from server.control import ControlLoop, ReceivedFrame
 from server.inputs import SOURCES, controller_section
@@ -279,7 +280,9 @@ class Recorder:
         grippers = [state.grippers.get(g, 0.0) for g in spec.gripper_names]
         obs_state = np.concatenate([state.q, grippers])
         cmd = snap.command
-        if cmd is None:
+        if spec.dataset_layout == "libero":  # LeRobot's LIBERO layout (8-D state, OSC action)
+            obs_state, action = libero_sample(state, cmd)
+        elif cmd is None:
             action = obs_state  # never commanded: the robot holds where it is
         else:
             parts: list[Any] = []
