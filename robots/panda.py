@@ -7,6 +7,7 @@ import numpy as np
 
 from robots.menagerie import load_spec
 from robots.scene_parts import add_bowl, add_cube, add_scene_camera, add_table
+from robots.scene_tasks import SceneTask, cube_in_bowl
 from robots.spec import ArmSpec, RobotSpec
 
 MENAGERIE_NAME = "franka_emika_panda"
@@ -54,6 +55,13 @@ def kinematic_model() -> mujoco.MjModel:
     return spec.compile()
 
 
+TASK = SceneTask(
+    name="panda/cube_in_bowl",
+    language="put the cube in the bowl",
+    check=cube_in_bowl(),
+    objects=("cube", "bowl"),
+)
+
 SPEC = RobotSpec(
     setup="panda",
     description="Franka Emika Panda with its parallel gripper, on a table with a 5 cm cube and a bowl",
@@ -73,6 +81,7 @@ SPEC = RobotSpec(
     workspace_min=(0.15, -0.6, 0.2),
     workspace_max=(0.85, 0.6, 0.9),
     cameras=("scene", "wrist"),
+    task_success=True,
 )
 
 

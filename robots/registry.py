@@ -86,7 +86,7 @@ def _panda_sim() -> MujocoSim:
             from_q=panda.gripper_closure,
         )
     }
-    return MujocoSim(panda.SPEC, panda.build_scene(), grippers)
+    return MujocoSim(panda.SPEC, panda.build_scene(), grippers, task=panda.TASK)
 
 
 def _fr3_sim() -> MujocoSim:

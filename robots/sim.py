@@ -12,7 +12,8 @@ import mujoco
 import numpy as np
 
 from robots.base import RobotHealth, SimAccess
-from robots.spec import EndEffectorPose, RobotCommand, RobotSpec, RobotState
+from robots.scene_tasks import SceneTask
+from robots.spec import EndEffectorPose, RobotCommand, RobotSpec, RobotState, TaskState
 
 log = logging.getLogger(__name__)
 
@@ -46,10 +47,15 @@ class MujocoSim:
         grippers: dict[str, GripperDriver],
         *,
         realtime: bool = True,
+        task: SceneTask | None = None,
     ) -> None:
         self.spec = spec
         self.model = model
         self.data = mujoco.MjData(model)
+        # The scene's task and its success check (robots/scene_tasks.py), per episode.
+        self.task = task
+        self._episode = 0
+        self._success_time = -1.0  # sim time of the first pass this episode, −1 before
         self._realtime = realtime
         self._grippers = grippers
         self._lock = threading.Lock()
@@ -202,6 +208,8 @@ class MujocoSim:
     def _home(self) -> None:
         """Home configuration, objects back in place, grippers open (caller holds the lock)."""
         mujoco.mj_resetData(self.model, self.data)  # also zeroes MuJoCo's warning counters
+        self._episode += 1
+        self._success_time = -1.0
         self._bad_warnings = 0
         for arm in self.spec.arms:
             for j, q in zip(arm.joint_names, arm.home_q, strict=True):
@@ -300,6 +308,31 @@ class MujocoSim:
             fingertips=tips,
             robot_time_s=float(d.time),
             dq=self._velocities(),
+            task=self._task_state(),
+        )
+
+    def _task_state(self) -> TaskState | None:
+        task = self.task
+        if task is None:
+            return None
+        d = self.data
+        if self._success_time < 0 and task.check(self.model, d):
+            self._success_time = float(d.time)
+        dt = float(self.model.opt.timestep)
+        return TaskState(
+            name=task.name,
+            language=task.language,
+            episode=self._episode,
+            step=round(d.time / dt),
+            success=self._success_time >= 0,
+            success_step=round(self._success_time / dt) if self._success_time >= 0 else -1,
+            objects={
+                name: EndEffectorPose(
+                    position=d.xpos[self.model.body(name).id].copy(),
+                    wxyz=d.xquat[self.model.body(name).id].copy(),
+                )
+                for name in task.objects
+            },
         )
 
     def _run(self) -> None:

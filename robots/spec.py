@@ -127,7 +127,7 @@ class TaskState:
     name: str  # "libero_90/0"
     language: str  # the instruction ("close the top drawer of the cabinet")
     episode: int  # counts resets (1 = the first episode since start)
-    step: int  # control steps since the episode began
+    step: int  # the backend's steps since the episode began (LIBERO: control; sim: physics)
     success: bool  # the task's success check passed in this episode (it stays True)
     success_step: int = -1  # the step it first passed, -1 before
     # Poses of the scene's objects and fixtures [m, world frame]: for scripted operators.
