@@ -269,6 +269,7 @@ def _franka_rows(r: dict[str, Any]) -> list[str]:
             f"| command → handed to franky | {_pp(s['command_to_send_ms'])} | |",
             f"| franky-sim speed (robot clock / wall clock) | {s['franky_sim_realtime_factor']} | 1 |",
         ]
+    return rows
 
 
 def _libero_rows(r: dict[str, Any]) -> list[str]:
