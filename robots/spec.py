@@ -70,7 +70,7 @@ class HandSpec:
         return tuple(f for f, _ in self.fingertip_sites)
 
 
-Mapping = Literal["ik", "stretch"]
+Mapping = Literal["ik", "stretch", "cartesian"]
 
 
 @dataclass(frozen=True)
@@ -87,7 +87,8 @@ class RobotSpec:
     workspace_max: tuple[float, float, float] = (1.0, 1.0, 1.5)
     cameras: tuple[str, ...] = ()
     hands: tuple[HandSpec, ...] = ()
-    # "ik": end-effector targets through mink; "stretch": the paper's direct joint mapping.
+    # "ik": end-effector targets through mink; "stretch": the paper's direct joint mapping;
+    # "cartesian": no IK, the backend takes the end-effector targets (LIBERO's OSC_POSE).
     mapping: Mapping = "ik"
     # Groups of geoms (geom or body names in the kinematic model) kept apart by a mink
     # CollisionAvoidanceLimit.
@@ -95,6 +96,13 @@ class RobotSpec:
     collision_min_distance: float = 0.03  # [m]
     # What stands in for what, how the operator maps onto it (shown by `xrteach robots`, docs).
     notes: str = ""
+    # The backend reports a task with a success check (`RobotState.task`): episodes record it
+    # per frame (`next.success`) and end, kept, shortly after it first passes.
+    task_success: bool = False
+    # How episodes store `observation.state` / `action`: "joints" (positions + gripper
+    # closures, joint targets) or "libero" (LeRobot's LIBERO datasets: 8-D end-effector state,
+    # 7-D OSC_POSE delta action; robots/libero/dataset.py).
+    dataset_layout: Literal["joints", "libero"] = "joints"
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -130,6 +138,20 @@ class EndEffectorPose:
 
 
 @dataclass(frozen=True)
+class TaskState:
+    """The task a simulation checks (LIBERO's benchmark tasks): its episode and success."""
+
+    name: str  # "libero_90/0"
+    language: str  # the instruction ("close the top drawer of the cabinet")
+    episode: int  # counts resets (1 = the first episode since start)
+    step: int  # the backend's steps since the episode began (LIBERO: control; sim: physics)
+    success: bool  # the task's success check passed in this episode (it stays True)
+    success_step: int = -1  # the step it first passed, -1 before
+    # Poses of the scene's objects and fixtures [m, world frame]: for scripted operators.
+    objects: dict[str, EndEffectorPose] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
 class RobotState:
     """A snapshot of the robot, taken by the backend's own thread."""
 
@@ -146,6 +168,8 @@ class RobotState:
     gripper_widths: dict[str, float] = field(default_factory=dict)
     # Fingertip positions [m] in the robot base frame, per hand and finger.
     fingertips: dict[str, dict[str, Array]] = field(default_factory=dict)
+    # The task and its success check, where the backend has one (LIBERO).
+    task: TaskState | None = None
 
 
 @dataclass(frozen=True)

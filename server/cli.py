@@ -173,7 +173,7 @@ def serve(args: argparse.Namespace) -> int:
     except UnknownSetup as exc:
         print(f"xrteach: --robot: {exc}", file=sys.stderr)
         return 2
-    if settings.backend not in setup.backends:
+    if setup.backend_for(settings.backend) is None:
         print(
             f"xrteach: --backend: setup {settings.robot!r} can be driven by "
             f"{', '.join(setup.backends)}, not {settings.backend!r} (see `xrteach robots`)",
@@ -243,7 +243,8 @@ def robots_cmd(_: argparse.Namespace) -> int:
     from robots.registry import get_setup, setup_names
 
     for name in setup_names():
-        spec = get_setup(name).spec
+        setup = get_setup(name)
+        spec = setup.spec
         dof = len(spec.arm_joint_names)
         grippers = len(spec.gripper_names)
         cams = ", ".join(spec.cameras) or "none"
@@ -254,6 +255,8 @@ def robots_cmd(_: argparse.Namespace) -> int:
             f"{spec.control_rate_hz:.0f} Hz, cameras: {cams}, backends: {backends} — "
             f"{spec.description}"
         )
+        for line in setup.details() if setup.details is not None else ():
+            print(line)
     return 0
 
 

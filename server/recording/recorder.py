@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from robots.base import Robot
+from robots.libero.dataset import libero_sample
 from robots.spec import RobotSpec
 from server.control import ControlLoop, ReceivedFrame
 from server.inputs import SOURCES, controller_section
@@ -39,6 +40,7 @@ from server.text import control_character, printable
 log = logging.getLogger(__name__)
 
 MAX_TASK_CHARS = 500
+SUCCESS_TAIL_NS = 500_000_000  # recorded after the task's success check first passes
 
 
 class RecordingError(SessionError):
@@ -82,6 +84,7 @@ class Recorder:
         self._stop = threading.Event()
         self._started_ns = 0
         self.dropped = 0
+        self.ended_on_success = 0  # episodes ended (kept) by their task's success
         self.error: str | None = None
         self.last_episode: CommittedEpisode | None = None
         # Measurements of the current/last episode's thread (benchmarks and logs read them).
@@ -295,7 +298,9 @@ class Recorder:
         grippers = [state.grippers.get(g, 0.0) for g in spec.gripper_names]
         obs_state = np.concatenate([state.q, grippers])
         cmd = snap.command
-        if cmd is None:
+        if spec.dataset_layout == "libero":  # LeRobot's LIBERO layout (8-D state, OSC action)
+            obs_state, action = libero_sample(state, cmd)
+        elif cmd is None:
             action = obs_state  # never commanded: the robot holds where it is
         else:
             parts: list[Any] = []
@@ -343,6 +348,8 @@ class Recorder:
             if cmd is not None and cmd.t_ns
             else 0.0,
         }
+        if spec.task_success:
+            values["next.success"] = state.task is not None and state.task.success
         fresh = received is not None and now_ns - received.t_recv_ns <= self.session.stale_after_ns
         if received is not None and fresh:
             frame = received.frame
@@ -412,6 +419,8 @@ class Recorder:
         writer_thread.start()
         t0 = time.monotonic_ns()
         k = 0
+        unsolved_seen = False  # success must happen during this episode to end it
+        solved_ns = 0
         try:
             while not failure:
                 target = t0 + k * period_ns
@@ -422,6 +431,13 @@ class Recorder:
                     break
                 now = time.monotonic_ns()
                 values, images = self._sample(now, to_unix)
+                if "next.success" in values:
+                    if not values["next.success"]:
+                        unsolved_seen, solved_ns = True, 0
+                    elif unsolved_seen and not solved_ns:
+                        solved_ns = now
+                    elif solved_ns and now - solved_ns >= SUCCESS_TAIL_NS:
+                        self._end_on_success(writer)
                 due = (now - t0) // period_ns + 1  # grid slots up to now
                 n = max(1, due - k)
                 while not failure:
@@ -453,6 +469,21 @@ class Recorder:
             writer.discard()
             if self._writer is writer:  # no lock: stop() may hold it while joining this thread
                 self._writer = None
+
+    def _end_on_success(self, writer: EpisodeWriter) -> None:
+        """The task succeeded (and a short tail is recorded): keep the episode, from a helper
+        thread, since `stop()` joins this one."""
+        self.ended_on_success += 1
+        log.info("episode %d: the task succeeded; ending it (kept)", writer.episode_index)
+
+        def end() -> None:
+            try:
+                self.stop(keep=True)
+            except RecordingError as exc:  # the operator stopped it in the same instant
+                log.info("ending the succeeded episode: %s", exc.message)
+
+        self._stop.set()
+        threading.Thread(target=end, name="recorder-success", daemon=True).start()
 
     def _write(
         self,

@@ -119,7 +119,10 @@ def replay_episode(
         )
     fps = int(info["fps"])
 
-    sim: Any = get_setup(setup_name).make_sim()
+    make_sim = get_setup(setup_name).make_sim
+    if make_sim is None:
+        raise ReplayError(f"setup {setup_name!r} has no MuJoCo scene of ours to replay in")
+    sim: Any = make_sim()
     model, data = sim.model, sim.data
     n_joints = len(spec.joint_names)
     for name, q in zip(spec.joint_names, states[0, :n_joints], strict=True):

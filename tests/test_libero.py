@@ -1,0 +1,289 @@
+"""LIBERO: the worker protocol, the OSC mapping, a scripted operator solving a task over /ws,
+and a killed worker being a fault (docs/libero.md). Needs `.venv-libero` (`make install`)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from robots import libero
+from robots.libero import dataset, osc, wire
+from robots.libero.driver import LiberoRobot, default_python
+from robots.libero.tasks import PAPER_TASKS, UnknownTask, catalog, resolve_task
+from robots.spec import EndEffectorPose, RobotCommand
+from server.recording.check import check_dataset
+from tests.conftest import RunningServer, start_server
+from tests.setup_helpers import FORWARD, LEFT, LOADED_MACHINE, UP, start_operator, wait_for
+
+if not default_python().exists():  # pragma: no cover - `make install` creates it
+    pytest.fail(f"{default_python()} is missing: run `make install` (it creates .venv-libero)")
+
+DRAWER_TASK = "libero_90/0"  # "close the top drawer of the cabinet" (one of the paper's)
+DRAWER = "wooden_cabinet_1_cabinet_top"
+
+
+# -- no worker needed -------------------------------------------------------------------------
+def test_wire_round_trip_and_rejections() -> None:
+    q = np.arange(7, dtype=np.float64)
+    msg = wire.encode({"type": "state", "step": 3}, {"q": q, "img": np.zeros((2, 3, 3), np.uint8)})
+    header, arrays = wire.decode(msg[4:])
+    assert header == {"v": 1, "type": "state", "step": 3}
+    np.testing.assert_array_equal(arrays["q"], q)
+    assert arrays["img"].shape == (2, 3, 3) and arrays["img"].dtype == np.uint8
+    with pytest.raises(wire.WireError, match="version"):
+        wire.decode(wire.encode({"v": 2})[4:])
+    with pytest.raises(wire.WireError, match="trailing"):
+        wire.decode(msg[4:] + b"x")
+    with pytest.raises(wire.WireError, match="runs past"):
+        wire.decode(msg[4:-8])
+
+
+def test_osc_delta_points_at_the_target_and_stays_in_limits() -> None:
+    R = np.eye(3)
+    a = osc.delta_action(np.zeros(3), R, np.array([0.01, 0.0, -0.02]), R, 1.0)
+    np.testing.assert_allclose(a[:3], [0.2, 0.0, -0.4], atol=1e-12)  # error / 0.05 m
+    assert a[6] == 1.0  # closed
+    far = osc.delta_action(np.zeros(3), R, np.array([1.0, 0.5, 0.0]), R, 0.0)
+    np.testing.assert_allclose(far[:3], [1.0, 0.5, 0.0], atol=1e-12)  # shortened, same direction
+    assert far[6] == -1.0  # open
+    R_z = osc.quat_wxyz_to_mat(np.array([np.cos(0.1), 0.0, 0.0, np.sin(0.1)]))  # 0.2 rad about z
+    rot = osc.delta_action(np.zeros(3), R, np.zeros(3), R_z, 0.0)
+    np.testing.assert_allclose(rot[3:6], [0.0, 0.0, 0.4], atol=1e-9)  # 0.2 rad / 0.5 rad
+
+
+def test_lerobot_libero_state_matches_robosuites_axis_angle() -> None:
+    # robosuite's eef quaternion with the gripper pointing down: w ≈ 0, x ≈ 1 (angle just over π).
+    wxyz = np.array([-0.0044, 0.99996, 0.0049, -0.006])
+    state = dataset.libero_state([0.1, 0.2, 1.1], wxyz, [0.02, -0.02])
+    assert state.shape == (8,)
+    angle = 2 * np.arccos(-0.0044)
+    np.testing.assert_allclose(
+        state[3:6], np.array([0.99996, 0.0049, -0.006]) * angle / np.sqrt(1 - 0.0044**2), rtol=1e-9
+    )
+    assert state[3] > 3.1  # no flip to −π near π, as robosuite's quat2axisangle
+    np.testing.assert_allclose(dataset.libero_state([0, 0, 0], [1, 0, 0, 0], [0, 0])[3:6], 0.0)
+    f = dataset.features()
+    assert f["observation.state"]["shape"] == [8] and f["action"]["shape"] == [7]
+    assert "observation.images.image" in f and "observation.images.wrist_image" in f
+
+
+def test_catalog_has_the_suites_and_the_papers_tasks() -> None:
+    tasks = catalog()
+    assert {k: len(v) for k, v in tasks.items()} == {
+        "libero_spatial": 10, "libero_object": 10, "libero_goal": 10, "libero_90": 90,
+        "libero_10": 10,
+    }  # fmt: skip
+    languages = [resolve_task(k).language for k in PAPER_TASKS]
+    assert languages == [
+        "close the top drawer of the cabinet",
+        "turn on the stove",
+        "pick up the alphabet soup and put it in the basket",
+    ]
+    assert resolve_task("Turn on the  stove").key == "libero_90/20"  # the paper's, of three
+    with pytest.raises(UnknownTask, match="tasks 0…9"):
+        resolve_task("libero_goal/10")
+    with pytest.raises(UnknownTask, match="SUITE/INDEX"):
+        resolve_task("make coffee")
+
+
+# -- the worker ---------------------------------------------------------------------------------
+def _drive(robot: LiberoRobot, goal: np.ndarray, wxyz: np.ndarray, speed: float = 0.12) -> None:
+    """A driver-level scripted controller: 20 Hz pose targets along a straight line."""
+    start = robot.state().end_effectors["right"].position.copy()
+    n = max(1, int(np.linalg.norm(goal - start) / speed * 20))
+    for k in range(1, n + 1):
+        target = EndEffectorPose(start + (goal - start) * k / n, wxyz)
+        robot.command(RobotCommand({}, {"right": 1.0}, ee_targets={"right": target}))
+        time.sleep(0.05)
+    time.sleep(0.4)
+
+
+def test_worker_solves_replays_and_a_killed_worker_is_a_fault() -> None:
+    robot = LiberoRobot(libero.SPEC, resolve_task(DRAWER_TASK))
+    try:
+        robot.start()
+        assert wait_for(lambda: robot.state().task is not None, timeout=5)
+        state = robot.state()
+        assert (
+            state.task is not None and state.task.language == "close the top drawer of the cabinet"
+        )
+        assert robot.health().ok and len(state.q) == 7 and not state.task.success
+        p0, wxyz = state.end_effectors["right"].position.copy(), state.end_effectors["right"].wxyz
+        drawer = state.task.objects[DRAWER].position
+        goal = np.array([drawer[0], drawer[1] + 0.19, p0[2]])
+        _drive(robot, goal, wxyz)
+        # The worker keeps servoing to the newest target: it gets within 1 cm (time: machine load).
+        assert wait_for(
+            lambda: np.linalg.norm(robot.state().end_effectors["right"].position - goal) < 0.01,
+            timeout=5,
+        ), robot.state().end_effectors["right"].position
+        _drive(robot, np.array([drawer[0], drawer[1] + 0.19, drawer[2] + 0.18]), wxyz)
+        _drive(robot, np.array([drawer[0], drawer[1] - 0.06, drawer[2] + 0.18]), wxyz)
+        task = robot.state().task
+        assert task is not None and task.success and task.success_step > 0
+        # The episode's own OSC actions, replayed open-loop from its init state, succeed too.
+        init_index, actions = robot.episode_actions()
+        assert actions.shape[1] == 7 and len(actions) >= task.success_step
+        assert np.abs(actions).max() <= 1.0
+        replayed = robot.replay(init_index, actions)
+        assert replayed["success"], replayed
+        assert abs(replayed["success_step"] - task.success_step) <= 2
+        # A killed worker is a fault (commands ignored), and recover() starts a new one.
+        pid = int(robot.ready["pid"])
+        os.kill(pid, signal.SIGKILL)
+        assert wait_for(lambda: robot.health().fault, timeout=5)
+        health = robot.health()
+        assert health.fault_code == "worker_exited" and "recover" in (health.fault_text or "")
+        robot.command(
+            RobotCommand({}, {"right": 1.0}, ee_targets={"right": EndEffectorPose(p0, wxyz)})
+        )
+        robot.recover()
+        assert robot.health().ok and int(robot.ready["pid"]) != pid
+        assert wait_for(lambda: robot.state().task is not None and robot.health().ok, timeout=5)
+    finally:
+        robot.stop()
+    assert robot._proc is None  # joined, nothing left running
+
+
+# -- end to end over /ws --------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return Path(tmp_path_factory.mktemp("libero"))
+
+
+@pytest.fixture(scope="module")
+def server(workdir: Path) -> Iterator[RunningServer]:
+    srv = start_server(
+        workdir,
+        "--robot", "libero", "--libero-task", DRAWER_TASK, *LOADED_MACHINE,
+        timeout_s=180,
+    )  # fmt: skip
+    yield srv
+    srv.stop()
+
+
+def _xr(delta_base: np.ndarray) -> np.ndarray:
+    """A robot-base displacement as the operator's wrist motion (scale 1, head yaw 0)."""
+    return delta_base[0] * FORWARD + delta_base[1] * LEFT + delta_base[2] * UP
+
+
+def _ee(server: RunningServer) -> np.ndarray:
+    return np.array(server.status()["robot"]["end_effectors"]["right"]["position"])
+
+
+def test_scripted_operator_closes_the_drawer(server: RunningServer, workdir: Path) -> None:
+    status = server.status()
+    robot = status["robot"]
+    assert robot["backend"] == "libero" and robot["task"]["name"] == DRAWER_TASK
+    assert robot["task"]["success"] is False
+    drawer = np.array(robot["task"]["objects"][DRAWER])
+    streamer = start_operator(server)
+    r = server.post("/api/recording/start", {"task": robot["task"]["language"]})
+    assert r.status_code == 200, r.text
+    try:
+        streamer.set_right(pinch=1.0)  # a closed gripper pushes
+        r = server.post("/api/teleop/engage")
+        assert r.status_code == 200, r.text
+        time.sleep(0.4)
+        ee = np.array(server.status()["robot"]["end_effectors"]["right"]["position"])
+        waypoints = [  # in front of the open drawer, down to its face height, push it home
+            np.array([drawer[0], drawer[1] + 0.19, ee[2]]),
+            np.array([drawer[0], drawer[1] + 0.19, drawer[2] + 0.18]),
+            np.array([drawer[0], drawer[1] - 0.06, drawer[2] + 0.18]),
+        ]
+        at = ee
+        for i, goal in enumerate(waypoints):
+            streamer.move_right(_xr(goal - at), duration_s=float(np.linalg.norm(goal - at)) / 0.12)
+            at = goal
+            if i < len(waypoints) - 1:  # (the last one pushes the drawer until it stops)
+                assert wait_for(
+                    lambda g=goal: np.linalg.norm(_ee(server) - g) < 0.015, timeout=5
+                ), f"waypoint {i}: at {_ee(server)}, wanted {goal}; {server.status()['teleop']}"
+        assert wait_for(lambda: server.status()["robot"]["task"]["success"], timeout=5), (
+            server.status()["robot"]
+        )
+        task = server.status()["robot"]["task"]
+        assert task["success_step"] > 0
+        # Success ends the episode (kept, after a 0.5 s tail), with `next.success` per frame.
+        assert wait_for(lambda: not server.status()["recording"]["active"], timeout=5)
+    finally:
+        streamer.stop()
+    dataset = workdir / "dataset"
+    assert wait_for(lambda: check_dataset(dataset) == [], timeout=5), check_dataset(dataset)
+    info = json.loads((dataset / "meta" / "info.json").read_text())
+    assert info["total_episodes"] == 1
+    assert info["features"]["next.success"]["dtype"] == "bool"
+    # LeRobot's LIBERO layout: 8-D end-effector state, 7-D OSC delta action in [-1, 1].
+    assert info["features"]["observation.state"]["shape"] == [8]
+    assert info["features"]["action"]["shape"] == [7]
+    table = pq.read_table(next((dataset / "data").rglob("*.parquet")))
+    state = np.array(table["observation.state"].to_pylist())
+    action = np.array(table["action"].to_pylist())
+    ee_path = np.array(table["observation.ee_pose"].to_pylist())[:, :3]
+    np.testing.assert_allclose(state[:, :3], ee_path, atol=1e-6)
+    assert np.abs(action).max() <= 1.0 + 1e-6
+    assert (action[len(action) // 2 :, 6] > 0.9).all()  # the closed gripper while pushing
+    assert np.abs(action[:, :3]).max() > 0.2  # it moved
+    success = table["next.success"].to_pylist()
+    assert success[0] is False and success[-1] is True
+    tail = len(success) - success.index(True)
+    assert 0.3 * 30 <= tail <= 1.0 * 30, tail  # ended ~0.5 s after success (30 fps)
+
+
+def _worker_pids(server: RunningServer) -> list[int]:
+    """The LIBERO worker(s) this test's server started (its child processes running worker.py)."""
+    pid = server.process.pid
+    children: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        text = (task / "children").read_text().split()
+        children += [int(c) for c in text]
+    return [c for c in children if b"worker.py" in Path(f"/proc/{c}/cmdline").read_bytes()]
+
+
+def test_a_killed_worker_is_a_fault_not_a_crash(server: RunningServer) -> None:
+    (pid,) = _worker_pids(server)
+    os.kill(pid, signal.SIGKILL)
+    assert wait_for(lambda: server.status()["robot"]["health"]["fault"], timeout=5)
+    status = server.status()  # the server still answers
+    assert status["robot"]["health"]["fault_code"] == "worker_exited"
+    assert status["teleop"]["state"] != "engaged"
+    assert server.post("/api/teleop/engage").status_code == 409  # blocked until recovered
+    # Recover starts a new worker (env build, seconds): a longer timeout than other calls.
+    r = httpx.post(
+        server.base_url + "/api/robot/recover",
+        json={"confirm": True},
+        headers=server.auth,
+        timeout=120,
+    )
+    assert r.status_code == 200, r.text
+    assert wait_for(lambda: server.status()["robot"]["health"]["ok"], timeout=10)
+    assert _worker_pids(server) != [pid]
+
+
+def test_estop_holds_the_pose_the_worker_measures(server: RunningServer) -> None:
+    streamer = start_operator(server)
+    try:
+        assert wait_for(lambda: server.post("/api/teleop/engage").status_code == 200, timeout=5)
+        time.sleep(0.3)
+        start = _ee(server)
+        streamer.move_right(_xr(np.array([0.0, 0.0, 0.08])), duration_s=0.4)  # up 8 cm, fast
+        r = server.post("/api/estop", {"reason": "test"})
+        assert r.status_code == 200, r.text
+        time.sleep(0.2)
+        at_stop = _ee(server)
+        time.sleep(0.8)
+        held = _ee(server)
+        assert np.linalg.norm(held - at_stop) < 0.01, (at_stop, held)  # holds, no drift
+        assert held[2] - start[2] < 0.07  # stopped short of the target, not carried on
+    finally:
+        server.post("/api/estop/clear")
+        streamer.stop()
