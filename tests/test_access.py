@@ -105,13 +105,16 @@ def test_viewer_cannot_drive_until_it_takes_over(server: RunningServer) -> None:
 
 
 def _role(ws: ClientConnection) -> str:
-    """The role in the newest status message (older ones queued up are skipped)."""
-    newest = recv_json(ws, "status", timeout=2.0)
+    """The role in the next status message, after skipping what is already queued.
+
+    Statuses come every 100 ms, so the one after the queue is at most one period old. (Waiting
+    for a gap in the stream instead never ends while statuses keep coming.)"""
     while True:
         try:
-            newest = recv_json(ws, "status", timeout=0.12)  # statuses come every 100 ms
+            recv_json(ws, timeout=0.01)
         except TimeoutError:
-            return str(newest["role"])
+            break
+    return str(recv_json(ws, "status", timeout=2.0)["role"])
 
 
 def _streamer_role(streamer: HandStreamer) -> str:
