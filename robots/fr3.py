@@ -10,13 +10,14 @@ The `sim` backend reuses the `panda` table scene with the same FR3 limits.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import mujoco
 import numpy as np
 
 from robots import panda
 from robots.base import DriverRequest, Robot
 from robots.menagerie import load_spec
-from robots.spec import ArmSpec, RobotSpec
 
 ARM_JOINTS = panda.ARM_JOINTS  # joint1 … joint7, the order libfranka uses
 # franky-sim's start pose (libfranka's "ready" pose with joint 7 at +45°).
@@ -70,25 +71,14 @@ def gripper_closure(width: float) -> float:
     return float(np.clip(1.0 - width / GRIPPER_MAX_WIDTH, 0.0, 1.0))
 
 
-SPEC = RobotSpec(
+# The Panda setup's spec (same kinematics, table and cameras) with FR3 limits and home.
+SPEC = replace(
+    panda.SPEC,
     setup="fr3",
     description="Franka Research 3 with the Franka Hand (real arm through franky, or simulated)",
-    arms=(
-        ArmSpec(
-            name="right",
-            joint_names=ARM_JOINTS,
-            ee_site=panda.EE_SITE,
-            home_q=HOME_Q,
-            gripper="right",
-            max_joint_velocity=2.0,
-            hand="right",
-        ),
-    ),
-    control_rate_hz=90.0,
+    arms=(replace(panda.SPEC.arms[0], home_q=HOME_Q),),
     kinematic_model=kinematic_model,
-    workspace_min=(0.15, -0.6, 0.2),
-    workspace_max=(0.85, 0.6, 0.9),
-    cameras=("scene", "wrist"),
+    task_success=False,
     notes=(
         "IK on Menagerie's Panda with FR3 joint limits (same kinematics as the FR3); "
         "--backend franka drives a real FR3 (or franky-sim) through franky"

@@ -74,34 +74,32 @@ class UnknownBackend(KeyError):
         )
 
 
+def _franka_hand() -> dict[str, GripperDriver]:
+    """The Franka Hand of the Panda and FR3 scenes."""
+    from robots import panda
+    from robots.sim import GripperDriver
+
+    driver = GripperDriver(
+        actuator="actuator8",
+        to_ctrl=panda.gripper_ctrl,
+        joint="finger_joint1",
+        from_q=panda.gripper_closure,
+    )
+    return {"right": driver}
+
+
 def _panda_sim() -> MujocoSim:
     from robots import panda
-    from robots.sim import GripperDriver, MujocoSim
+    from robots.sim import MujocoSim
 
-    grippers = {
-        "right": GripperDriver(
-            actuator="actuator8",
-            to_ctrl=panda.gripper_ctrl,
-            joint="finger_joint1",
-            from_q=panda.gripper_closure,
-        )
-    }
-    return MujocoSim(panda.SPEC, panda.build_scene(), grippers, task=panda.TASK)
+    return MujocoSim(panda.SPEC, panda.build_scene(), _franka_hand(), task=panda.TASK)
 
 
 def _fr3_sim() -> MujocoSim:
-    from robots import fr3, panda
-    from robots.sim import GripperDriver, MujocoSim
+    from robots import fr3
+    from robots.sim import MujocoSim
 
-    grippers = {
-        "right": GripperDriver(
-            actuator="actuator8",
-            to_ctrl=panda.gripper_ctrl,
-            joint="finger_joint1",
-            from_q=panda.gripper_closure,
-        )
-    }
-    return MujocoSim(fr3.SPEC, fr3.build_scene(), grippers)
+    return MujocoSim(fr3.SPEC, fr3.build_scene(), _franka_hand())
 
 
 def _franka_allegro_sim() -> MujocoSim:
