@@ -213,6 +213,13 @@ def test_gui_callbacks_drive_the_session_and_recording(app: _App) -> None:
     assert not rt.recorder.active and len(rt.recorder.episodes()) == len(episodes)
     dash._update_episodes()
     assert "pick the cube" in dash._gui["episodes"].content
+    # panda's task ("put the cube in the bowl") was not solved: the kept episode says so, and
+    # the status panel shows the task in progress.
+    assert episodes[-1]["success"] is False
+    assert "| pick the cube | 0." in dash._gui["episodes"].content
+    assert dash._gui["episodes"].content.rstrip().endswith("| no |")
+    dash._update_panels()
+    assert "**Task** put the cube in the bowl — in progress" in dash._gui["status"].content
 
 
 # -- who gets in ---------------------------------------------------------------------------------------

@@ -9,7 +9,8 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from robots.registry import get_setup
-from server.recording.check import check_dataset
+from server.recording.check import check_dataset, list_episodes
+from server.recording.layout import EPISODES_PATH
 from tests.conftest import RunningServer, start_server
 from tests.setup_helpers import (
     FORWARD,
@@ -84,6 +85,8 @@ def test_scripted_operator_puts_the_cube_in_the_bowl(tmp_path: Path) -> None:
             server.status()["robot"]["task"]
         )
         assert wait_for(lambda: not server.status()["recording"]["active"], timeout=5)
+        episodes = server.get("/api/episodes").json()["episodes"]
+        assert [e["success"] for e in episodes] == [True], episodes
     finally:
         streamer.stop()
         server.stop()
@@ -91,6 +94,9 @@ def test_scripted_operator_puts_the_cube_in_the_bowl(tmp_path: Path) -> None:
     assert wait_for(lambda: check_dataset(dataset) == [], timeout=5), check_dataset(dataset)
     success = pq.read_table(next((dataset / "data").rglob("*.parquet")))["next.success"].to_pylist()
     assert success[0] is False and success[-1] is True
+    # The episode's success is stored with it in meta/episodes (and listed).
+    assert pq.read_table(dataset / EPISODES_PATH)["success"].to_pylist() == [True]
+    assert [e["success"] for e in list_episodes(dataset)] == [True]
 
 
 def _xr(delta_base: np.ndarray) -> np.ndarray:

@@ -18,7 +18,7 @@ import {
 } from "./hud_layout";
 import type { Side } from "./protocol";
 import { inputsLine } from "./controllers";
-import { connectionText, type ClientState } from "./state";
+import { connectionText, taskText, type ClientState } from "./state";
 
 const CANVAS_W = 1024;
 const CANVAS_H = Math.round((CANVAS_W * PANEL_HEIGHT_M) / PANEL_WIDTH_M);
@@ -55,6 +55,7 @@ export function hudView(s: ClientState, nowMs: number, gestureProgress: number):
         : s.controllerAction && nowMs - s.controllerAction.atMs < CONFIRM_MS
           ? s.controllerAction.text
           : s.videoLine,
+      taskText(s),
     ],
     labels: {
       engage: s.teleop === "engaged" ? "Pause" : s.robotFault !== null ? "Recover" : "Engage",
@@ -249,7 +250,7 @@ export class Hud {
     c.textAlign = "left";
     c.font = "30px system-ui, sans-serif";
     view.lines.forEach((line, i) => {
-      c.fillStyle = line.startsWith("error") ? "#feb2b2" : "#e2e8f0";
+      c.fillStyle = line.startsWith("error") ? "#feb2b2" : line.startsWith("task: SUCCESS") ? "#68d391" : "#e2e8f0";
       c.fillText(line.slice(0, 60), 28, H * 0.2 + 14 + i * 40);
     });
     if (view.gestureProgress > 0) {

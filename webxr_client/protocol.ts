@@ -228,6 +228,16 @@ export interface ServerStatus {
     /** The backend's health (docs/real-robots.md); older servers: absent. */
     health?: { ok: boolean; fault_text: string | null; last_error: string | null };
     homing?: boolean;
+    /** The setup's task and its success check (LIBERO, our scenes' named tasks); else absent. */
+    task?: {
+      name: string;
+      language: string;
+      episode: number;
+      step: number;
+      success: boolean;
+      /** The step it first passed; -1 before. */
+      success_step: number;
+    };
   };
   teleop: {
     state: TeleopState;

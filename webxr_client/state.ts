@@ -70,6 +70,8 @@ export interface ClientState {
   /** What the robot's fault is (status robot.health), null while it is fine. */
   robotFault: string | null;
   homing: boolean;
+  /** The setup's task (status robot.task): its instruction and whether its check passed. */
+  task: { language: string; success: boolean; step: number; successStep: number } | null;
 }
 
 export function initialState(): ClientState {
@@ -107,6 +109,7 @@ export function initialState(): ClientState {
     message: null,
     robotFault: null,
     homing: false,
+    task: null,
   };
 }
 
@@ -127,6 +130,10 @@ function applyStatus(s: ClientState, st: ServerStatus, nowMs: number): void {
   const health = st.robot?.health;
   s.robotFault = health && !health.ok ? (health.fault_text ?? health.last_error ?? "robot not connected") : null;
   s.homing = st.robot?.homing ?? false;
+  const task = st.robot?.task;
+  s.task = task
+    ? { language: task.language || task.name, success: task.success, step: task.step, successStep: task.success_step }
+    : null;
   s.lastStatusMs = nowMs;
 }
 
@@ -170,6 +177,13 @@ export function handLook(s: ClientState, nowMs: number): HandLook {
   if (s.teleop === "engaged") return "engaged";
   if (s.teleop === "estopped") return "estopped";
   return "idle";
+}
+
+/** The task line of the HUD (and the page): empty when the setup has no task. */
+export function taskText(s: ClientState): string {
+  if (!s.task) return "";
+  const what = s.task.success ? `SUCCESS at step ${s.task.successStep}` : `in progress, step ${s.task.step}`;
+  return `task: ${what} (${s.task.language})`;
 }
 
 /** One line for humans: what the connection is doing. */

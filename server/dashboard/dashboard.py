@@ -56,6 +56,16 @@ def _md(text: object) -> str:
     return out
 
 
+SUCCESS_CELL = {True: "yes", False: "no", None: "–"}
+
+
+def task_text(task: dict[str, object]) -> str:
+    """The task's state in a few words: SUCCESS (at which step) or in progress."""
+    if task.get("success"):
+        return f"**SUCCESS** at step {task.get('success_step')}"
+    return f"in progress (step {task.get('step')})"
+
+
 class Dashboard:
     """`start()` serves it (the real port in `.port`), `stop()` ends it."""
 
@@ -431,6 +441,10 @@ class Dashboard:
             lines.append(f"**ROBOT FAULT** {what} — check the robot, then Recover (press twice)  ")
         if st["robot"]["homing"]:
             lines.append("**Homing** moving to the home configuration  ")
+        task = st["robot"].get("task")
+        if task is not None:  # the setup's task and its success check (LIBERO, our scenes)
+            what = _md(task.get("language") or task.get("name") or "")
+            lines.append(f"**Task** {what} — {task_text(task)}  ")
         if self.recorder is None:
             lines.append("**Recording** not available on this server")
         elif rec.get("active"):
@@ -458,12 +472,13 @@ class Dashboard:
                 episodes = []
                 log.debug("episode list failed: %s", exc)
             rows = [
-                f"| {e.get('index', '?')} | {_md(e.get('task', ''))} | {e.get('duration_s', 0):.1f} |"
+                f"| {e.get('index', '?')} | {_md(e.get('task', ''))} | {e.get('duration_s', 0):.1f} "
+                f"| {SUCCESS_CELL[e.get('success')]} |"
                 for e in episodes[-10:]
             ]
             text = (
                 f"{len(episodes)} episode(s); the last ones:\n\n"
-                "| # | task | s |\n|---|---|---|\n" + "\n".join(rows)
+                "| # | task | s | success |\n|---|---|---|---|\n" + "\n".join(rows)
                 if rows
                 else "*no episodes yet*"
             )

@@ -110,6 +110,7 @@ def list_episodes(root: Path) -> list[dict[str, Any]]:
             "length": int(r["length"]),
             "duration_s": round(int(r["length"]) / fps, 3),
             "cameras": cams,
+            "success": None if r.get("success") is None else bool(r["success"]),
         }
         for r in load_episodes(root, info)
     ]

@@ -60,12 +60,14 @@ def episodes_list(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(episodes, indent=2))
         return 0
-    print(f"{'index':>5}  {'frames':>6}  {'seconds':>7}  cameras  task")
+    print(f"{'index':>5}  {'frames':>6}  {'seconds':>7}  success  cameras  task")
     for e in episodes:
         cams = ",".join(e["cameras"]) or "-"
         task = printable(e["task"])  # a crafted dataset's task cannot drive the terminal
+        ok = {True: "yes", False: "no", None: "-"}[e["success"]]
         print(
-            f"{e['index']:>5}  {e['length']:>6}  {e['duration_s']:>7.2f}  {printable(cams)}  {task}"
+            f"{e['index']:>5}  {e['length']:>6}  {e['duration_s']:>7.2f}  {ok:>7}  "
+            f"{printable(cams)}  {task}"
         )
     total = sum(e["length"] for e in episodes)
     print(f"{len(episodes)} episode(s), {total} frames")

@@ -63,6 +63,11 @@ from server.recording.video import copy_first_frames, count_decodable_frames
 log = logging.getLogger(__name__)
 
 
+# Per frame: the task's success check passed (LeRobot's name); per episode: `success` in
+# meta/episodes, true when it passed during the episode.
+SUCCESS_KEY = "next.success"
+
+
 class DatasetMismatch(ValueError):
     """The folder holds a dataset of another setup, fps or camera set."""
 
@@ -74,6 +79,8 @@ class CommittedEpisode:
     length: int
     fps: int
     cameras: list[str]
+    # The task's success check passed during the episode (setups with a task, else None).
+    success: bool | None = None
 
     @property
     def duration_s(self) -> float:
@@ -86,6 +93,7 @@ class CommittedEpisode:
             "length": self.length,
             "duration_s": round(self.duration_s, 4),
             "cameras": self.cameras,
+            "success": self.success,
         }
 
 
@@ -193,6 +201,7 @@ class Dataset:
                 length=int(r["length"]),
                 fps=self.fps,
                 cameras=cams,
+                success=None if r.get("success") is None else bool(r["success"]),
             )
             for r in rows
         ]
@@ -277,6 +286,10 @@ class Dataset:
             "dataset_from_index": from_index,
             "dataset_to_index": from_index + n,
         }
+        success: bool | None = None
+        if SUCCESS_KEY in self.features:  # the episode's success, stored with it
+            success = bool(column_numpy(table, SUCCESS_KEY, (1,)).any())
+            row["success"] = success
         for key in vkeys:
             row[f"videos/{key}/chunk_index"] = c
             row[f"videos/{key}/file_index"] = f
@@ -307,6 +320,7 @@ class Dataset:
             length=n,
             fps=self.fps,
             cameras=[k.removeprefix("observation.images.") for k in vkeys],
+            success=success,
         )
 
     def _episode_stats(self, table: pa.Table, folder: Path, n: int) -> dict[str, st.Stats]:

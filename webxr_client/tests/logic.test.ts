@@ -5,8 +5,9 @@ import assert from "node:assert/strict";
 import { backoffDelayMs, BACKOFF_MAX_MS } from "../backoff";
 import { GESTURE_HOLD_MS, GestureDetector } from "../gestures";
 import { buttonAt, localToUv, onDragBar, PANEL_HEIGHT_M, PANEL_WIDTH_M, PokeDetector } from "../hud_layout";
-import { JOINT, POSE_FLOATS } from "../protocol";
-import { applyMessage, connectionChanged, connectionText, handLook, initialState } from "../state";
+import { hudView } from "../hud";
+import { JOINT, POSE_FLOATS, type ServerMessage, type ServerStatus } from "../protocol";
+import { applyMessage, connectionChanged, connectionText, handLook, initialState, taskText } from "../state";
 import { socketUrl } from "../transport";
 
 /** A left hand with every fingertip 8 cm from the thumb tip, then chosen tips moved onto the thumb. */
@@ -129,6 +130,29 @@ test("client state follows status, acks and errors; hands turn red on frame reje
   assert.equal(s.teleop, "unknown");
   connectionChanged(s, "connecting");
   assert.match(connectionText(s, 3000), /unreachable.*try 1/);
+});
+
+test("the task's success from status robot.task shows on the HUD (green line), absent without a task", () => {
+  const s = initialState();
+  const status = (task: ServerStatus["robot"]["task"]): ServerMessage => ({
+    type: "status",
+    protocol: 1,
+    robot: { setup: "libero", backend: "libero", end_effectors: {}, grippers: {}, ...(task ? { task } : {}) },
+    teleop: { state: "engaged", scale: 1, operator_connected: true },
+    input: { frames_accepted: 1, frames_rejected: 0, rate_hz: 20 },
+    latency_ms: { pipeline_p50: 1, pipeline_p99: 2 },
+    recording: { active: true, episode_index: 0, frames: 10 },
+  });
+  const task = { name: "libero_90/0", language: "close the top drawer of the cabinet", episode: 0, step: 40, success: false, success_step: -1 };
+  applyMessage(s, status(task), 0);
+  assert.equal(taskText(s), "task: in progress, step 40 (close the top drawer of the cabinet)");
+  assert.ok(hudView(s, 0, 0).lines.includes(taskText(s)));
+  applyMessage(s, status({ ...task, step: 130, success: true, success_step: 118 }), 50);
+  assert.deepEqual(s.task, { language: task.language, success: true, step: 130, successStep: 118 });
+  assert.match(hudView(s, 50, 0).lines.join("|"), /task: SUCCESS at step 118 \(close the top drawer/);
+  applyMessage(s, status(undefined), 100);
+  assert.equal(s.task, null);
+  assert.equal(taskText(s), "");
 });
 
 test("backoff doubles from 250 ms to at most 4 s with ±20 % jitter", () => {
