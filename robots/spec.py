@@ -147,6 +147,7 @@ class TaskState:
     step: int  # the backend's steps since the episode began (LIBERO: control; sim: physics)
     success: bool  # the task's success check passed in this episode (it stays True)
     success_step: int = -1  # the step it first passed, -1 before
+    init_state: int = -1  # the benchmark init state the episode started from (LIBERO), else -1
     # Poses of the scene's objects and fixtures [m, world frame]: for scripted operators.
     objects: dict[str, EndEffectorPose] = field(default_factory=dict)
 

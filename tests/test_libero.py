@@ -21,6 +21,8 @@ from robots.libero.driver import LiberoRobot, default_python
 from robots.libero.tasks import PAPER_TASKS, UnknownTask, catalog, resolve_task
 from robots.spec import EndEffectorPose, RobotCommand
 from server.recording.check import check_dataset
+from server.recording.layout import EPISODES_PATH
+from server.recording.replay import libero_step_actions, replay_libero_episode
 from tests.conftest import RunningServer, start_server
 from tests.setup_helpers import FORWARD, LEFT, LOADED_MACHINE, UP, start_operator, wait_for
 
@@ -74,6 +76,19 @@ def test_lerobot_libero_state_matches_robosuites_axis_angle() -> None:
     f = dataset.features()
     assert f["observation.state"]["shape"] == [8] and f["action"]["shape"] == [7]
     assert "observation.images.image" in f and "observation.images.wrist_image" in f
+
+
+def test_recorded_frames_become_one_action_per_worker_step() -> None:
+    """Frame k saw step steps[k]: steps after it, up to the next frame's, get its action; a
+    repeated step (two samples of one state) keeps the newest; steps before the first are holds."""
+    steps = np.array([3, 4, 4, 6])
+    actions = np.zeros((4, 7))
+    actions[:, 0] = [0.1, 0.2, 0.3, 0.4]
+    actions[:, 6] = [1.0, 1.0, -1.0, -1.0]
+    out, held = libero_step_actions(steps, actions)
+    assert held == 3 and out.shape == (6, 7)
+    np.testing.assert_allclose(out[:, 0], [0.0, 0.0, 0.0, 0.1, 0.3, 0.3])
+    np.testing.assert_allclose(out[:, 6], [1.0, 1.0, 1.0, 1.0, -1.0, -1.0])
 
 
 def test_catalog_has_the_suites_and_the_papers_tasks() -> None:
@@ -237,6 +252,18 @@ def test_scripted_operator_closes_the_drawer(server: RunningServer, workdir: Pat
     assert success[0] is False and success[-1] is True
     tail = len(success) - success.index(True)
     assert 0.3 * 30 <= tail <= 1.0 * 30, tail  # ended ~0.5 s after success (30 fps)
+    episodes = pq.read_table(dataset / EPISODES_PATH)
+    assert episodes["success"].to_pylist() == [True]  # stored with the episode
+    # `xrteach replay`: the recorded actions, stepped open-loop in a new worker from the init
+    # state the episode started from, close the drawer too, near the same step.
+    init = table["observation.libero.init_state"].to_pylist()
+    steps = np.array(table["observation.libero.step"].to_pylist())
+    assert len(set(init)) == 1 and init[0] >= 0 and (np.diff(steps) >= 0).all()
+    report = replay_libero_episode(dataset, 0)
+    assert report.recorded_success and report.success, report
+    assert report.task == DRAWER_TASK and report.init_state == init[0]
+    assert report.steps == steps[-1] and report.held_steps == steps[0]
+    assert abs(report.success_step - report.recorded_success_step) <= 10, report
 
 
 def _worker_pids(server: RunningServer) -> list[int]:

@@ -293,6 +293,7 @@ class LiberoRobot:
                 step=int(header.get("step", 0)),
                 success=bool(header.get("success", False)),
                 success_step=int(header.get("success_step", -1)),
+                init_state=int(header.get("init_index", -1)),
                 objects=objects,
             )
             gq = arrays["gripper_qpos"]

@@ -32,6 +32,11 @@ def add_commands(sub: Any) -> None:
     p_replay.add_argument(
         "--robot", default=None, help="robot setup to replay on (default: the dataset's)"
     )
+    p_replay.add_argument(
+        "--libero-task",
+        default=None,
+        help="LIBERO episodes: the task (SUITE/INDEX) when the episode's task is not its language",
+    )
     p_replay.add_argument("--json", action="store_true", help="print the report as JSON")
     p_replay.set_defaults(func=replay)
 
@@ -89,13 +94,30 @@ def episodes_check(args: argparse.Namespace) -> int:
 
 def replay(args: argparse.Namespace) -> int:
     from robots.registry import UnknownSetup
-    from server.recording.replay import ReplayError, replay_episode
+    from server.recording.check import load_info
+    from server.recording.files import DatasetError
+    from server.recording.replay import ReplayError, replay_episode, replay_libero_episode
 
     if _missing(args.dataset):
         return 2
     try:
+        robot_type = args.robot or load_info(args.dataset).get("robot_type")
+        if robot_type == "libero":  # in a LIBERO worker, from the episode's init state
+            libero = replay_libero_episode(args.dataset, args.episode, task=args.libero_task)
+            d = libero.as_dict()
+            if args.json:
+                print(json.dumps(d, indent=2))
+            else:
+                print(
+                    f"episode {d['episode']} on libero {d['task']} (init state {d['init_state']}): "
+                    f"{d['steps']} steps ({d['held_steps']} held before the recording); "
+                    f"recorded success {d['recorded_success']} at step "
+                    f"{d['recorded_success_step']}, replayed success {d['success']} at step "
+                    f"{d['success_step']} ({d['seconds']:.1f} s)"
+                )
+            return 0 if d["success"] == d["recorded_success"] else 1
         report = replay_episode(args.dataset, args.episode, setup=args.robot, progress=True)
-    except (ReplayError, UnknownSetup) as exc:
+    except (ReplayError, UnknownSetup, DatasetError) as exc:
         print(f"xrteach: {printable(exc)}", file=sys.stderr)
         return 2
     d = report.as_dict()

@@ -133,6 +133,9 @@ def build_features(
     }
     if spec.task_success:  # LeRobot's name: the task's success check passed (LIBERO)
         features["next.success"] = _scalar("bool", "success")
+    if spec.dataset_layout == "libero":  # where in the robot episode: for `xrteach replay`
+        features["observation.libero.init_state"] = _scalar("int64", "init_state")
+        features["observation.libero.step"] = _scalar("int64", "step")
     for name in cameras:
         features[f"observation.camera_time.{name}"] = _scalar("float64", "unix_time_s")
     for name, (height, width) in cameras.items():

@@ -350,6 +350,9 @@ class Recorder:
         }
         if spec.task_success:
             values["next.success"] = state.task is not None and state.task.success
+        if spec.dataset_layout == "libero":
+            values["observation.libero.init_state"] = state.task.init_state if state.task else -1
+            values["observation.libero.step"] = state.task.step if state.task else -1
         fresh = received is not None and now_ns - received.t_recv_ns <= self.session.stale_after_ns
         if received is not None and fresh:
             frame = received.frame

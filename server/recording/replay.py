@@ -173,3 +173,144 @@ def replay_episode(
         ee_path_replayed=ee_rep,
         ee_path_recorded=ee_rec[:, :, :3],
     )
+
+
+# -- LIBERO ----------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class LiberoReplayReport:
+    episode: int
+    task: str  # "libero_90/0"
+    init_state: int
+    frames: int
+    steps: int  # worker steps replayed (the recording's last step)
+    held_steps: int  # steps before the first recorded frame, replayed as holds
+    recorded_success: bool
+    recorded_success_step: int  # the worker step of the first frame with next.success, -1
+    success: bool  # the replay's
+    success_step: int
+    seconds: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "episode": self.episode,
+            "setup": "libero",
+            "task": self.task,
+            "init_state": self.init_state,
+            "frames": self.frames,
+            "steps": self.steps,
+            "held_steps": self.held_steps,
+            "recorded_success": self.recorded_success,
+            "recorded_success_step": self.recorded_success_step,
+            "success": self.success,
+            "success_step": self.success_step,
+            "seconds": self.seconds,
+        }
+
+
+def libero_step_actions(steps: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, int]:
+    """The recorded per-frame actions as one action per worker step 1..steps[-1].
+
+    Frame k saw the state after worker step steps[k] and recorded the action the worker's next
+    step applies from it: step s gets the action of the newest frame with steps[k] < s. Steps
+    before the first frame (the episode ran before the recording started) hold the pose with the
+    first frame's gripper command. Returns (actions, held steps).
+    """
+    last = int(steps[-1])
+    out = np.zeros((max(last, 0), 7))
+    held = int(min(max(int(steps[0]), 0), last))
+    out[:held, 6] = actions[0, 6]
+    # For step s (1-based), the newest frame k with steps[k] <= s - 1.
+    s = np.arange(1, last + 1)
+    k = np.searchsorted(steps, s - 1, side="right") - 1
+    valid = k >= 0
+    out[valid] = actions[k[valid]]
+    return out, held
+
+
+def replay_libero_episode(
+    root: Path, episode: int, *, task: str | None = None, timeout_s: float = 300.0
+) -> LiberoReplayReport:
+    """Step a recorded LIBERO episode's actions open-loop in a LIBERO worker, from the init
+    state it started from, and report the replay's success next to the recorded one."""
+    from robots import libero
+    from robots.base import RobotUnavailable
+    from robots.libero.driver import LiberoRobot
+    from robots.libero.tasks import UnknownTask, resolve_task
+
+    try:
+        info = load_info(root)
+        episodes = load_episodes(root, info)
+    except DatasetError as exc:
+        raise ReplayError(str(exc)) from exc
+    if not 0 <= episode < len(episodes):
+        raise ReplayError(f"no episode {episode}; {root} has {len(episodes)} episodes")
+    features = info["features"]
+    for key in ("action", "observation.libero.init_state", "observation.libero.step"):
+        if key not in features:
+            raise ReplayError(
+                f"{root / INFO_PATH}: feature {key!r} is missing: not a LIBERO recording of this "
+                "xrteach version (record again on --robot libero)"
+            )
+    row = episodes[episode]
+    try:
+        path = data_file(root, info, row)
+        table = pq.read_table(regular_file(root, path.relative_to(root), limit=1 << 40))
+        table = table.filter(table["episode_index"].to_numpy() == episode)
+        actions = column_numpy(table, "action", (7,)).astype(np.float64)
+        init = column_numpy(table, "observation.libero.init_state", (1,)).astype(np.int64)
+        steps = column_numpy(table, "observation.libero.step", (1,)).astype(np.int64)
+        success = (
+            column_numpy(table, "next.success", (1,)).astype(bool)
+            if "next.success" in table.column_names
+            else np.zeros(len(table), dtype=bool)
+        )
+    except DatasetError as exc:
+        raise ReplayError(str(exc)) from exc
+    except (KeyError, ValueError, TypeError, pa.ArrowException) as exc:
+        raise ReplayError(
+            f"episode {episode}'s data file cannot be replayed ({type(exc).__name__}: {exc}): "
+            f"`xrteach episodes check {root}` lists the problems"
+        ) from exc
+    if len(table) == 0 or not np.isfinite(actions).all():
+        raise ReplayError(
+            f"episode {episode} has no rows or non-finite actions: "
+            f"`xrteach episodes check {root}` lists the problems"
+        )
+    if np.any(init != init[0]) or init[0] < 0 or np.any(np.diff(steps) < 0):
+        raise ReplayError(
+            f"episode {episode} spans several LIBERO episodes (a reset while recording) or has "
+            "no init state: it cannot be replayed from one init state"
+        )
+    language = str(row["tasks"][0])
+    try:
+        libero_task = resolve_task(task or language)
+    except UnknownTask as exc:
+        raise ReplayError(
+            f"the episode's task {language!r} is not a LIBERO task: pass --libero-task SUITE/INDEX"
+            f" ({exc})"
+        ) from exc
+    step_actions, held = libero_step_actions(steps, actions)
+    rec_step = int(steps[int(np.argmax(success))]) if success.any() else -1
+    robot: LiberoRobot | None = None
+    try:
+        robot = LiberoRobot(libero.SPEC, libero_task)  # launches the worker
+        robot.start()
+        result = robot.replay(int(init[0]), step_actions, timeout_s=timeout_s)
+    except (RobotUnavailable, RuntimeError) as exc:
+        raise ReplayError(f"the LIBERO worker failed: {exc}") from exc
+    finally:
+        if robot is not None:
+            robot.stop()
+    return LiberoReplayReport(
+        episode=episode,
+        task=libero_task.key,
+        init_state=int(init[0]),
+        frames=len(table),
+        steps=len(step_actions),
+        held_steps=held,
+        recorded_success=bool(success.any()),
+        recorded_success_step=rec_step,
+        success=bool(result["success"]),
+        success_step=int(result["success_step"]),
+        seconds=float(result["seconds"]),
+    )
