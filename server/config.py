@@ -5,8 +5,16 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+# What --robot libero changes when the flag (or its XRTEACH_ variable) is not given.
+LIBERO_DEFAULTS: dict[str, object] = {
+    "fps": 20,
+    "camera_size": "256x256",
+    "camera_fps": 20.0,
+    "cameras": "all",
+}
 
 
 class Settings(BaseSettings):
@@ -132,6 +140,17 @@ class Settings(BaseSettings):
         10.0, gt=0, le=300, description="seconds a client has for a request's headers, and its body"
     )
     log_level: Literal["debug", "info", "warning", "error"] = "info"
+
+    @model_validator(mode="after")
+    def _setup_defaults(self) -> Settings:
+        """--robot libero records like LeRobot's LIBERO datasets unless told otherwise: at the
+        control rate (20 Hz), both cameras (agentview, wrist), 256×256 (docs/libero.md)."""
+        if self.robot == "libero":
+            given = self.model_fields_set
+            for name, value in LIBERO_DEFAULTS.items():
+                if name not in given:
+                    setattr(self, name, value)
+        return self
 
     def bind_host(self) -> str:
         if self.host is not None:

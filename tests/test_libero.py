@@ -180,6 +180,7 @@ def server(workdir: Path) -> Iterator[RunningServer]:
     srv = start_server(
         workdir,
         "--robot", "libero", "--libero-task", DRAWER_TASK, *LOADED_MACHINE,
+        "--cameras", "all",  # both recorded, at libero's default size
         timeout_s=180,
     )  # fmt: skip
     yield srv
@@ -240,6 +241,14 @@ def test_scripted_operator_closes_the_drawer(server: RunningServer, workdir: Pat
     # LeRobot's LIBERO layout: 8-D end-effector state, 7-D OSC delta action in [-1, 1].
     assert info["features"]["observation.state"]["shape"] == [8]
     assert info["features"]["action"]["shape"] == [7]
+    # --robot libero's defaults: the control rate, both cameras under LeRobot's LIBERO keys, 256².
+    assert info["fps"] == 20
+    for key in ("observation.images.image", "observation.images.wrist_image"):
+        assert info["features"][key]["shape"] == [256, 256, 3], info["features"][key]
+    assert not any(k.startswith("observation.images.scene") for k in info["features"])
+    stats = json.loads((dataset / "meta" / "stats.json").read_text())
+    for key in ("observation.images.image", "observation.images.wrist_image"):
+        assert np.max(stats[key]["std"]) > 0.02, stats[key]  # rendered scenes, not blank frames
     table = pq.read_table(next((dataset / "data").rglob("*.parquet")))
     state = np.array(table["observation.state"].to_pylist())
     action = np.array(table["action"].to_pylist())
@@ -251,7 +260,7 @@ def test_scripted_operator_closes_the_drawer(server: RunningServer, workdir: Pat
     success = table["next.success"].to_pylist()
     assert success[0] is False and success[-1] is True
     tail = len(success) - success.index(True)
-    assert 0.3 * 30 <= tail <= 1.0 * 30, tail  # ended ~0.5 s after success (30 fps)
+    assert 0.3 * 20 <= tail <= 1.0 * 20, tail  # ended ~0.5 s after success (20 fps)
     episodes = pq.read_table(dataset / EPISODES_PATH)
     assert episodes["success"].to_pylist() == [True]  # stored with the episode
     # `xrteach replay`: the recorded actions, stepped open-loop in a new worker from the init

@@ -78,7 +78,14 @@ def ee_names(spec: RobotSpec) -> list[str]:
     return [f"{arm.name}.{n}" for arm in spec.arms for n in POSE_NAMES]
 
 
-def camera_key(camera: str) -> str:
+def camera_key(camera: str, layout: str = "joints") -> str:
+    """The video feature of a camera; on the LIBERO layout the sim cameras get the keys of
+    LeRobot's LIBERO datasets (scene → observation.images.image, wrist → .wrist_image)."""
+    if layout == "libero":
+        from robots.libero.dataset import IMAGE_KEYS
+
+        if camera in IMAGE_KEYS:
+            return IMAGE_KEYS[camera]
     return VIDEO_PREFIX + camera
 
 
@@ -139,7 +146,7 @@ def build_features(
     for name in cameras:
         features[f"observation.camera_time.{name}"] = _scalar("float64", "unix_time_s")
     for name, (height, width) in cameras.items():
-        features[camera_key(name)] = {
+        features[camera_key(name, spec.dataset_layout)] = {
             "dtype": "video",
             "shape": [height, width, 3],
             "names": ["height", "width", "channels"],

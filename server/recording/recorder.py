@@ -285,7 +285,7 @@ class Recorder:
             **{
                 key: f"videos/{key}/chunk-{row[f'videos/{key}/chunk_index']:03d}/"
                 f"file-{row[f'videos/{key}/file_index']:03d}.mp4"
-                for key in (camera_key(c) for c in ep.cameras)
+                for key in (camera_key(c, self.spec.dataset_layout) for c in ep.cameras)
             },
         }
         return out
@@ -395,10 +395,12 @@ class Recorder:
         for name, cam in self.cameras.items():
             frame_c = cam.latest()
             if frame_c is None:
-                images[camera_key(name)] = np.zeros((cam.height, cam.width, 3), np.uint8)
+                images[camera_key(name, self.spec.dataset_layout)] = np.zeros(
+                    (cam.height, cam.width, 3), np.uint8
+                )
                 values[f"observation.camera_time.{name}"] = 0.0
             else:
-                images[camera_key(name)] = frame_c.rgb
+                images[camera_key(name, self.spec.dataset_layout)] = frame_c.rgb
                 values[f"observation.camera_time.{name}"] = to_unix + frame_c.t_capture_ns / 1e9
         return values, images
 
