@@ -13,6 +13,7 @@ import numpy as np
 from retarget.transforms import mat_to_quat
 from robots.menagerie import load_spec
 from robots.scene_parts import add_cube, add_scene_camera, add_table
+from robots.scene_tasks import SceneTask, cube_flipped
 from robots.spec import ArmSpec, HandSpec, RobotSpec
 
 MENAGERIE_NAME = "wonik_allegro"
@@ -206,6 +207,14 @@ def kinematic_model() -> mujoco.MjModel:
     return _floating_spec(scene=False).compile()
 
 
+# The setup's task (status, recording).
+TASK = SceneTask(
+    name="allegro/cube_flipped",
+    language="flip the cube onto another face",
+    check=cube_flipped(),
+    objects=("cube", "peg"),
+)
+
 SPEC = RobotSpec(
     setup="allegro",
     description=(
@@ -229,6 +238,7 @@ SPEC = RobotSpec(
     workspace_min=(0.1, -0.33, TABLE_TOP + 0.02),
     workspace_max=(0.75, 0.33, 0.7),
     cameras=("scene", "wrist"),
+    task_success=True,
     notes=(
         "A 6-DoF position-controlled virtual wrist (3 slides + yaw/pitch/roll hinges) stands in "
         "for the reference's free-floating Isaac Gym hand."

@@ -122,7 +122,7 @@ def _allegro_sim() -> MujocoSim:
     from robots import allegro
     from robots.sim import MujocoSim
 
-    return MujocoSim(allegro.SPEC, allegro.build_scene(), {})
+    return MujocoSim(allegro.SPEC, allegro.build_scene(), {}, task=allegro.TASK)
 
 
 def _xarm_gripper(prefix: str) -> GripperDriver:
@@ -149,7 +149,7 @@ def _xarm_bimanual_sim() -> MujocoSim:
     from robots.sim import MujocoSim
 
     grippers = {side: _xarm_gripper(f"{side}/") for side in ("left", "right")}
-    return MujocoSim(xb.SPEC, xb.build_scene(), grippers)
+    return MujocoSim(xb.SPEC, xb.build_scene(), grippers, task=xb.TASK)
 
 
 def _xarm7_driver(request: DriverRequest) -> Robot:

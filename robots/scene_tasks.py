@@ -39,3 +39,80 @@ def cube_in_bowl(
         return float(np.linalg.norm(data.qvel[dof : dof + 3])) < 0.05
 
     return check
+
+
+def _free_qpos0(model: mujoco.MjModel, body: str) -> np.ndarray:
+    """Where a free body starts (its free joint's qpos0 position)."""
+    adr = int(model.jnt_qposadr[model.body_jntadr[model.body(body).id]])
+    return np.asarray(model.qpos0[adr : adr + 3], dtype=np.float64)
+
+
+def _speed(model: mujoco.MjModel, data: mujoco.MjData, body: str) -> float:
+    dof = int(model.jnt_dofadr[model.body_jntadr[model.body(body).id]])
+    return float(np.linalg.norm(data.qvel[dof : dof + 3]))
+
+
+def _touching(model: mujoco.MjModel, data: mujoco.MjData, body: int, prefix: str) -> set[int]:
+    """Bodies whose names start with `prefix` that touch `body` now."""
+    out: set[int] = set()
+    for i in range(data.ncon):
+        c = data.contact[i]
+        b1, b2 = int(model.geom_bodyid[c.geom1]), int(model.geom_bodyid[c.geom2])
+        other = b2 if b1 == body else b1 if b2 == body else -1
+        if other >= 0 and model.body(other).name.startswith(prefix):
+            out.add(other)
+    return out
+
+
+def cube_flipped(cube: str = "cube", min_tilt_deg: float = 60.0) -> Check:
+    """The cube rests on another face: its face that was up at the start points at least
+    `min_tilt_deg` away from world up, its centre back at its resting height (±1 cm, so a cube
+    held up tilted does not count) and (nearly) still."""
+    cos_max = float(np.cos(np.radians(min_tilt_deg)))
+
+    def check(model: mujoco.MjModel, data: mujoco.MjData) -> bool:
+        c = model.body(cube).id
+        up = float(data.xmat[c][8])  # world z of the cube's own z axis (up at the start)
+        rest_z = float(_free_qpos0(model, cube)[2])
+        if up > cos_max or abs(float(data.xpos[c][2]) - rest_z) > 0.01:
+            return False
+        return _speed(model, data, cube) < 0.05
+
+    return check
+
+
+def held_up(obj: str, hand_prefix: str, lift: float = 0.05, min_contacts: int = 2) -> Check:
+    """`obj` is held at least `lift` above where it started, touched by at least
+    `min_contacts` bodies of the hand (a pinch: two fingers) and by nothing else."""
+
+    def check(model: mujoco.MjModel, data: mujoco.MjData) -> bool:
+        b = model.body(obj).id
+        if float(data.xpos[b][2]) - float(_free_qpos0(model, obj)[2]) < lift:
+            return False
+        return len(_touching(model, data, b, hand_prefix)) >= min_contacts and not (
+            _touching(model, data, b, "") - _touching(model, data, b, hand_prefix)
+        )
+
+    return check
+
+
+def handed_over(obj: str, giver: str, taker: str, lift: float = 0.05) -> Check:
+    """`obj` was held up by the `giver` arm's gripper alone, then by the `taker`'s alone (in
+    that order, within one episode). Stateful: a simulation time that went back (a reset)
+    starts over."""
+    giver_holds = held_up(obj, giver, lift, min_contacts=1)
+    taker_holds = held_up(obj, taker, lift, min_contacts=1)
+    # Per simulation (its MjData): [given, last sim time].
+    seen: dict[int, list[float]] = {}
+
+    def check(model: mujoco.MjModel, data: mujoco.MjData) -> bool:
+        state = seen.setdefault(id(data), [0.0, -1.0])
+        if float(data.time) < state[1]:
+            state[0] = 0.0
+        state[1] = float(data.time)
+        if not state[0]:
+            state[0] = float(giver_holds(model, data))
+            return False
+        return taker_holds(model, data)
+
+    return check

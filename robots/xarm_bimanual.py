@@ -17,6 +17,7 @@ from robots.scene_parts import (
     add_scene_camera,
     add_table,
 )
+from robots.scene_tasks import SceneTask, handed_over
 from robots.spec import RobotSpec
 
 ARM_Y = 0.3  # [m] each base sits ±0.3 m from the centre line
@@ -59,6 +60,14 @@ def kinematic_model() -> mujoco.MjModel:
     return _two_arms(scene=False).compile()
 
 
+# The cube in front of the left arm, lifted by the left gripper, then held by the right alone.
+TASK = SceneTask(
+    name="xarm7-bimanual/handover",
+    language="hand the cube from the left arm to the right arm",
+    check=handed_over("cube", giver="left/", taker="right/"),
+    objects=("cube", "cube2", "bowl"),
+)
+
 SPEC = RobotSpec(
     setup="xarm7-bimanual",
     description="two xArm7 with grippers side by side at a table with two cubes and a bowl",
@@ -77,6 +86,7 @@ SPEC = RobotSpec(
         (("right/link6", *(f"right/{p}" for p in _PROXIES)), ("table",)),
     ),
     collision_min_distance=0.04,
+    task_success=True,
     notes=(
         "Left hand drives the left arm, right hand the right arm; one clutch engages both arms "
         "together (each is anchored at its own hand and end effector at engage)."

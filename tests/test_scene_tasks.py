@@ -5,10 +5,12 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pyarrow.parquet as pq
 
 from robots.registry import get_setup
+from robots.spec import RobotCommand
 from server.recording.check import check_dataset, list_episodes
 from server.recording.layout import EPISODES_PATH
 from tests.conftest import RunningServer, start_server
@@ -85,6 +87,8 @@ def test_scripted_operator_puts_the_cube_in_the_bowl(tmp_path: Path) -> None:
             server.status()["robot"]["task"]
         )
         assert wait_for(lambda: not server.status()["recording"]["active"], timeout=5)
+        # (the commit runs after the recording stopped)
+        assert wait_for(lambda: server.get("/api/episodes").json()["episodes"], timeout=5)
         episodes = server.get("/api/episodes").json()["episodes"]
         assert [e["success"] for e in episodes] == [True], episodes
     finally:
@@ -105,3 +109,81 @@ def _xr(delta_base: np.ndarray) -> np.ndarray:
 
 def _ee(server: RunningServer) -> np.ndarray:
     return np.array(server.status()["robot"]["end_effectors"]["right"]["position"])
+
+
+def test_allegro_cube_flipped_by_a_push_counts_a_nudge_does_not() -> None:
+    """Sim-level scripted motion: a short torque about x rolls the 6 cm cube over (physics);
+    a weaker one only rocks it, and a cube held up tilted is not flipped."""
+    make_sim = get_setup("allegro").make_sim
+    assert make_sim is not None
+
+    def push(torque: float) -> tuple[bool, float]:
+        sim = make_sim()
+        m, d = sim.model, sim.data
+        c = m.body("cube").id
+        sim.step(200)
+        with sim._lock:
+            d.xfrc_applied[c, 3] = torque
+        for _ in range(10):  # 0.1 s
+            sim.step(5)
+        with sim._lock:
+            d.xfrc_applied[c, :] = 0.0
+        for _ in range(100):  # 2 s to settle
+            sim.step(10)
+        task = sim.state().task
+        assert task is not None and task.name == "allegro/cube_flipped"
+        return task.success, float(d.xmat[c][8])
+
+    flipped, up = push(0.03)
+    assert flipped and up < 0.5, up
+    flipped, up = push(0.02)
+    assert not flipped and up > 0.99, up
+    sim = make_sim()
+    m, d = sim.model, sim.data
+    cube = int(m.jnt_qposadr[m.body("cube").jntadr[0]])
+    with sim._lock:  # on its side, but 10 cm up: not resting on another face
+        d.qpos[cube + 2] += 0.1
+        d.qpos[cube + 3 : cube + 7] = [np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0]
+        mujoco.mj_forward(m, d)
+    assert sim.state().task is not None and not sim.state().task.success  # type: ignore[union-attr]
+
+
+def test_xarm_bimanual_handover_needs_left_then_right() -> None:
+    """Sim-level: each gripper closes on the cube and holds it up by friction (physics); the cube
+    goes from one gripper to the other by placement (no arm motion). Left then right succeeds;
+    right then left does not; a reset starts a new, unsolved episode."""
+    setup = get_setup("xarm7-bimanual")
+    assert setup.make_sim is not None
+    home = {a.name: np.array(a.home_q) for a in setup.spec.arms}
+
+    def run(order: tuple[str, str]) -> list[bool]:
+        sim = setup.make_sim()  # type: ignore[misc]
+        m, d = sim.model, sim.data
+        jnt = m.body("cube").jntadr[0]
+        adr, dof = int(m.jnt_qposadr[jnt]), int(m.jnt_dofadr[jnt])
+        sim.command(RobotCommand(arm_q=home, grippers={"left": 0.0, "right": 0.0}))
+        sim.step(100)
+        out = []
+        for side in order:
+            fingers = [d.xpos[m.body(f"{side}/{f}_finger").id] for f in ("left", "right")]
+            at = (fingers[0] + fingers[1]) / 2 + [0.0, 0.0, -0.05]  # between the pads
+            sim.command(RobotCommand(arm_q=home, grippers={s: float(s == side) for s in home}))
+            for _ in range(60):  # held there while the gripper closes
+                with sim._lock:
+                    d.qpos[adr : adr + 3] = at
+                    d.qpos[adr + 3 : adr + 7] = [1.0, 0.0, 0.0, 0.0]
+                    d.qvel[dof : dof + 6] = 0.0
+                sim.step(10)
+            for _ in range(50):  # let go: the gripper alone holds it
+                sim.step(10)
+            assert d.xpos[m.body("cube").id][2] > at[2] - 0.02, "the gripper dropped the cube"
+            task = sim.state().task
+            assert task is not None
+            out.append(task.success)
+        sim.reset()
+        task = sim.state().task
+        assert task is not None and not task.success
+        return out
+
+    assert run(("left", "right")) == [False, True]
+    assert run(("right", "left")) == [False, False]
