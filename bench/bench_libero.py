@@ -81,7 +81,11 @@ def _task(key: str, duration_s: float, render_size: tuple[int, int]) -> dict[str
             "round_trip_ms_p50": _pct(rtt, 50),
             "round_trip_ms_p99": _pct(rtt, 99),
             "steps_per_s": round(steps_per_s, 1),
-            f"render_two_cameras_{width}x{height}_ms_p50": _pct(times, 50),
+            "render_size": f"{width}x{height}",
+            "render_two_cameras_ms_p50": _pct(times, 50),
+            "render_two_cameras_ms_p99": _pct(times, 99),
+            # One render thread drawing both cameras in turn: the fps each camera can get.
+            "camera_fps_each": round(1e3 / _pct(times, 50), 1) if times else float("nan"),
         }
     finally:
         robot.stop()
@@ -92,7 +96,7 @@ def run(duration_s: float = 6.0) -> dict[str, Any]:
 
     out = {}
     for key in PAPER_TASKS:
-        out[key] = _task(key, duration_s, (320, 240))
+        out[key] = _task(key, duration_s, (256, 256))  # --robot libero's default camera size
         # ControlLoop.step at 20 Hz: clutched mapping → pose targets → command (no IK).
         control = pipeline("libero", duration_s=4.0, libero_task=key)
         out[key]["control_step_ms"] = control["step_ms"]

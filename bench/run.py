@@ -302,15 +302,18 @@ def _franka_rows(r: dict[str, Any]) -> list[str]:
 
 def _libero_rows(r: dict[str, Any]) -> list[str]:
     rows = [
-        "| task | launch | env.step | command → state | steps/s | control step | render 2 cams 320×240 |",
-        "|---|---|---|---|---|---|---|",
+        "| task | launch | env.step | command → state | steps/s | control step "
+        "| render 2 cams | fps per camera |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for key, t in r.items():
         c = t.get("control_step_ms", {})
         rows.append(
             f"| `{key}` {t['language']} | {t['launch_s']} s | p50 {t['step_ms_p50']} / p99 "
             f"{t['step_ms_p99']} ms | p50 {t['round_trip_ms_p50']} / p99 {t['round_trip_ms_p99']} ms "
-            f"| {t['steps_per_s']} | {_pp(c)} | {t['render_two_cameras_320x240_ms_p50']} ms |"
+            f"| {t['steps_per_s']} | {_pp(c)} | {t['render_size']}: p50 "
+            f"{t['render_two_cameras_ms_p50']} / p99 {t['render_two_cameras_ms_p99']} ms "
+            f"| {t['camera_fps_each']} |"
         )
     return rows
 
