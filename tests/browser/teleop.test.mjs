@@ -152,6 +152,8 @@ test("emulated hands stream, engage, move the end effector 10 cm and pinch the g
     assert.equal(final.input.frames_rejected, 0);
     assert.ok(hud.placed, "the in-XR HUD was placed");
     assert.equal(hud.state, "engaged");
+    // panda's task from status robot.task, not solved by this motion: on the HUD as in progress.
+    assert.ok(hud.lines.some((l) => /^task: in progress, step \d+ \(put the cube in the bowl\)$/.test(l)), hud.lines.join(" | "));
     await page.screenshot({ path: artifactPath("teleop.png") });
   } catch (err) {
     console.log(consoleLines.slice(-30).join("\n"));
