@@ -627,6 +627,18 @@ class FingertipTasks:
             core.set_cost(0.0)
         self._pinching = set()
 
+    def guard_distance(self, configuration: mink.Configuration) -> float:
+        """The smallest signed distance [m] between the geoms of the guarded thumb–finger pairs
+        (inf when none is guarded or none is within the limits' detection distance)."""
+        m, d = configuration.model, configuration.data
+        out = np.inf
+        for finger in self._guarded:
+            limit = self.guard_limits[finger]
+            cutoff = limit.collision_detection_distance
+            for a, b in limit.geom_id_pairs:
+                out = min(out, float(mujoco.mj_geomDistance(m, d, a, b, cutoff, None)))
+        return out
+
     def tip_positions(self, configuration: mink.Configuration) -> dict[str, Array]:
         """Robot fingertips in the palm-site frame [m]."""
         return dict(zip(self.tip_fingers, self.tips_task.positions(configuration), strict=True))

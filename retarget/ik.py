@@ -52,6 +52,7 @@ class ArmIK:
         max_iters: int = 3,
         tolerance_m: float = 5e-4,
         stall_rad: float = 1e-4,
+        penetration_m: float = 5e-4,
         hands: Sequence[HandSpec] = (),
         hand_posture_cost: float = 2e-3,
         hand_damping_cost: float = 0.1,
@@ -65,6 +66,7 @@ class ArmIK:
         self.max_iters = max_iters
         self.tolerance_m = tolerance_m
         self.stall_rad = stall_rad
+        self.penetration_m = penetration_m
         self.configuration = mink.Configuration(model)
         self._qadr = {
             arm.name: np.array([model.joint(j).qposadr[0] for j in arm.joint_names], dtype=int)
@@ -97,8 +99,13 @@ class ArmIK:
                 posture[model.joint(j).dofadr[0]] = hand_posture_cost
             for j in hand.abduction_joints:
                 posture[model.joint(j).dofadr[0]] = hand.abduction_posture_cost
+        q_posture = q_home.copy()
+        for hand in self.hands:
+            for j, target, cost in hand.posture_overrides:
+                posture[model.joint(j).dofadr[0]] = cost
+                q_posture[model.joint(j).qposadr[0]] = target
         self.posture_task = mink.PostureTask(model, cost=posture)
-        self.posture_task.set_target(q_home)
+        self.posture_task.set_target(q_posture)
         # Velocity damping on the hand joints: a held pose whose targets the hand cannot reach
         # (contact, joint limits) settles instead of alternating between two solutions.
         damping = np.zeros(model.nv)
@@ -122,7 +129,10 @@ class ArmIK:
                     collision_detection_distance=collision_min_distance + 0.1,
                 )
             )
-        self.finger_tasks = {hand.name: FingertipTasks(model, hand) for hand in self.hands}
+        self.finger_tasks = {
+            hand.name: FingertipTasks(model, hand, collision_gain=hand.collision_gain)
+            for hand in self.hands
+        }
         for ft in self.finger_tasks.values():
             ft.hold(self.configuration)
         self.tasks = [
@@ -155,6 +165,27 @@ class ArmIK:
         spec = next(a for a in self.arms if a.name == arm)
         T = self.configuration.get_transform_frame_to_world(spec.ee_site, "site")
         return T.translation().copy(), T.rotation().as_matrix().copy()
+
+    def _guard_distance(self) -> float:
+        return min(
+            (ft.guard_distance(self.configuration) for ft in self.finger_tasks.values()),
+            default=np.inf,
+        )
+
+    def _integrate_guarded(self, v: Array, dt: float) -> None:
+        """Integrate v·dt; if that drives a guarded thumb–finger pair into each other (the
+        collision limit is linear: a thumb swinging round a fingertip can pass through it in
+        one step — 7.8 mm at 60 Hz on the Kinova-Allegro), take half the step, up to 3 times."""
+        q0 = self.configuration.q.copy()
+        before = self._guard_distance()
+        for _ in range(3):
+            self.configuration.integrate_inplace(v, dt)
+            after = self._guard_distance()
+            if after >= -self.penetration_m or after >= before:
+                return
+            self.configuration.update(q0)
+            v = 0.5 * v
+        self.configuration.integrate_inplace(v, dt)
 
     def solve(
         self,
@@ -193,7 +224,7 @@ class ArmIK:
                 )
                 if not np.isfinite(v).all():
                     raise IKFailed("the IK returned a non-finite velocity")
-                self.configuration.integrate_inplace(v, step_dt)
+                self._integrate_guarded(v, step_dt)
                 if float(np.abs(v).max()) * step_dt < self.stall_rad:
                     break  # converged as far as the limits allow: more iterations won't move it
                 if all(

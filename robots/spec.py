@@ -61,6 +61,12 @@ class HandSpec:
     # splaying or twisting to reach a fingertip target the flexion joints cannot.
     abduction_joints: tuple[str, ...] = ()
     abduction_posture_cost: float = 0.05
+    # (joint, target [rad], cost): posture-prior overrides. The Allegro thumb's rotation joint
+    # needs one: at the weak default prior the fingertip targets rotate it to its lower limit,
+    # from where the thumb cannot reach the ring finger (gap stuck at 9 mm).
+    posture_overrides: tuple[tuple[str, float, float], ...] = ()
+    # Gain of the thumb–finger collision limits (fraction of the gap closable per tick).
+    collision_gain: float = 0.85
     # Last flexion joint ≈ ratio × the one before (0 cost: off); see JointCouplingTask.
     dip_pip_ratio: float = 0.67
     coupling_cost: float = 0.05
