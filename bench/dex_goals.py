@@ -11,7 +11,8 @@ target held at its home pose. Measured:
   `gap_mm` (tip collision geometries, after the pose is held), `penetration_mm` (the deepest
   thumb–finger interpenetration on any tick of the approach and hold) and `contact_offset_mm`
   (robot contact point — the midpoint of the two pads — to the scaled human pinch point, the
-  midpoint of the operator's two tips times the hand scale, palm frame);
+  midpoint of the operator's two tips times the hand scale, palm frame), and
+  `reachable_offset_mm`, the least offset any sampled hand configuration whose tips touch has;
 - `rest_max_step_rad`, `rest_chatter`: the largest per-frame joint change over 4 s of a held pose
   (after 1 s to settle), and how many frames moved any joint by more than 0.002 rad.
 """
@@ -224,6 +225,38 @@ def opposition(rig: Rig, pose: Array, finger: str) -> dict[str, float]:
     }
 
 
+def reachable_contact_bound(
+    rig: Rig, pose: Array, finger: str, samples: int = 20000, meet_m: float = 0.005
+) -> float:
+    """The least `contact_offset_mm` any hand configuration can have [mm]: over `samples` random
+    joint configurations (fixed seed) whose thumb and finger tips are −1 mm … `meet_m` apart, the
+    pad midpoint nearest the scaled human pinch point. A lower bound on what any retargeter can
+    reach (up to sampling), for the contact goal's test."""
+    m = rig.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = rig.ik.configuration.q
+    adr = [int(m.joint(j).qposadr[0]) for j in rig.hand.joint_names]
+    lo, hi = m.jnt_range[[m.joint(j).id for j in rig.hand.joint_names]].T
+    sites = dict(rig.hand.fingertip_sites)
+    s_t, s_f = m.site(sites["thumb"]).id, m.site(sites[finger]).id
+    palm = m.site(rig.hand.palm_site).id
+    g_t, g_f = rig.tip_geoms("thumb"), rig.tip_geoms(finger)
+    local = fingertips_in_wrist(pose, "right")
+    human = 0.5 * (local[Joint.THUMB_TIP] + local[TIP_ROWS[finger]]) * rig.dex.scale
+    rng = np.random.default_rng(0)
+    best = np.inf
+    for q in rng.uniform(lo, hi, size=(samples, len(adr))):
+        d.qpos[adr] = q
+        mujoco.mj_kinematics(m, d)
+        gap = min(mujoco.mj_geomDistance(m, d, a, b, 0.05, None) for a in g_t for b in g_f)
+        if not -0.001 <= gap <= meet_m:  # touching, not through each other
+            continue
+        R = d.site_xmat[palm].reshape(3, 3)
+        contact = (0.5 * (d.site_xpos[s_t] + d.site_xpos[s_f]) - d.site_xpos[palm]) @ R
+        best = min(best, float(np.linalg.norm(contact - human)))
+    return round(best * 1e3, 1)
+
+
 def rest(rig: Rig, pose: Array, settle_s: float = 1.0) -> dict[str, float]:
     """Settle `settle_s` on the pose, then hold it 4 s: the largest per-frame joint change."""
     rate = int(rig.spec.control_rate_hz)
@@ -270,6 +303,11 @@ def measure(setup: str) -> dict[str, Any]:
         name: opposition(Rig.build(spec), pose, finger)
         for name, (finger, pose) in opposition_poses().items()
     }
+    bound_rig = Rig.build(spec)
+    for name, (finger, pose) in opposition_poses().items():
+        out["opposition"][name]["reachable_offset_mm"] = reachable_contact_bound(
+            bound_rig, pose, finger
+        )
     rig = Rig.build(spec)
     out["rest"] = {name: rest(rig, pose) for name, pose in rest_poses().items()}
     return out

@@ -181,7 +181,7 @@ class ArmIK:
         for _ in range(3):
             self.configuration.integrate_inplace(v, dt)
             after = self._guard_distance()
-            if after >= -self.penetration_m or after >= before:
+            if after >= -self.penetration_m or after >= before - self.penetration_m:
                 return
             self.configuration.update(q0)
             v = 0.5 * v

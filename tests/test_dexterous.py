@@ -105,13 +105,16 @@ def test_open_hand_is_open_and_a_fist_closes(setup: str) -> None:
     assert g["fist_min_closure"] >= (0.52 if setup == "xarm7-leap" else 0.6), g
 
 
-# (setup, opposition): the pairs that meet; the Allegro thumb cannot reach the ring fingertip
-# from its base — see docs/robots.md.
+# (setup, opposition): every thumb–finger pair meets (kinova-allegro: its 60 Hz IWER ring pinch,
+# the one the collision backtrack in ArmIK was needed for).
 MEETING = [
     ("allegro", "synthetic_index"),
     ("allegro", "iwer_index"),
     ("allegro", "synthetic_middle"),
     ("allegro", "iwer_middle"),
+    ("allegro", "synthetic_ring"),
+    ("allegro", "iwer_ring"),
+    ("kinova-allegro", "iwer_ring"),
     ("xarm7-leap", "synthetic_index"),
     ("xarm7-leap", "iwer_index"),
     ("xarm7-leap", "synthetic_middle"),
@@ -130,6 +133,10 @@ def test_thumb_meets_the_finger_without_interpenetrating(setup: str, name: str) 
     g = dex_goals.opposition(dex_goals.Rig.build(spec), pose, finger)
     assert -1.0 <= g["gap_mm"] <= 3.0, g
     assert g["penetration_mm"] <= 1.0, g
+    # Contact point vs the nearest one the hand can reach at all (bench/dex_goals.py samples
+    # it): goal within 10 mm; ours is 8–23 mm further (docs/robots.md), guarded at 25 mm.
+    bound = dex_goals.reachable_contact_bound(dex_goals.Rig.build(spec), pose, finger)
+    assert g["contact_offset_mm"] <= max(30.0, bound + 25.0), (g, bound)
 
 
 @pytest.mark.parametrize("setup", ["allegro", "xarm7-leap"])
