@@ -168,7 +168,11 @@ class ArmIK:
 
     def _guard_distance(self) -> float:
         return min(
-            (ft.guard_distance(self.configuration) for ft in self.finger_tasks.values()),
+            (
+                ft.guard_distance(self.configuration)
+                for ft in self.finger_tasks.values()
+                if ft.hand.collision_backtrack
+            ),
             default=np.inf,
         )
 
@@ -178,13 +182,16 @@ class ArmIK:
         one step — 7.8 mm at 60 Hz on the Kinova-Allegro), take half the step, up to 3 times."""
         q0 = self.configuration.q.copy()
         before = self._guard_distance()
+        scale = 1.0
         for _ in range(3):
-            self.configuration.integrate_inplace(v, dt)
+            self.configuration.integrate_inplace(scale * v, dt)
             after = self._guard_distance()
-            if after >= -self.penetration_m or after >= before - self.penetration_m:
+            if before < 0.0 or after >= min(-self.penetration_m, before - self.penetration_m):
                 return
             self.configuration.update(q0)
-            v = 0.5 * v
+            scale *= 0.5
+        # Even an eighth of the step goes deeper: the tips slide along each other, which the
+        # collision limit already bounds; take the whole step.
         self.configuration.integrate_inplace(v, dt)
 
     def solve(

@@ -104,6 +104,7 @@ def make_hand(arm: str | None) -> HandSpec:
         # Thumb rotation held near opposition (home 0.9 rad): see HandSpec.posture_overrides.
         posture_overrides=((f"{PREFIX}thj0", 1.1, 0.1),),
         collision_gain=0.5,
+        collision_backtrack=True,
         flexion_joints=tuple(
             (finger, tuple(f"{PREFIX}{f}j{i}" for i in (1, 2, 3)))
             for finger, f in (("index", "ff"), ("middle", "mf"), ("ring", "rf"))

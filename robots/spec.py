@@ -67,6 +67,10 @@ class HandSpec:
     posture_overrides: tuple[tuple[str, float, float], ...] = ()
     # Gain of the thumb–finger collision limits (fraction of the gap closable per tick).
     collision_gain: float = 0.85
+    # Halve an IK step that drives a guarded thumb–finger pair > 0.5 mm into each other (see
+    # ArmIK._integrate_guarded). Off for LEAP: its thumb slides past the index's boxes in a
+    # fist → pinch and the halved steps took 2 s to settle instead of < 1 s.
+    collision_backtrack: bool = False
     # Last flexion joint ≈ ratio × the one before (0 cost: off); see JointCouplingTask.
     dip_pip_ratio: float = 0.67
     coupling_cost: float = 0.05
