@@ -141,6 +141,9 @@ class FingerTargets:
     tip_costs: dict[str, float]  # finger → position-task cost (lowered for a pinching pair)
     # Fingers whose thumb–finger collision limit is on (hysteresis on the operator's tip gap).
     guarded: frozenset[str] = frozenset()
+    # 0 … 1: how far the operator's thumb is into opposing some finger (their tips from
+    # `oppose_far` to `pinch_far` apart); scales `HandSpec.posture_overrides`.
+    opposition: float = 0.0
 
 
 def _open_data(model: mujoco.MjModel, hand: HandSpec) -> mujoco.MjData:
@@ -232,6 +235,7 @@ class DexterousRetargeter:
         pinch_cost: float = 4.0,
         pinch_near: float = 0.02,
         pinch_far: float = 0.05,
+        oppose_far: float = 0.10,
         guard_on: float = 0.06,
         guard_off: float = 0.075,
         pinch_relax: float | None = None,
@@ -239,7 +243,7 @@ class DexterousRetargeter:
         """`low_pass` in (0, 1]: weight of the new frame in an exponential average (None: off).
 
         A thumb–finger pair's vector task ramps in as the operator's tips close from `pinch_far`
-        to `pinch_near`; its collision limit turns on below `guard_on` and off above `guard_off`.
+        to `pinch_near` (the hand's opposition posture overrides from `oppose_far` to `pinch_far`); its collision limit turns on below `guard_on` and off above `guard_off`.
         """
         self.hand = hand
         self.side = hand.hand
@@ -250,6 +254,7 @@ class DexterousRetargeter:
         self.pinch_cost = pinch_cost
         self.pinch_near = pinch_near
         self.pinch_far = pinch_far
+        self.oppose_far = oppose_far
         self.guard_on = guard_on
         self.guard_off = guard_off
         self.pinch_relax = hand.pinch_relax if pinch_relax is None else pinch_relax
@@ -311,12 +316,16 @@ class DexterousRetargeter:
         human = dict(zip(self.fingers, self.human_tips(joints), strict=True))
         thumb = by_finger["thumb"]
         span = self.pinch_far - self.pinch_near
-        thumb_shift, weight = np.zeros(3), 0.0
+        thumb_shift, weight, opposition = np.zeros(3), 0.0, 0.0
+        oppose_span = self.oppose_far - self.pinch_far
         out = dict(by_finger)
         for finger, tip in by_finger.items():
             if finger == "thumb":
                 continue
             d_human = float(np.linalg.norm(human[finger] - human["thumb"]))
+            opposition = max(
+                opposition, float(np.clip((self.oppose_far - d_human) / oppose_span, 0.0, 1.0))
+            )
             if d_human < self.guard_on:
                 self._guarded.add(finger)
             elif d_human > self.guard_off:
@@ -348,7 +357,11 @@ class DexterousRetargeter:
         if weight > 0.0:  # the thumb meets each closing finger; several: their weighted mean
             out["thumb"] = thumb + thumb_shift / weight
         return FingerTargets(
-            tips=out, pinch=pinch, tip_costs=costs, guarded=frozenset(self._guarded)
+            tips=out,
+            pinch=pinch,
+            tip_costs=costs,
+            guarded=frozenset(self._guarded),
+            opposition=opposition,
         )
 
 

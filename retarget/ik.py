@@ -99,10 +99,15 @@ class ArmIK:
                 posture[model.joint(j).dofadr[0]] = hand_posture_cost
             for j in hand.abduction_joints:
                 posture[model.joint(j).dofadr[0]] = hand.abduction_posture_cost
+        # Posture overrides ramp in with the operator's thumb opposition (FingerTargets).
         q_posture = q_home.copy()
+        self._overrides: dict[str, list[tuple[int, float, float]]] = {}
         for hand in self.hands:
-            for j, target, cost in hand.posture_overrides:
-                posture[model.joint(j).dofadr[0]] = cost
+            self._overrides[hand.name] = []
+            for j, target, rest_cost, opposing_cost in hand.posture_overrides:
+                dof = int(model.joint(j).dofadr[0])
+                posture[dof] = rest_cost
+                self._overrides[hand.name].append((dof, rest_cost, opposing_cost))
                 q_posture[model.joint(j).qposadr[0]] = target
         self.posture_task = mink.PostureTask(model, cost=posture)
         self.posture_task.set_target(q_posture)
@@ -203,6 +208,8 @@ class ArmIK:
         control tick; returns the arm joints (`hand_q()` has the hand joints)."""
         for name, ft in (hand_targets or {}).items():
             self.finger_tasks[name].set_targets(ft)
+            for dof, base, cost in self._overrides[name]:
+                self.posture_task.cost[dof] = base + (cost - base) * ft.opposition
         for name, (p, R) in targets.items():
             if not (np.isfinite(p).all() and np.isfinite(R).all()):
                 raise IKFailed(f"non-finite target for arm {name!r}")

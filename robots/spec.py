@@ -61,10 +61,12 @@ class HandSpec:
     # splaying or twisting to reach a fingertip target the flexion joints cannot.
     abduction_joints: tuple[str, ...] = ()
     abduction_posture_cost: float = 0.05
-    # (joint, target [rad], cost): posture-prior overrides. The Allegro thumb's rotation joint
-    # needs one: at the weak default prior the fingertip targets rotate it to its lower limit,
-    # from where the thumb cannot reach the ring finger (gap stuck at 9 mm).
-    posture_overrides: tuple[tuple[str, float, float], ...] = ()
+    # (joint, target [rad], cost at rest, cost while the operator's thumb opposes a finger):
+    # posture-prior overrides, ramped between the two costs (FingerTargets.opposition). The
+    # Allegro thumb's rotation joint needs one: at the weak default prior the fingertip targets
+    # rotate it to its lower limit, from where the thumb cannot reach the ring (gap stuck at
+    # 9 mm); a full-time firm prior cost fingertip accuracy in curl/point poses.
+    posture_overrides: tuple[tuple[str, float, float, float], ...] = ()
     # Gain of the thumb–finger collision limits (fraction of the gap closable per tick).
     collision_gain: float = 0.85
     # Halve an IK step that drives a guarded thumb–finger pair > 0.5 mm into each other (see
