@@ -24,6 +24,7 @@ import mink
 import mujoco
 import numpy as np
 import numpy.typing as npt
+from mink.limits.collision_avoidance_limit import compute_contact_normal_jacobian
 
 from retarget.hand import Joint
 from retarget.transforms import quat_to_mat
@@ -587,7 +588,7 @@ class FingertipTasks:
         self, model: mujoco.MjModel, pairs: list[tuple[list[int], list[int]]]
     ) -> mink.CollisionAvoidanceLimit:
         d = self.hand.self_collision_distance
-        return mink.CollisionAvoidanceLimit(
+        return NearCollisionLimit(
             model,
             pairs,
             gain=self.collision_gain,
@@ -660,6 +661,34 @@ class FingertipTasks:
         """The largest fingertip position error [m]."""
         e = self.tips_task.compute_error(configuration).reshape(-1, 3)
         return float(np.linalg.norm(e, axis=1).max())
+
+
+class NearCollisionLimit(mink.CollisionAvoidanceLimit):
+    """mink's collision limit, giving the QP rows only for the geom pairs within detection
+    distance (mink passes one row per pair, with h = inf for the far ones: most of a guarded
+    thumb–finger limit's rows, and QP time)."""
+
+    def compute_qp_inequalities(
+        self, configuration: mink.Configuration, dt: float
+    ) -> mink.Constraint:
+        model, data = self.model, configuration.data
+        distmax = self.collision_detection_distance
+        min_dist = self.minimum_distance_from_collisions
+        rows: list[Array] = []
+        bounds: list[float] = []
+        for geom1, geom2 in self.geom_id_pairs:
+            dist = mujoco.mj_geomDistance(model, data, geom1, geom2, distmax, self._fromto)
+            if abs(dist - distmax) < 1e-12:
+                continue
+            row = compute_contact_normal_jacobian(
+                model, data, geom1, geom2, self._fromto, self._normal, self._jac1, self._jac2
+            )
+            bound = self.gain * (dist - min_dist) / dt if dist > min_dist else 0.0
+            bounds.append(bound + self.bound_relaxation)
+            rows.append((-1.0 if dist >= 0 else 1.0) * row)
+        if not rows:
+            return mink.Constraint()
+        return mink.Constraint(G=np.array(rows), h=np.array(bounds))
 
 
 def _body_geoms(model: mujoco.MjModel, bodies: list[int]) -> list[int]:
