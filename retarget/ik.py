@@ -181,23 +181,26 @@ class ArmIK:
             default=np.inf,
         )
 
-    def _integrate_guarded(self, v: Array, dt: float) -> None:
+    def _integrate_guarded(self, v: Array, dt: float, before: float) -> float:
         """Integrate v·dt; if that drives a guarded thumb–finger pair into each other (the
         collision limit is linear: a thumb swinging round a fingertip can pass through it in
         one step — 7.8 mm at 60 Hz on the Kinova-Allegro), take half the step, up to 3 times."""
+        if before == np.inf:  # nothing guarded near: no pair to step into
+            self.configuration.integrate_inplace(v, dt)
+            return self._guard_distance()
         q0 = self.configuration.q.copy()
-        before = self._guard_distance()
         scale = 1.0
         for _ in range(3):
             self.configuration.integrate_inplace(scale * v, dt)
             after = self._guard_distance()
             if before < 0.0 or after >= min(-self.penetration_m, before - self.penetration_m):
-                return
+                return after
             self.configuration.update(q0)
             scale *= 0.5
         # Even an eighth of the step goes deeper: the tips slide along each other, which the
         # collision limit already bounds; take the whole step.
         self.configuration.integrate_inplace(v, dt)
+        return self._guard_distance()
 
     def solve(
         self,
@@ -226,6 +229,7 @@ class ArmIK:
             limits += hand_tasks.limits()
         # The velocity limit bounds the whole tick, so iterations share one dt budget.
         step_dt = self.dt / self.max_iters
+        guard = self._guard_distance()  # carried from step to step: one evaluation per step
         try:
             for _ in range(self.max_iters):
                 v = mink.solve_ik(
@@ -238,7 +242,7 @@ class ArmIK:
                 )
                 if not np.isfinite(v).all():
                     raise IKFailed("the IK returned a non-finite velocity")
-                self._integrate_guarded(v, step_dt)
+                guard = self._integrate_guarded(v, step_dt, guard)
                 if float(np.abs(v).max()) * step_dt < self.stall_rad:
                     break  # converged as far as the limits allow: more iterations won't move it
                 if all(
