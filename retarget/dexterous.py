@@ -24,6 +24,7 @@ import mink
 import mujoco
 import numpy as np
 import numpy.typing as npt
+from mink.limits.collision_avoidance_limit import compute_contact_normal_jacobian
 
 from retarget.hand import Joint
 from retarget.transforms import quat_to_mat
@@ -141,6 +142,9 @@ class FingerTargets:
     tip_costs: dict[str, float]  # finger → position-task cost (lowered for a pinching pair)
     # Fingers whose thumb–finger collision limit is on (hysteresis on the operator's tip gap).
     guarded: frozenset[str] = frozenset()
+    # 0 … 1: how far the operator's thumb is into opposing some finger (their tips from
+    # `oppose_far` to `pinch_far` apart); scales `HandSpec.posture_overrides`.
+    opposition: float = 0.0
 
 
 def _open_data(model: mujoco.MjModel, hand: HandSpec) -> mujoco.MjData:
@@ -232,6 +236,7 @@ class DexterousRetargeter:
         pinch_cost: float = 4.0,
         pinch_near: float = 0.02,
         pinch_far: float = 0.05,
+        oppose_far: float = 0.10,
         guard_on: float = 0.06,
         guard_off: float = 0.075,
         pinch_relax: float | None = None,
@@ -239,7 +244,7 @@ class DexterousRetargeter:
         """`low_pass` in (0, 1]: weight of the new frame in an exponential average (None: off).
 
         A thumb–finger pair's vector task ramps in as the operator's tips close from `pinch_far`
-        to `pinch_near`; its collision limit turns on below `guard_on` and off above `guard_off`.
+        to `pinch_near` (the hand's opposition posture overrides from `oppose_far` to `pinch_far`); its collision limit turns on below `guard_on` and off above `guard_off`.
         """
         self.hand = hand
         self.side = hand.hand
@@ -250,6 +255,7 @@ class DexterousRetargeter:
         self.pinch_cost = pinch_cost
         self.pinch_near = pinch_near
         self.pinch_far = pinch_far
+        self.oppose_far = oppose_far
         self.guard_on = guard_on
         self.guard_off = guard_off
         self.pinch_relax = hand.pinch_relax if pinch_relax is None else pinch_relax
@@ -311,12 +317,16 @@ class DexterousRetargeter:
         human = dict(zip(self.fingers, self.human_tips(joints), strict=True))
         thumb = by_finger["thumb"]
         span = self.pinch_far - self.pinch_near
-        thumb_shift, weight = np.zeros(3), 0.0
+        thumb_shift, weight, opposition = np.zeros(3), 0.0, 0.0
+        oppose_span = self.oppose_far - self.pinch_far
         out = dict(by_finger)
         for finger, tip in by_finger.items():
             if finger == "thumb":
                 continue
             d_human = float(np.linalg.norm(human[finger] - human["thumb"]))
+            opposition = max(
+                opposition, float(np.clip((self.oppose_far - d_human) / oppose_span, 0.0, 1.0))
+            )
             if d_human < self.guard_on:
                 self._guarded.add(finger)
             elif d_human > self.guard_off:
@@ -348,7 +358,11 @@ class DexterousRetargeter:
         if weight > 0.0:  # the thumb meets each closing finger; several: their weighted mean
             out["thumb"] = thumb + thumb_shift / weight
         return FingerTargets(
-            tips=out, pinch=pinch, tip_costs=costs, guarded=frozenset(self._guarded)
+            tips=out,
+            pinch=pinch,
+            tip_costs=costs,
+            guarded=frozenset(self._guarded),
+            opposition=opposition,
         )
 
 
@@ -574,7 +588,7 @@ class FingertipTasks:
         self, model: mujoco.MjModel, pairs: list[tuple[list[int], list[int]]]
     ) -> mink.CollisionAvoidanceLimit:
         d = self.hand.self_collision_distance
-        return mink.CollisionAvoidanceLimit(
+        return NearCollisionLimit(
             model,
             pairs,
             gain=self.collision_gain,
@@ -627,6 +641,18 @@ class FingertipTasks:
             core.set_cost(0.0)
         self._pinching = set()
 
+    def guard_distance(self, configuration: mink.Configuration) -> float:
+        """The smallest signed distance [m] between the geoms of the guarded thumb–finger pairs
+        (inf when none is guarded or none is within the limits' detection distance)."""
+        m, d = configuration.model, configuration.data
+        out = np.inf
+        for finger in self._guarded:
+            limit = self.guard_limits[finger]
+            cutoff = limit.collision_detection_distance
+            for a, b in limit.geom_id_pairs:
+                out = min(out, float(mujoco.mj_geomDistance(m, d, a, b, cutoff, None)))
+        return out
+
     def tip_positions(self, configuration: mink.Configuration) -> dict[str, Array]:
         """Robot fingertips in the palm-site frame [m]."""
         return dict(zip(self.tip_fingers, self.tips_task.positions(configuration), strict=True))
@@ -635,6 +661,34 @@ class FingertipTasks:
         """The largest fingertip position error [m]."""
         e = self.tips_task.compute_error(configuration).reshape(-1, 3)
         return float(np.linalg.norm(e, axis=1).max())
+
+
+class NearCollisionLimit(mink.CollisionAvoidanceLimit):
+    """mink's collision limit, giving the QP rows only for the geom pairs within detection
+    distance (mink passes one row per pair, with h = inf for the far ones: most of a guarded
+    thumb–finger limit's rows, and QP time)."""
+
+    def compute_qp_inequalities(
+        self, configuration: mink.Configuration, dt: float
+    ) -> mink.Constraint:
+        model, data = self.model, configuration.data
+        distmax = self.collision_detection_distance
+        min_dist = self.minimum_distance_from_collisions
+        rows: list[Array] = []
+        bounds: list[float] = []
+        for geom1, geom2 in self.geom_id_pairs:
+            dist = mujoco.mj_geomDistance(model, data, geom1, geom2, distmax, self._fromto)
+            if abs(dist - distmax) < 1e-12:
+                continue
+            row = compute_contact_normal_jacobian(
+                model, data, geom1, geom2, self._fromto, self._normal, self._jac1, self._jac2
+            )
+            bound = self.gain * (dist - min_dist) / dt if dist > min_dist else 0.0
+            bounds.append(bound + self.bound_relaxation)
+            rows.append((-1.0 if dist >= 0 else 1.0) * row)
+        if not rows:
+            return mink.Constraint()
+        return mink.Constraint(G=np.array(rows), h=np.array(bounds))
 
 
 def _body_geoms(model: mujoco.MjModel, bodies: list[int]) -> list[int]:

@@ -52,6 +52,7 @@ class ArmIK:
         max_iters: int = 3,
         tolerance_m: float = 5e-4,
         stall_rad: float = 1e-4,
+        penetration_m: float = 5e-4,
         hands: Sequence[HandSpec] = (),
         hand_posture_cost: float = 2e-3,
         hand_damping_cost: float = 0.1,
@@ -65,6 +66,7 @@ class ArmIK:
         self.max_iters = max_iters
         self.tolerance_m = tolerance_m
         self.stall_rad = stall_rad
+        self.penetration_m = penetration_m
         self.configuration = mink.Configuration(model)
         self._qadr = {
             arm.name: np.array([model.joint(j).qposadr[0] for j in arm.joint_names], dtype=int)
@@ -97,8 +99,18 @@ class ArmIK:
                 posture[model.joint(j).dofadr[0]] = hand_posture_cost
             for j in hand.abduction_joints:
                 posture[model.joint(j).dofadr[0]] = hand.abduction_posture_cost
+        # Posture overrides ramp in with the operator's thumb opposition (FingerTargets).
+        q_posture = q_home.copy()
+        self._overrides: dict[str, list[tuple[int, float, float]]] = {}
+        for hand in self.hands:
+            self._overrides[hand.name] = []
+            for j, target, rest_cost, opposing_cost in hand.posture_overrides:
+                dof = int(model.joint(j).dofadr[0])
+                posture[dof] = rest_cost
+                self._overrides[hand.name].append((dof, rest_cost, opposing_cost))
+                q_posture[model.joint(j).qposadr[0]] = target
         self.posture_task = mink.PostureTask(model, cost=posture)
-        self.posture_task.set_target(q_home)
+        self.posture_task.set_target(q_posture)
         # Velocity damping on the hand joints: a held pose whose targets the hand cannot reach
         # (contact, joint limits) settles instead of alternating between two solutions.
         damping = np.zeros(model.nv)
@@ -122,7 +134,10 @@ class ArmIK:
                     collision_detection_distance=collision_min_distance + 0.1,
                 )
             )
-        self.finger_tasks = {hand.name: FingertipTasks(model, hand) for hand in self.hands}
+        self.finger_tasks = {
+            hand.name: FingertipTasks(model, hand, collision_gain=hand.collision_gain)
+            for hand in self.hands
+        }
         for ft in self.finger_tasks.values():
             ft.hold(self.configuration)
         self.tasks = [
@@ -156,6 +171,37 @@ class ArmIK:
         T = self.configuration.get_transform_frame_to_world(spec.ee_site, "site")
         return T.translation().copy(), T.rotation().as_matrix().copy()
 
+    def _guard_distance(self) -> float:
+        return min(
+            (
+                ft.guard_distance(self.configuration)
+                for ft in self.finger_tasks.values()
+                if ft.hand.collision_backtrack
+            ),
+            default=np.inf,
+        )
+
+    def _integrate_guarded(self, v: Array, dt: float, before: float) -> float:
+        """Integrate v·dt; if that drives a guarded thumb–finger pair into each other (the
+        collision limit is linear: a thumb swinging round a fingertip can pass through it in
+        one step — 7.8 mm at 60 Hz on the Kinova-Allegro), take half the step, up to 3 times."""
+        if before == np.inf:  # nothing guarded near: no pair to step into
+            self.configuration.integrate_inplace(v, dt)
+            return self._guard_distance()
+        q0 = self.configuration.q.copy()
+        scale = 1.0
+        for _ in range(3):
+            self.configuration.integrate_inplace(scale * v, dt)
+            after = self._guard_distance()
+            if before < 0.0 or after >= min(-self.penetration_m, before - self.penetration_m):
+                return after
+            self.configuration.update(q0)
+            scale *= 0.5
+        # Even an eighth of the step goes deeper: the tips slide along each other, which the
+        # collision limit already bounds; take the whole step.
+        self.configuration.integrate_inplace(v, dt)
+        return self._guard_distance()
+
     def solve(
         self,
         targets: dict[str, tuple[Array, Array]],
@@ -165,6 +211,8 @@ class ArmIK:
         control tick; returns the arm joints (`hand_q()` has the hand joints)."""
         for name, ft in (hand_targets or {}).items():
             self.finger_tasks[name].set_targets(ft)
+            for dof, base, cost in self._overrides[name]:
+                self.posture_task.cost[dof] = base + (cost - base) * ft.opposition
         for name, (p, R) in targets.items():
             if not (np.isfinite(p).all() and np.isfinite(R).all()):
                 raise IKFailed(f"non-finite target for arm {name!r}")
@@ -181,6 +229,7 @@ class ArmIK:
             limits += hand_tasks.limits()
         # The velocity limit bounds the whole tick, so iterations share one dt budget.
         step_dt = self.dt / self.max_iters
+        guard = self._guard_distance()  # carried from step to step: one evaluation per step
         try:
             for _ in range(self.max_iters):
                 v = mink.solve_ik(
@@ -193,7 +242,7 @@ class ArmIK:
                 )
                 if not np.isfinite(v).all():
                     raise IKFailed("the IK returned a non-finite velocity")
-                self.configuration.integrate_inplace(v, step_dt)
+                guard = self._integrate_guarded(v, step_dt, guard)
                 if float(np.abs(v).max()) * step_dt < self.stall_rad:
                     break  # converged as far as the limits allow: more iterations won't move it
                 if all(
