@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from server.dashboard.headless import HeadlessTab, missing
-from server.launch import engaged_operator, start_server
+from tests.tools.dashboard_tab import HeadlessTab, missing
+from tests.tools.launch import engaged_operator, start_server
 
 PHASE_S = 12.0
 CIRCLE_RADIUS_M = 0.08

@@ -15,8 +15,8 @@ import numpy as np
 
 from retarget.ik import ArmIK
 from robots import panda
-from server.client import HandStreamer
-from server.launch import engaged_operator, start_server
+from tests.tools.client import HandStreamer
+from tests.tools.launch import engaged_operator, start_server
 
 CIRCLE_RADIUS_M = 0.08
 CIRCLE_PERIOD_S = 4.0

@@ -5,7 +5,7 @@
 - `encode_ms`: aiortc's own VP8 and H.264 encoders on rendered 640×480 frames (incl. RGB→YUV).
 - `viewers_<n>`: a fresh server streaming the 640×480 scene camera at 30 fps while a scripted
   operator drives the arm at 90 Hz (so every frame is rendered), watched by n headless aiortc
-  viewers (server/cameras/probe.py). Run inside a loopback-only network namespace (`unshare -n`),
+  viewers (tests/tools/video_probe.py). Run inside a loopback-only network namespace (`unshare -n`),
   so all traffic stays on 127.0.0.1. Latency = capture stamp → decoded in the viewer (same
   machine, same monotonic clock). The viewers decode on this machine too, which a headset would not.
 """
@@ -123,7 +123,7 @@ def encode_cost(frames: int = ENCODE_FRAMES) -> dict[str, Any]:
 
 
 def _viewers_phase(n: int, seconds: float) -> dict[str, Any]:
-    from server.cameras.probe import in_loopback_netns
+    from tests.tools.video_probe import in_loopback_netns
 
     prefix = in_loopback_netns()
     if prefix is None:
@@ -131,7 +131,7 @@ def _viewers_phase(n: int, seconds: float) -> dict[str, Any]:
     args = ["--seconds", str(seconds), "--viewers", str(n), "--drive", "--telemetry"]
     args += ["--cameras", "scene", "--camera-size", "640x480", "--camera-fps", "30"]
     proc = subprocess.run(
-        [*prefix, sys.executable, "-m", "server.cameras.probe", *args],
+        [*prefix, sys.executable, "-m", "tests.tools.video_probe", *args],
         cwd=REPO,
         env=_env(),
         capture_output=True,

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from server.launch import REPO, RunningServer, free_port, start_server
+from tests.tools.launch import REPO, RunningServer, free_port, start_server
 
 __all__ = ["REPO", "RunningServer", "free_port", "start_server", "stop_server"]
 

@@ -7,8 +7,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from server.client import HandStreamer
 from tests.conftest import RunningServer
+from tests.tools.client import HandStreamer
 
 # These servers run three to five physics/IK threads on a shared 2-core box next to other test
 # suites; a 150 ms stale-input pause there measures the machine, not the setup.

@@ -14,9 +14,9 @@ from websockets.sync.client import ClientConnection, connect
 
 from retarget.synthetic_hand import head_pose, synthetic_hand
 from server.auth import origin_allowed, redact
-from server.client import HandStreamer, recv_json
-from server.launch import RunningServer, start_server
 from server.protocol import encode_frame
+from tests.tools.client import HandStreamer, recv_json
+from tests.tools.launch import RunningServer, start_server
 
 
 def frame(seq: int) -> bytes:

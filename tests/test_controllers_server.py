@@ -15,10 +15,10 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from server.client import HandStreamer
 from server.recording.check import check_dataset
 from tests.conftest import RunningServer, start_server
 from tests.setup_helpers import FORWARD, wait_for
+from tests.tools.client import HandStreamer
 
 GRIP = np.array([0.2, 1.1, -0.3])
 

@@ -18,12 +18,12 @@ from websockets.sync.client import connect
 
 from robots.registry import get_setup
 from server.cli import main
-from server.client import recv_json
 from server.recording.check import check_dataset
 from server.recording.dataset import Dataset
 from server.recording.features import VideoOptions, build_features
 from server.recording.layout import EPISODES_PATH, INFO_PATH, TASKS_PATH
 from tests.conftest import REPO, start_server
+from tests.tools.client import recv_json
 
 FPS = 30
 

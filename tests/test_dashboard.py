@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 
 from server.config import Settings
-from server.dashboard.headless import HeadlessTab, missing
-from server.launch import REPO, free_port, start_server
 from server.runtime import Runtime
 from server.session import TeleopState
+from tests.tools.dashboard_tab import HeadlessTab, missing
+from tests.tools.launch import REPO, free_port, start_server
 
 ARTIFACTS = REPO / "artifacts" / "dashboard"
 VIEW_W, VIEW_H = 1024, 700
@@ -138,7 +138,7 @@ def _settled_shot(tab: HeadlessTab, path: Path, tries: int = 15) -> Path:
 
 def test_screenshot_shows_robot_and_hands_after_teleop(app: _App) -> None:
     _need_browser()
-    from server.client import HandStreamer
+    from tests.tools.client import HandStreamer
 
     dash = app.runtime.dashboard
     assert dash is not None

@@ -16,9 +16,9 @@ from websockets.sync.client import connect
 
 from retarget.synthetic_hand import head_pose, synthetic_hand
 from robots.registry import get_setup
-from server.client import HandStreamer, recv_json
-from server.launch import RunningServer, engaged_operator
 from server.protocol import FRAME_BYTES, MAGIC, FrameError, decode_frame, encode_frame
+from tests.tools.client import HandStreamer, recv_json
+from tests.tools.launch import RunningServer, engaged_operator
 
 FORWARD = np.array([0.0, 0.0, -0.10])
 

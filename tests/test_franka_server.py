@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from robots.drivers.franky_sim_process import FrankySimProcess
-from server.client import HandStreamer
 from server.config import Settings
-from server.launch import engaged_operator
 from tests.conftest import RunningServer, start_server
+from tests.tools.client import HandStreamer
+from tests.tools.launch import engaged_operator
 
 pytestmark = pytest.mark.skipif(
     not {"backend", "robot_host", "franka_no_realtime"} <= set(Settings.model_fields),

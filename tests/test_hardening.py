@@ -14,7 +14,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from server.launch import RunningServer, start_server
+from tests.tools.launch import RunningServer, start_server
 
 
 def _assert_hardened(r: httpx.Response) -> None:

@@ -15,10 +15,10 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from server.client import HandStreamer
 from server.recording.check import check_dataset
 from server.recording.replay import replay_episode
 from tests.conftest import REPO, RunningServer, start_server
+from tests.tools.client import HandStreamer
 
 FPS = 30
 TASK = "put the cube in ../../bowl"  # a task is data, never a path

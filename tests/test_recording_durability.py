@@ -11,11 +11,11 @@ import pyarrow.parquet as pq
 import pytest
 
 from robots.registry import get_setup
-from server.client import HandStreamer
 from server.recording.check import check_dataset, list_episodes
 from server.recording.dataset import Dataset
 from server.recording.features import VideoOptions, build_features
 from tests.conftest import RunningServer, start_server
+from tests.tools.client import HandStreamer
 
 FPS = 30
 

@@ -13,10 +13,10 @@ import pytest
 
 from robots.registry import get_setup
 from robots.spec import RobotCommand
-from server.client import HandStreamer
 from server.homing import HomingPlan, home_q
-from server.launch import REPO, engaged_operator
 from tests.conftest import RunningServer
+from tests.tools.client import HandStreamer
+from tests.tools.launch import REPO, engaged_operator
 
 FORWARD = np.array([0.0, 0.0, -0.10])  # WebXR −Z: the operator's forward
 HOME_SPEED = 0.3  # [rad/s] the default --home-speed

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 from websockets.sync.client import connect
 
-from server.client import HandStreamer
-from server.launch import start_server
+from tests.tools.client import HandStreamer
+from tests.tools.launch import start_server
 
 SOAK_S = float(os.environ.get("XRTEACH_SOAK_S", "20"))
 RSS_GROWTH_LIMIT_MB = 60.0

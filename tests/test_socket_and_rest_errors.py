@@ -12,9 +12,9 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 from retarget.synthetic_hand import head_pose, synthetic_hand
-from server.client import HandStreamer, recv_json
 from server.protocol import encode_frame
 from tests.conftest import RunningServer
+from tests.tools.client import HandStreamer, recv_json
 
 
 def test_rejected_frames_get_error_messages_and_counters_and_no_motion(

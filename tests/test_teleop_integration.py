@@ -8,8 +8,8 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from server.client import HandStreamer
 from tests.conftest import RunningServer
+from tests.tools.client import HandStreamer
 
 FORWARD = np.array([0.0, 0.0, -0.10])  # WebXR −Z: the operator's forward (head yaw 0)
 LEFT = np.array([-0.10, 0.0, 0.0])

@@ -1,4 +1,4 @@
-"""Camera feeds over WebRTC: a headless aiortc viewer (server/cameras/probe.py) watches the sim
+"""Camera feeds over WebRTC: a headless aiortc viewer (tests/tools/video_probe.py) watches the sim
 scene camera through `/ws` signaling, inside a loopback-only network namespace, so every packet
 stays on 127.0.0.1. Plus the pieces: capture stamps, codec order, camera selection, faults."""
 
@@ -16,10 +16,10 @@ import pytest
 
 from server.cameras import parse_devices, selected_sim_cameras
 from server.cameras.opencv import OpenCVCamera
-from server.cameras.probe import in_loopback_netns
 from server.cameras.stamp import read_stamp, stamp_ms, stamped, unwrap_ms
 from server.cameras.webrtc import codec_preferences, loopback_candidates_only
-from server.launch import REPO
+from tests.tools.launch import REPO
+from tests.tools.video_probe import in_loopback_netns
 
 IN_CI = os.environ.get("CI") == "true"
 
@@ -97,7 +97,7 @@ def test_sim_and_real_cameras_stream_over_webrtc_and_silent_viewer_is_reaped(
         *prefix,
         sys.executable,
         "-m",
-        "server.cameras.probe",
+        "tests.tools.video_probe",
         "--seconds",
         "5",
         "--reap",
@@ -154,8 +154,8 @@ async def test_no_cameras_answers_video_none_and_bad_answers_are_refused() -> No
 
 def test_recorder_records_the_sim_camera(tmp_path: Path) -> None:
     """The same camera object feeds the recorder: --cameras scene adds observation.images.scene."""
-    from server.client import HandStreamer
-    from server.launch import start_server
+    from tests.tools.client import HandStreamer
+    from tests.tools.launch import start_server
 
     dataset = tmp_path / "ds"
     srv = start_server(
@@ -184,7 +184,7 @@ def test_h264_when_preferred() -> None:
     prefix = _netns_or_skip()
     args = ["--seconds", "3", "--cameras", "scene", "--camera-size", "320x240"]
     proc = subprocess.run(
-        [*prefix, sys.executable, "-m", "server.cameras.probe", *args, "--stream-codec", "h264"],
+        [*prefix, sys.executable, "-m", "tests.tools.video_probe", *args, "--stream-codec", "h264"],
         cwd=REPO,
         capture_output=True,
         text=True,

@@ -20,8 +20,8 @@ from robots.base import DriverRequest, RecoverFailed, RobotUnavailable
 from robots.drivers.xarm import GRIPPER_OPEN, GRIPPER_STROKE, XArmDriver
 from robots.registry import get_setup
 from robots.spec import RobotCommand
-from server.launch import RunningServer
 from tests.fakes.xarm_sdk import JOINT_LIMITS, FakeNetwork, FakeXArm, FakeXArmAPI
+from tests.tools.launch import RunningServer
 
 HOST = "192.168.1.208"
 HOME = np.array(xarm7.HOME_Q)
@@ -579,8 +579,8 @@ def xarm_server(tmp_path: Path, net: FakeNetwork) -> Iterator[tuple[RunningServe
     from server.app import create_app
     from server.auth import new_token
     from server.config import Settings
-    from server.launch import RunningServer, free_port
     from server.runtime import Runtime
+    from tests.tools.launch import RunningServer, free_port
 
     robot = net.add(HOST)
     settings = Settings(
@@ -625,7 +625,7 @@ def xarm_server(tmp_path: Path, net: FakeNetwork) -> Iterator[tuple[RunningServe
 def test_server_drives_the_xarm_pauses_on_its_fault_and_recovers(
     xarm_server: tuple[RunningServer, FakeXArm],
 ) -> None:
-    from server.launch import engaged_operator
+    from tests.tools.launch import engaged_operator
 
     srv, robot = xarm_server
     status = srv.status()["robot"]

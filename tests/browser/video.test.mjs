@@ -16,10 +16,10 @@ const IN_CI = process.env.CI === "true";
 const INSIDE = process.env.XRTEACH_IN_NETNS === "1";
 const PYTHON = join(ROOT, ".venv/bin/python");
 
-/** `unshare -n python -m server.cameras.netns` (sets lo up, then execs), or null if impossible. */
+/** `unshare -n python -m tests.tools.netns` (sets lo up, then execs), or null if impossible. */
 function netnsPrefix() {
   for (const flags of [["-n"], ["-rn"]]) {
-    const prefix = ["unshare", ...flags, PYTHON, "-m", "server.cameras.netns"];
+    const prefix = ["unshare", ...flags, PYTHON, "-m", "tests.tools.netns"];
     const probe = spawnSync(prefix[0], [...prefix.slice(1), "true"], { cwd: ROOT, stdio: "ignore" });
     if (probe.status === 0) return prefix;
   }

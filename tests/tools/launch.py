@@ -14,9 +14,9 @@ from typing import Any
 import httpx
 
 from server.auth import new_token
-from server.client import HandStreamer
+from tests.tools.client import HandStreamer
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 def free_port() -> int:

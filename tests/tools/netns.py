@@ -1,6 +1,6 @@
 """Bring `lo` up, then exec a command: the inside of a loopback-only network namespace.
 
-    unshare -n python -m server.cameras.netns CMD [ARGS...]
+    unshare -n python -m tests.tools.netns CMD [ARGS...]
 
 A new network namespace has only `lo`, and it is down; this sets it up with one ioctl (no
 iproute2 needed) and replaces itself with CMD, so nothing in CMD can reach past 127.0.0.0/8.
@@ -28,7 +28,7 @@ def loopback_up() -> None:
 
 def main(argv: list[str]) -> int:
     if not argv:
-        print("usage: python -m server.cameras.netns CMD [ARGS...]", file=sys.stderr)
+        print("usage: python -m tests.tools.netns CMD [ARGS...]", file=sys.stderr)
         return 2
     loopback_up()
     os.execvp(argv[0], argv)

@@ -5,7 +5,7 @@ each decoded frame (server/cameras/stamp.py; same machine, so the same monotonic
 reports `video_stats` like the page. Used by the tests and bench/bench_video.py, which run it
 inside a loopback-only network namespace (`in_loopback_netns`).
 
-    python -m server.cameras.probe --seconds 5 [server args...]
+    python -m tests.tools.video_probe --seconds 5 [server args...]
 """
 
 from __future__ import annotations
@@ -168,12 +168,12 @@ class Viewer:
 
 def in_loopback_netns() -> list[str] | None:
     """The command prefix that runs a program in a new network namespace with only `lo` up
-    (server/cameras/netns.py), or None when this machine cannot make one (root or user
+    (tests/tools/netns.py), or None when this machine cannot make one (root or user
     namespaces needed)."""
     unshare = shutil.which("unshare")
     if unshare is None:
         return None
-    helper = [sys.executable, "-m", "server.cameras.netns"]
+    helper = [sys.executable, "-m", "tests.tools.netns"]
     for flags in (["-n"], ["-rn"]):
         prefix = [unshare, *flags, *helper]
         probe = subprocess.run([*prefix, "true"], capture_output=True, timeout=20, cwd=_REPO)
@@ -187,7 +187,7 @@ class Operator:
     robot moves (the sim cameras then really render every frame) and the control loop works."""
 
     def __init__(self, server: Any) -> None:
-        from server.client import HandStreamer
+        from tests.tools.client import HandStreamer
 
         self.server = server
         self.streamer = HandStreamer(server.ws_url, rate_hz=90.0).start()
@@ -223,7 +223,7 @@ class Operator:
 
 
 async def _watch(args: argparse.Namespace, server_args: list[str]) -> dict[str, Any]:
-    from server.launch import start_server
+    from tests.tools.launch import start_server
 
     use_loopback_only()
     with tempfile.TemporaryDirectory() as tmp:
