@@ -5,34 +5,12 @@ from __future__ import annotations
 from typing import Any
 
 from fastapi import APIRouter, Request
-from pydantic import BaseModel, Field
 
+from server.messages import ConfirmBody, EstopBody, ScaleBody, StateReply, Status
 from server.runtime import Runtime
-from server.session import MAX_SCALE, MIN_SCALE, SessionError
+from server.session import SessionError
 
 router = APIRouter(prefix="/api")
-
-
-class ScaleBody(BaseModel):
-    scale: float = Field(
-        ..., ge=MIN_SCALE, le=MAX_SCALE, strict=True, description="motion scale (1.0 = 1:1)"
-    )
-
-
-class EstopBody(BaseModel):
-    reason: str = Field("e-stop from the REST API", max_length=200)
-
-
-class ConfirmBody(BaseModel):
-    confirm: bool = Field(
-        False, description="true: the operator checked that the robot's surroundings are clear"
-    )
-
-
-class StateReply(BaseModel):
-    state: str
-    scale: float
-    reason: str
 
 
 def _runtime(request: Request) -> Runtime:
@@ -45,9 +23,14 @@ def _reply(runtime: Runtime) -> StateReply:
     return StateReply(state=session.state.value, scale=session.scale, reason=session.reason)
 
 
-@router.get("/status", summary="Live state of robot, session, input, latency and recording")
-def status(request: Request) -> dict[str, Any]:
-    return _runtime(request).status()
+@router.get(
+    "/status",
+    summary="Live state of robot, session, input, latency and recording",
+    response_model=Status,
+    response_model_exclude_unset=True,
+)
+def status(request: Request) -> Status:
+    return _runtime(request).status_model()
 
 
 @router.get("/telemetry", summary="Percentiles of every pipeline stage and of the control loop")

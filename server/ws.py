@@ -6,16 +6,37 @@ import asyncio
 import itertools
 import json
 import logging
-import math
 import time
 from typing import Any
 
 from fastapi import WebSocket, WebSocketDisconnect
+from pydantic import BaseModel, ValidationError
 from starlette.websockets import WebSocketState
 
 from server.auth import origin_allowed, token_matches
 from server.cameras.webrtc import VideoError
 from server.control import ReceivedFrame
+from server.messages import (
+    CLIENT_MESSAGE,
+    CLIENT_TYPES,
+    Ack,
+    ClientMessage,
+    Engage,
+    ErrorMessage,
+    EstopClear,
+    Hello,
+    Pause,
+    Pong,
+    RecordStart,
+    RecordStop,
+    RobotHome,
+    Role,
+    Scale,
+    VideoRequest,
+    VideoStats,
+    WebrtcAnswer,
+    dump_json,
+)
 from server.protocol import (
     FLAG_LEFT_CONTROLLER,
     FLAG_LEFT_HAND,
@@ -52,28 +73,38 @@ NOT_OPERATOR = (
     "only the operator can do that: the first tracked hand frame takes a free lease, "
     'or send {"type": "take_over"}'
 )
-MAX_ABS_NUMBER = 1e9  # JSON integers beyond this are refused before any float() of them
-
-
-def _finite_number(value: object) -> bool:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return False
-    if isinstance(value, int):
-        return abs(value) <= MAX_ABS_NUMBER
-    return math.isfinite(value)
-
-
-def _scale_value(value: object) -> float:
-    """The socket's scale: the same rules as REST (a finite number in the session's range)."""
-    if not _finite_number(value):
-        raise SessionError(
-            "bad_value", f'"scale" must be a finite number from {MIN_SCALE} to {MAX_SCALE}', 422
+# Kinds only the lease holder may send (a viewer gets not_operator before any value check).
+OPERATOR_ONLY = frozenset(
+    {"engage", "pause", "scale", "estop_clear", "robot_home", "robot_recover"}
+    | {"record_start", "record_stop"}
+)
+# A message of a known type that fails its model: the error each (type, field) gets.
+INVALID: dict[tuple[str, str], tuple[str, str]] = {
+    ("scale", "scale"): (
+        "bad_value",
+        f'"scale" must be a finite number from {MIN_SCALE} to {MAX_SCALE}',
+    ),
+    ("record_start", "task"): ("bad_task", '"task" must be a non-empty string'),
+    ("record_stop", "keep"): ("bad_value", '"keep" must be true or false'),
+    **{
+        (kind, "confirm"): (
+            "confirm_required",
+            f'{kind} needs "confirm": true (the operator checked the robot is clear)',
         )
-    assert isinstance(value, (int, float))
-    return float(value)  # the range is checked by the session, as for REST
+        for kind in ("robot_home", "robot_recover")
+    },
+}
 
 
-def role(runtime: Runtime, conn_id: int) -> str:
+def invalid(kind: str, exc: ValidationError) -> tuple[str, str]:
+    """The error code and text for a message of a known `kind` that failed its model."""
+    first = exc.errors(include_url=False)[0]
+    field = str(first["loc"][1]) if len(first["loc"]) > 1 else ""
+    default = ("bad_value", f"{kind}.{field}: {first['msg']}; see docs/protocol.md")
+    return INVALID.get((kind, field), default)
+
+
+def role(runtime: Runtime, conn_id: int) -> Role:
     """What a socket is told: "operator" (holds the lease), "viewer" (another does), "none"."""
     if runtime.is_operator(conn_id):
         return "operator"
@@ -95,11 +126,15 @@ class Connection:
         self._last_error_ns: dict[str, int] = {}
         self.closed = False
 
-    async def send_json(self, message: dict[str, Any]) -> None:
+    async def send_json(self, message: BaseModel) -> None:
+        """Send one message of server/messages.py (validated when it was built)."""
+        await self.send_text(dump_json(message))
+
+    async def send_text(self, text: str) -> None:
         if self.closed or self.ws.application_state is not WebSocketState.CONNECTED:
             return
         try:
-            await self.ws.send_text(json.dumps(message, separators=(",", ":")))
+            await self.ws.send_text(text)
         except (WebSocketDisconnect, RuntimeError):
             self.closed = True
 
@@ -117,7 +152,7 @@ class Connection:
             if now - self._last_error_ns.get(code, -ERROR_INTERVAL_NS) < ERROR_INTERVAL_NS:
                 return
             self._last_error_ns[code] = now
-        await self.send_json({"type": "error", "code": code, "message": message})
+        await self.send_json(ErrorMessage(code=code, message=message))
 
     async def rejected(self, code: str, message: str, now_ns: int) -> None:
         """Count a rejected input; close the socket after a second of nothing else."""
@@ -203,117 +238,104 @@ class Connection:
 
     async def handle(self, message: dict[str, Any]) -> None:
         kind = message["type"]
-        session = self.runtime.session
-        if kind == "ping":
-            t_ms = message.get("t_ms")
-            if not _finite_number(t_ms):
-                t_ms = None  # echoed only when it is a plain finite number
-            await self.send_json({"type": "pong", "t_ms": t_ms, "server_ns": time.monotonic_ns()})
-            return
-        if kind == "estop":  # anyone connected may stop the robot
-            session.estop("e-stop from a headset")
-            await self.ack(kind)
-            return
-        if kind in ("record_start", "record_stop"):
-            await self.record(kind, message)
-            return
-        if kind in ("video_request", "webrtc_answer", "video_stats"):
-            await self.video(kind, message)
-            return
-        if kind == "take_over":  # an explicit hand-over: the old operator becomes a viewer
-            self.runtime.take_over(self.id)
-            await self.ack(kind)
-            return
-        if kind not in ("engage", "pause", "scale", "estop_clear", "robot_home", "robot_recover"):
+        if kind not in CLIENT_TYPES:
             await self.error(
                 "unknown_type",
                 f"unknown message type {kind!r}; see docs/protocol.md",
                 rate_limited=False,
             )
             return
-        if not self.runtime.is_operator(self.id):
+        if kind in OPERATOR_ONLY and not self.runtime.is_operator(self.id):
             await self.error("not_operator", NOT_OPERATOR, rate_limited=False)
             return
         try:
-            if kind == "engage":
+            msg = CLIENT_MESSAGE.validate_python(message)
+        except ValidationError as exc:
+            code, text = invalid(kind, exc)
+            await self.error(code, text, rate_limited=False)
+            return
+        await self.dispatch(msg)
+
+    async def dispatch(self, msg: ClientMessage) -> None:
+        kind = msg.type
+        session = self.runtime.session
+        if msg.type == "ping":
+            await self.send_json(Pong(t_ms=msg.t_ms, server_ns=time.monotonic_ns()))
+            return
+        if msg.type == "estop":  # anyone connected may stop the robot
+            session.estop("e-stop from a headset")
+            await self.ack(kind)
+            return
+        if isinstance(msg, (RecordStart, RecordStop)):
+            await self.record(msg)
+            return
+        if isinstance(msg, (VideoRequest, WebrtcAnswer, VideoStats)):
+            await self.video(msg)
+            return
+        if msg.type == "take_over":  # an explicit hand-over: the old operator becomes a viewer
+            self.runtime.take_over(self.id)
+            await self.ack(kind)
+            return
+        try:
+            if isinstance(msg, Engage):
                 session.engage()
-            elif kind == "pause":
+            elif isinstance(msg, Pause):
                 session.pause("paused by the operator")
-            elif kind == "estop_clear":
+            elif isinstance(msg, EstopClear):
                 session.clear_estop()
-            elif kind in ("robot_home", "robot_recover"):
-                if message.get("confirm") is not True:
-                    raise SessionError(
-                        "confirm_required",
-                        f'{kind} needs "confirm": true (the operator checked the robot is clear)',
-                        400,
-                    )
-                if kind == "robot_home":
-                    self.runtime.home()
-                else:
-                    await asyncio.to_thread(self.runtime.recover)  # a driver may take a while
-            else:
-                session.set_scale(_scale_value(message.get("scale")))
+            elif isinstance(msg, RobotHome):
+                self.runtime.home()
+            elif isinstance(msg, Scale):
+                session.set_scale(msg.scale)  # the range is checked by the session, as for REST
+            else:  # robot_recover
+                await asyncio.to_thread(self.runtime.recover)  # a driver may take a while
         except SessionError as exc:
             await self.error(exc.code, exc.message, rate_limited=False)
             return
         await self.ack(kind)
 
-    async def record(self, kind: str, message: dict[str, Any]) -> None:
+    async def record(self, msg: RecordStart | RecordStop) -> None:
         """Recording from the headset HUD: the same service as REST (commit runs off the loop)."""
-        if not self.runtime.is_operator(self.id):
-            await self.error("not_operator", NOT_OPERATOR, rate_limited=False)
-            return
         recorder = self.runtime.recorder
         try:
-            if kind == "record_start":
-                task = message.get("task")
-                if not isinstance(task, str):
-                    raise SessionError("bad_task", '"task" must be a non-empty string', 422)
-                result = await asyncio.to_thread(recorder.start, task)
+            if isinstance(msg, RecordStart):
+                result = await asyncio.to_thread(recorder.start, msg.task)
             else:
-                keep = message.get("keep", True)
-                if not isinstance(keep, bool):
-                    raise SessionError("bad_value", '"keep" must be true or false', 422)
-                result = await asyncio.to_thread(recorder.stop, keep)
+                result = await asyncio.to_thread(recorder.stop, msg.keep)
         except SessionError as exc:
             await self.error(exc.code, exc.message, rate_limited=False)
             return
         await self.send_json(
-            {
-                "type": "ack",
-                "request": kind,
-                "state": self.runtime.session.state.value,
-                "recording": result,
-            }
+            Ack.model_validate(
+                {
+                    "request": msg.type,
+                    "state": self.runtime.session.state.value,
+                    "recording": result,
+                }
+            )
         )
 
-    async def video(self, kind: str, message: dict[str, Any]) -> None:
+    async def video(self, msg: VideoRequest | WebrtcAnswer | VideoStats) -> None:
         """WebRTC signaling (docs/protocol.md, "Video"): any client may watch the cameras."""
         video = self.runtime.video
         try:
-            if kind == "video_request":
+            if isinstance(msg, VideoRequest):
                 await self.send_json(await video.offer(self.id, self.send_json))
-            elif kind == "webrtc_answer":
-                await video.answer(self.id, message.get("sdp"))
+            elif isinstance(msg, WebrtcAnswer):
+                await video.answer(self.id, msg.sdp)
             else:
-                video.report(self.id, message)
+                video.report(self.id, msg)
         except VideoError as exc:
             await self.error(exc.code, exc.message, rate_limited=False)
 
     async def ack(self, kind: str) -> None:
-        await self.send_json(
-            {"type": "ack", "request": kind, "state": self.runtime.session.state.value}
-        )
+        await self.send_json(Ack(request=kind, state=self.runtime.session.state.value))
 
     async def status_loop(self) -> None:
         while not self.closed:
             await asyncio.sleep(STATUS_INTERVAL_S)
             self.runtime.expire_idle_operator()
-            status = self.runtime.status()
-            status["type"] = "status"
-            status["role"] = role(self.runtime, self.id)
-            await self.send_json(status)
+            await self.send_text(self.runtime.status_message_json(role(self.runtime, self.id)))
 
     async def pose_loop(self, twin: Any) -> None:
         """The twin's newest pose message, when there is a new one; a slow socket skips some."""
@@ -339,28 +361,19 @@ async def websocket_endpoint(ws: WebSocket) -> None:
         return
     await ws.accept()
     if not token_matches(ws.query_params.get("token"), ws.app.state.token):
-        await ws.send_text(
-            json.dumps(
-                {
-                    "type": "error",
-                    "code": "unauthorized",
-                    "message": "open the URL printed by the server (it carries ?token=...), "
-                    "or add ?token=<token> to the socket URL",
-                }
-            )
+        unauthorized = ErrorMessage(
+            code="unauthorized",
+            message="open the URL printed by the server (it carries ?token=...), "
+            "or add ?token=<token> to the socket URL",
         )
+        await ws.send_text(dump_json(unauthorized))
         await ws.close(code=1008, reason="missing or wrong token")
         return
     conn = Connection(ws, runtime)
     # Nobody is the operator at connect: the first valid hand frame takes a free lease.
     runtime.expire_idle_operator()
     await conn.send_json(
-        {
-            "type": "hello",
-            "protocol": PROTOCOL_VERSION,
-            "role": role(runtime, conn.id),
-            "setup": runtime.spec.setup,
-        }
+        Hello(protocol=PROTOCOL_VERSION, role=role(runtime, conn.id), setup=runtime.spec.setup)
     )
     status_task = asyncio.create_task(conn.status_loop())
     twin = getattr(ws.app.state, "twin", None)

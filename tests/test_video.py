@@ -20,6 +20,7 @@ from server.cameras.probe import in_loopback_netns
 from server.cameras.stamp import read_stamp, stamp_ms, stamped, unwrap_ms
 from server.cameras.webrtc import codec_preferences, loopback_candidates_only
 from server.launch import REPO
+from server.messages import VideoStats
 
 IN_CI = os.environ.get("CI") == "true"
 
@@ -144,7 +145,7 @@ async def test_no_cameras_answers_video_none_and_bad_answers_are_refused() -> No
     from server.config import Settings
 
     service = VideoService({}, Settings())
-    assert (await service.offer(1))["type"] == "video_none"
+    assert (await service.offer(1)).type == "video_none"
     with pytest.raises(VideoError) as err:
         await service.answer(1, "v=0")
     assert err.value.code == "no_offer"
@@ -305,18 +306,17 @@ async def test_page_reports_are_sanitized_and_summarized() -> None:
     service = VideoService({"scene": FakeCamera()}, Settings())  # type: ignore[dict-item]
     peer = Peer(7, RTCPeerConnection(), {"0": "scene"}, answered=True, codec="VP8")
     service.peers[7] = peer
-    service.report(
-        7,
-        {
-            "type": "video_stats",
-            "cameras": {
-                "scene": {"fps": 29.5, "latency_p50_ms": 40, "latency_p95_ms": float("nan")},
-                "ghost": {"fps": 1},
-                "bad": "x",
-            },
+    stats = {
+        "type": "video_stats",
+        "cameras": {
+            "scene": {"fps": 29.5, "latency_p50_ms": 40, "latency_p95_ms": float("nan")},
+            "ghost": {"fps": 1},
+            "bad": "x",
         },
-    )
-    service.report(8, {"cameras": {"scene": {"fps": 1}}})  # no such peer: ignored
+    }
+    service.report(7, VideoStats.model_validate(stats))  # as the socket validates it
+    ghost = VideoStats.model_validate({"cameras": {"scene": {"fps": 1}}})
+    service.report(8, ghost)  # no such peer: ignored
     assert peer.report == {"scene": {"fps": 29.5, "latency_p50_ms": 40.0}}
     cam = service.summary()["cameras"]["scene"]
     assert cam["viewers"] == 1 and cam["displayed_fps"] == [29.5]

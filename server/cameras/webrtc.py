@@ -35,6 +35,7 @@ from aiortc.mediastreams import MediaStreamError, MediaStreamTrack
 from server.cameras import LiveCamera
 from server.cameras.stamp import stamped
 from server.config import Settings
+from server.messages import OfferCamera, VideoClosed, VideoNone, VideoStats, WebrtcOffer
 
 log = logging.getLogger(__name__)
 logging.getLogger("aioice").setLevel(logging.WARNING)  # one INFO line per ICE check otherwise
@@ -128,7 +129,7 @@ class CameraTrack(MediaStreamTrack):
         return video
 
 
-Notify = Callable[[dict[str, Any]], Awaitable[None]]
+Notify = Callable[[VideoClosed], Awaitable[None]]
 
 
 @dataclass
@@ -148,13 +149,6 @@ class VideoError(Exception):
         super().__init__(message)
         self.code = code
         self.message = message
-
-
-def _number(value: Any) -> float | None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return None
-    v = float(value)
-    return v if v == v and abs(v) < 1e9 else None
 
 
 class VideoService:
@@ -184,11 +178,11 @@ class VideoService:
             self._tracks[name] = track
         return track
 
-    async def offer(self, conn_id: int, notify: Notify | None = None) -> dict[str, Any]:
+    async def offer(self, conn_id: int, notify: Notify | None = None) -> WebrtcOffer | VideoNone:
         """A new peer for this connection (replacing its old one) and the offer to send (or a
         `video_none` message when there are no cameras)."""
         if not self.cameras:  # not an error: the page just shows no panels
-            return {"type": "video_none", "message": "this server streams no cameras (--cameras)"}
+            return VideoNone(message="this server streams no cameras (--cameras)")
         await self.drop(conn_id, None)
         if self._relay is None:
             self._relay = MediaRelay()
@@ -218,22 +212,21 @@ class VideoService:
         if self.settings.webrtc_loopback:
             sdp = loopback_candidates_only(sdp)
         peer.last_seen = time.monotonic()
-        return {
-            "type": "webrtc_offer",
-            "sdp": sdp,
-            "cameras": [
-                {
-                    "name": name,
-                    "mid": mid,
-                    "width": self.cameras[name].width,
-                    "height": self.cameras[name].height,
-                    "kind": self.cameras[name].kind,
-                }
+        return WebrtcOffer(
+            sdp=sdp,
+            cameras=[
+                OfferCamera(
+                    name=name,
+                    mid=mid,
+                    width=self.cameras[name].width,
+                    height=self.cameras[name].height,
+                    kind=self.cameras[name].kind,
+                )
                 for mid, name in peer.cameras.items()
             ],
-            "ice_servers": self.ice_servers,
-            "server_ms": time.monotonic_ns() / 1e6,
-        }
+            ice_servers=self.ice_servers,
+            server_ms=time.monotonic_ns() / 1e6,
+        )
 
     async def answer(self, conn_id: int, sdp: Any) -> None:
         peer = self.peers.get(conn_id)
@@ -252,25 +245,19 @@ class VideoService:
         peer.last_seen = time.monotonic()
         log.info("video: viewer %d connected (%d cameras)", conn_id, len(peer.cameras))
 
-    def report(self, conn_id: int, message: dict[str, Any]) -> None:
+    def report(self, conn_id: int, message: VideoStats) -> None:
         """A page's `video_stats`: its measured fps and latency per camera (and a heartbeat)."""
         peer = self.peers.get(conn_id)
         if peer is None:
             return
         peer.last_seen = time.monotonic()
-        cams = message.get("cameras")
-        if not isinstance(cams, dict):
+        if message.cameras is None:
             return
-        report: dict[str, dict[str, float]] = {}
-        for name, stats in cams.items():
-            if name not in self.cameras or not isinstance(stats, dict):
-                continue
-            report[name] = {
-                k: v
-                for k in ("fps", "frames", "latency_p50_ms", "latency_p95_ms")
-                if (v := _number(stats.get(k))) is not None
-            }
-        peer.report = report
+        peer.report = {
+            name: {k: float(v) for k, v in stats.model_dump(exclude_none=True).items()}
+            for name, stats in message.cameras.items()
+            if name in self.cameras
+        }
 
     async def drop(self, conn_id: int, reason: str | None) -> None:
         peer = self.peers.pop(conn_id, None)
@@ -280,7 +267,7 @@ class VideoService:
             log.info("video: viewer %d closed (%s)", conn_id, reason)
             if peer.notify is not None:  # the page may still be there (a throttled tab): tell it
                 with contextlib.suppress(Exception):
-                    await peer.notify({"type": "video_closed", "reason": reason})
+                    await peer.notify(VideoClosed(reason=reason))
         try:
             await peer.pc.close()
         except Exception:  # closing must not fail the caller (disconnect, shutdown)

@@ -5,21 +5,11 @@ from __future__ import annotations
 from typing import Any
 
 from fastapi import APIRouter, Request
-from pydantic import BaseModel, Field
 
+from server.messages import StartBody, StopBody
 from server.recording.recorder import Recorder
 
 router = APIRouter(prefix="/api", tags=["recording"])
-
-
-class StartBody(BaseModel):
-    task: str = Field(
-        ..., description="what the demonstration shows, e.g. 'put the cube in the bowl'"
-    )
-
-
-class StopBody(BaseModel):
-    keep: bool = Field(True, description="false discards the episode (nothing is written)")
 
 
 def _recorder(request: Request) -> Recorder:

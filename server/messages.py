@@ -1,0 +1,598 @@
+"""One definition of every JSON message: the socket's both ways, the REST bodies, the status.
+
+The WebSocket (server/ws.py) validates what clients send through `CLIENT_MESSAGE` and builds what
+it sends from these models; the REST routes take and return them; `Runtime.status()` returns a
+`Status`. The TypeScript types of the headset page (webxr_client/messages.gen.ts) are generated
+from the JSON Schema these models give (webxr_client/messages.schema.json):
+
+    make messages        # python -m server.messages --schema, then json-schema-to-typescript
+
+tests/test_messages.py fails when either checked-in file differs from what the models produce,
+and decodes the shared vectors of tests/data/messages.json (as webxr_client/tests do). See
+docs/protocol.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Annotated, Any, Literal, TypeAlias
+
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    TypeAdapter,
+    model_validator,
+)
+from pydantic.json_schema import GenerateJsonSchema
+
+from server.session import MAX_SCALE, MIN_SCALE
+
+__all__ = [
+    "CLIENT_MESSAGE",
+    "SERVER_MESSAGE",
+    "Ack",
+    "ClientMessage",
+    "ConfirmBody",
+    "ErrorMessage",
+    "EstopBody",
+    "Hello",
+    "Pong",
+    "Role",
+    "ScaleBody",
+    "ServerMessage",
+    "StartBody",
+    "StateReply",
+    "Status",
+    "StatusMessage",
+    "StopBody",
+    "TeleopStateName",
+    "VideoClosed",
+    "VideoNone",
+    "WebrtcOffer",
+    "json_schema",
+]
+
+MAX_ABS_NUMBER = 1e9  # JSON integers beyond this are refused before any float() of them
+
+TeleopStateName: TypeAlias = Literal["idle", "engaged", "paused", "estopped"]
+# operator: this socket holds the lease; viewer: another one does; none: the lease is free.
+Role: TypeAlias = Literal["operator", "viewer", "none"]
+Vec: TypeAlias = list[float]
+
+
+def finite_number(value: object) -> bool:
+    """A plain finite JSON number (no bool, no huge integer, no NaN/inf)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    if isinstance(value, int):
+        return abs(value) <= MAX_ABS_NUMBER
+    return math.isfinite(value)
+
+
+def _finite(value: object) -> object:
+    if not finite_number(value):
+        raise ValueError("must be a finite number")
+    return value
+
+
+def _finite_or_none(value: object) -> object:
+    return value if finite_number(value) else None
+
+
+FiniteNumber = Annotated[float, BeforeValidator(_finite)]
+# ping's t_ms: echoed when it is a plain finite number, else null (never an error).
+EchoNumber = Annotated[float | None, BeforeValidator(_finite_or_none)]
+
+
+class Model(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class Message(Model):
+    """A socket message: `type` is always sent, even though it has its default."""
+
+    model_config = ConfigDict(extra="ignore")  # clients may add fields; servers ignore them
+
+    @model_validator(mode="after")
+    def _type_is_set(self) -> Message:
+        self.__pydantic_fields_set__.add("type")
+        return self
+
+
+# ---- client → server --------------------------------------------------------------------------
+class Engage(Message):
+    """idle/paused → engaged (needs a tracked hand or controller in the last 150 ms)."""
+
+    type: Literal["engage"] = "engage"
+
+
+class Pause(Message):
+    type: Literal["pause"] = "pause"
+
+
+class Scale(Message):
+    """The motion scale (1.0 = hand motion 1:1; 0.3 = precision)."""
+
+    type: Literal["scale"] = "scale"
+    scale: FiniteNumber = Field(json_schema_extra={"minimum": MIN_SCALE, "maximum": MAX_SCALE})
+
+
+class Estop(Message):
+    """Any client, any state → estopped; the robot holds."""
+
+    type: Literal["estop"] = "estop"
+
+
+class EstopClear(Message):
+    type: Literal["estop_clear"] = "estop_clear"
+
+
+class TakeOver(Message):
+    """This client becomes the operator; the previous one a viewer; engaged → paused."""
+
+    type: Literal["take_over"] = "take_over"
+
+
+class RobotHome(Message):
+    type: Literal["robot_home"] = "robot_home"
+    confirm: Literal[True]
+
+
+class RobotRecover(Message):
+    type: Literal["robot_recover"] = "robot_recover"
+    confirm: Literal[True]
+
+
+class RecordStart(Message):
+    type: Literal["record_start"] = "record_start"
+    task: str = Field(strict=True)
+
+
+class RecordStop(Message):
+    type: Literal["record_stop"] = "record_stop"
+    keep: bool = Field(True, strict=True)
+
+
+class Ping(Message):
+    type: Literal["ping"] = "ping"
+    t_ms: EchoNumber = None
+
+
+class VideoRequest(Message):
+    type: Literal["video_request"] = "video_request"
+
+
+class WebrtcAnswer(Message):
+    type: Literal["webrtc_answer"] = "webrtc_answer"
+    sdp: Any = Field(json_schema_extra={"type": "string"})  # checked by the video service
+
+
+class VideoStatsCamera(BaseModel):
+    """What the page measures for one camera (fields it cannot measure are left out)."""
+
+    fps: float | None = None
+    frames: float | None = None
+    latency_p50_ms: float | None = None
+    latency_p95_ms: float | None = None
+
+
+def _camera_stats(value: object) -> object:
+    """Keep what is well formed: a bad entry is dropped, the heartbeat still counts."""
+    if not isinstance(value, dict):
+        return None
+    return {
+        str(name): {k: v for k, v in stats.items() if finite_number(v)}
+        for name, stats in value.items()
+        if isinstance(stats, dict)
+    }
+
+
+class VideoStats(Message):
+    """Once a second per watching page: also the heartbeat of its peer (never refused)."""
+
+    type: Literal["video_stats"] = "video_stats"
+    cameras: Annotated[dict[str, VideoStatsCamera] | None, BeforeValidator(_camera_stats)] = None
+
+
+ClientMessage: TypeAlias = Annotated[
+    Engage
+    | Pause
+    | Scale
+    | Estop
+    | EstopClear
+    | TakeOver
+    | RobotHome
+    | RobotRecover
+    | RecordStart
+    | RecordStop
+    | Ping
+    | VideoRequest
+    | WebrtcAnswer
+    | VideoStats,
+    Field(discriminator="type"),
+]
+CLIENT_MESSAGE: TypeAdapter[ClientMessage] = TypeAdapter(ClientMessage)
+CLIENT_TYPES: tuple[str, ...] = tuple(
+    m.model_fields["type"].default
+    for m in (
+        Engage,
+        Pause,
+        Scale,
+        Estop,
+        EstopClear,
+        TakeOver,
+        RobotHome,
+        RobotRecover,
+        RecordStart,
+        RecordStop,
+        Ping,
+        VideoRequest,
+        WebrtcAnswer,
+        VideoStats,
+    )
+)
+
+
+# ---- status (GET /api/status, the socket's status message, the dashboard) ----------------------
+class Health(Model):
+    """The backend's health (docs/real-robots.md)."""
+
+    ok: bool
+    connected: bool
+    fault: bool
+    fault_code: int | str | None
+    fault_text: str | None
+    faults: int
+    last_error: str | None
+    command_latency_ms: float | None
+
+
+class Pose(Model):
+    position: Vec
+    wxyz: Vec
+
+
+class Target(Model):
+    position: Vec
+
+
+class Workspace(Model):
+    min: Vec
+    max: Vec
+
+
+class TaskStatus(Model):
+    """LIBERO: the task and its success check (HUD, dashboard)."""
+
+    name: str
+    language: str
+    episode: int
+    step: int
+    success: bool
+    success_step: int
+    objects: dict[str, Vec]
+
+
+class RobotStatus(Model):
+    setup: str
+    backend: str
+    simulated: bool
+    health: Health
+    homing: bool
+    joint_names: list[str]
+    q: Vec
+    end_effectors: dict[str, Pose]
+    grippers: dict[str, float]
+    fingertips: dict[str, dict[str, Vec]] | None = None  # dexterous hands only
+    sim_time: float
+    robot_time_s: float
+    workspace: Workspace
+    task: TaskStatus | None = None  # LIBERO only
+    targets: dict[str, Target] | None = None  # while the IK has targets
+
+
+class SideInput(Model):
+    """What drives one operator side (server/inputs.py)."""
+
+    source: Literal["hand", "controller"] | None
+    clutch: bool  # the side's arm follows now (a hand while engaged; a controller's grip held)
+    grip: float | None  # null for a hand
+    trigger: float | None
+    at_limit: bool  # at a workspace or joint limit (haptic pulse)
+    limit_events: int
+
+
+class TeleopStatus(Model):
+    state: TeleopStateName
+    scale: float
+    operator_connected: bool
+    reason: str
+    precision_scale: float  # the server's --precision-scale: what the Precision toggle sets
+    inputs: dict[str, SideInput]  # per operator side ("right"; "left" too on two-arm setups)
+
+
+class InputStatus(Model):
+    frames_accepted: int
+    frames_rejected: int
+    frames_skipped: int
+    rejected_by_code: dict[str, int]
+    rate_hz: float
+
+
+class LatencyStatus(Model):
+    pipeline_p50: float
+    pipeline_p99: float
+    ik_p50: float
+    ik_p99: float
+
+
+class RecordingStatus(Model):
+    active: bool
+    episode_index: int | None
+    frames: int
+    task: str | None
+    duration_s: float
+    dropped: int
+    error: str | None
+
+
+class ControlStatus(Model):
+    rate_hz: float
+    ik_failures: int
+    deadline_misses: int
+    last_error: str | None
+
+
+class ServerInfo(Model):
+    uptime_s: float
+    scheme: str
+
+
+class DashboardInfo(Model):
+    url: str | None
+    refused: int
+    clients: int
+    updates: int
+    update_ms_p50: float
+    update_ms_p99: float
+
+
+class CameraLatency(Model):
+    p50: float | None
+    p95: float | None
+
+
+class VideoCamera(Model):
+    kind: str
+    size: list[int]
+    state: Literal["ok", "idle", "starting", "no_signal"]
+    fps: float
+    frames: int
+    error: str | None
+    viewers: int
+    displayed_fps: list[float] | None = None  # while pages report video_stats
+    latency_ms: CameraLatency | None = None
+
+
+class VideoStatus(Model):
+    cameras: dict[str, VideoCamera]
+    viewers: int
+    codec: str
+    viewer_codecs: list[str | None]
+    reaped: int
+
+
+class Status(Model):
+    """Live state of robot, session, input, latency and recording (docs/rest.md)."""
+
+    protocol: int
+    robot: RobotStatus
+    teleop: TeleopStatus
+    input: InputStatus
+    latency_ms: LatencyStatus
+    recording: RecordingStatus
+    control: ControlStatus
+    server: ServerInfo
+    dashboard: DashboardInfo | None
+    video: VideoStatus
+
+
+# ---- server → client ----------------------------------------------------------------------------
+class Hello(Message):
+    """Once after connect."""
+
+    type: Literal["hello"] = "hello"
+    protocol: int
+    role: Role
+    setup: str
+
+
+class StatusMessage(Message, Status):
+    """10 times a second: the fields of GET /api/status and this socket's role."""
+
+    model_config = ConfigDict(extra="forbid")
+    type: Literal["status"] = "status"
+    role: Role
+
+
+class ErrorMessage(Message):
+    """A rejected frame (at most one per code per second) or request."""
+
+    type: Literal["error"] = "error"
+    code: str
+    message: str
+
+
+class EpisodeInfo(Model):
+    index: int
+    task: str
+    length: int
+    duration_s: float
+    cameras: list[str]
+
+
+class RecordingStopped(Model):
+    """What POST /api/recording/stop (and the socket's record_stop) did."""
+
+    kept: bool
+    episode: EpisodeInfo | None
+    frames: int
+    dropped: int
+    commit_s: float | None = None
+
+
+class Ack(Message):
+    """A request was carried out."""
+
+    type: Literal["ack"] = "ack"
+    request: str
+    state: TeleopStateName
+    recording: RecordingStatus | RecordingStopped | None = None  # record_start / record_stop
+
+
+class Pong(Message):
+    type: Literal["pong"] = "pong"
+    t_ms: float | None  # the ping's, when it was a finite number
+    server_ns: int  # the server's monotonic clock [ns]
+
+
+class OfferCamera(Model):
+    name: str
+    mid: str
+    width: int
+    height: int
+    kind: str
+
+
+class WebrtcOffer(Message):
+    """The offer: one send-only video transceiver per camera; `mid` maps a track to a camera."""
+
+    type: Literal["webrtc_offer"] = "webrtc_offer"
+    sdp: str
+    cameras: list[OfferCamera]
+    ice_servers: list[str]
+    server_ms: float
+
+
+class VideoNone(Message):
+    """Instead of an offer: this server streams no cameras."""
+
+    type: Literal["video_none"] = "video_none"
+    message: str
+
+
+class VideoClosed(Message):
+    """The server closed this socket's peer; send video_request to start again."""
+
+    type: Literal["video_closed"] = "video_closed"
+    reason: str
+
+
+ServerMessage: TypeAlias = Annotated[
+    Hello | StatusMessage | ErrorMessage | Ack | Pong | WebrtcOffer | VideoNone | VideoClosed,
+    Field(discriminator="type"),
+]
+SERVER_MESSAGE: TypeAdapter[ServerMessage] = TypeAdapter(ServerMessage)
+
+
+def dump_json(message: BaseModel) -> str:
+    """A message as sent: compact JSON, optional fields that were not set left out."""
+    return message.model_dump_json(exclude_unset=True)
+
+
+# ---- REST bodies and replies (docs/rest.md) -----------------------------------------------------
+class ScaleBody(Model):
+    scale: float = Field(
+        ..., ge=MIN_SCALE, le=MAX_SCALE, strict=True, description="motion scale (1.0 = 1:1)"
+    )
+
+
+class EstopBody(Model):
+    reason: str = Field("e-stop from the REST API", max_length=200)
+
+
+class ConfirmBody(Model):
+    confirm: bool = Field(
+        False, description="true: the operator checked that the robot's surroundings are clear"
+    )
+
+
+class StateReply(Model):
+    state: TeleopStateName
+    scale: float
+    reason: str
+
+
+class StartBody(Model):
+    task: str = Field(
+        ..., description="what the demonstration shows, e.g. 'put the cube in the bowl'"
+    )
+
+
+class StopBody(Model):
+    keep: bool = Field(True, description="false discards the episode (nothing is written)")
+
+
+# ---- JSON Schema --------------------------------------------------------------------------------
+class _Schema(GenerateJsonSchema):
+    """No per-field titles: the TypeScript generator would make a named type of each."""
+
+    def field_title_should_be_set(self, schema: Any) -> bool:
+        return False
+
+
+class _All(BaseModel):
+    """Every definition the page uses, so one schema (one generated file) holds them all."""
+
+    client_message: ClientMessage
+    server_message: ServerMessage
+    status: Status
+    scale_body: ScaleBody
+    estop_body: EstopBody
+    confirm_body: ConfirmBody
+    state_reply: StateReply
+    start_body: StartBody
+    stop_body: StopBody
+    recording_stopped: RecordingStopped
+
+
+def json_schema() -> dict[str, Any]:
+    """The JSON Schema of every message (webxr_client/messages.schema.json)."""
+    schema = _All.model_json_schema(schema_generator=_Schema)
+    defs: dict[str, Any] = schema.pop("$defs")
+    props = schema["properties"]
+    # Name the unions (the generator names a definition by its key).
+    defs["ClientMessage"] = props["client_message"]
+    defs["ServerMessage"] = props["server_message"]
+    for d in defs.values():  # a message's `type` is always there, though it has a default
+        if "const" in d.get("properties", {}).get("type", {}):
+            d["properties"]["type"].pop("default", None)
+            required = d.setdefault("required", [])
+            if "type" not in required:
+                required.insert(0, "type")
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "xrteach messages",
+        "description": "Generated by `python -m server.messages --schema` (docs/protocol.md).",
+        "$defs": dict(sorted(defs.items())),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--schema", action="store_true", help="print the JSON Schema")
+    args = parser.parse_args(argv)
+    if not args.schema:
+        parser.print_help()
+        return 2
+    sys.stdout.write(json.dumps(json_schema(), indent=2, ensure_ascii=False) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

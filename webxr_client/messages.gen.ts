@@ -1,0 +1,589 @@
+/* Generated from server/messages.py by `make messages` (webxr_client/gen_messages.mjs,
+ * json-schema-to-typescript). Do not edit: change the pydantic models and regenerate. */
+
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "ClientMessage".
+ */
+export type ClientMessage =
+  | Engage
+  | Pause
+  | Scale
+  | Estop
+  | EstopClear
+  | TakeOver
+  | RobotHome
+  | RobotRecover
+  | RecordStart
+  | RecordStop
+  | Ping
+  | VideoRequest
+  | WebrtcAnswer
+  | VideoStats;
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "ServerMessage".
+ */
+export type ServerMessage =
+  Hello | StatusMessage | ErrorMessage | Ack | Pong | WebrtcOffer | VideoNone | VideoClosed;
+
+/**
+ * A request was carried out.
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "Ack".
+ */
+export interface Ack {
+  type: "ack";
+  request: string;
+  state: "idle" | "engaged" | "paused" | "estopped";
+  recording?: RecordingStatus | RecordingStopped | null;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "RecordingStatus".
+ */
+export interface RecordingStatus {
+  active: boolean;
+  episode_index: number | null;
+  frames: number;
+  task: string | null;
+  duration_s: number;
+  dropped: number;
+  error: string | null;
+}
+/**
+ * What POST /api/recording/stop (and the socket's record_stop) did.
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "RecordingStopped".
+ */
+export interface RecordingStopped {
+  kept: boolean;
+  episode: EpisodeInfo | null;
+  frames: number;
+  dropped: number;
+  commit_s?: number | null;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "EpisodeInfo".
+ */
+export interface EpisodeInfo {
+  index: number;
+  task: string;
+  length: number;
+  duration_s: number;
+  cameras: string[];
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "CameraLatency".
+ */
+export interface CameraLatency {
+  p50: number | null;
+  p95: number | null;
+}
+/**
+ * idle/paused → engaged (needs a tracked hand or controller in the last 150 ms).
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "Engage".
+ */
+export interface Engage {
+  type: "engage";
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "Pause".
+ */
+export interface Pause {
+  type: "pause";
+}
+/**
+ * The motion scale (1.0 = hand motion 1:1; 0.3 = precision).
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "Scale".
+ */
+export interface Scale {
+  type: "scale";
+  scale: number;
+}
+/**
+ * Any client, any state → estopped; the robot holds.
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "Estop".
+ */
+export interface Estop {
+  type: "estop";
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "EstopClear".
+ */
+export interface EstopClear {
+  type: "estop_clear";
+}
+/**
+ * This client becomes the operator; the previous one a viewer; engaged → paused.
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "TakeOver".
+ */
+export interface TakeOver {
+  type: "take_over";
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "RobotHome".
+ */
+export interface RobotHome {
+  type: "robot_home";
+  confirm: true;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "RobotRecover".
+ */
+export interface RobotRecover {
+  type: "robot_recover";
+  confirm: true;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "RecordStart".
+ */
+export interface RecordStart {
+  type: "record_start";
+  task: string;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "RecordStop".
+ */
+export interface RecordStop {
+  type: "record_stop";
+  keep?: boolean;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "Ping".
+ */
+export interface Ping {
+  type: "ping";
+  t_ms?: number | null;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "VideoRequest".
+ */
+export interface VideoRequest {
+  type: "video_request";
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "WebrtcAnswer".
+ */
+export interface WebrtcAnswer {
+  type: "webrtc_answer";
+  sdp: string;
+}
+/**
+ * Once a second per watching page: also the heartbeat of its peer (never refused).
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "VideoStats".
+ */
+export interface VideoStats {
+  type: "video_stats";
+  cameras?: {
+    [k: string]: VideoStatsCamera | undefined;
+  } | null;
+}
+/**
+ * What the page measures for one camera (fields it cannot measure are left out).
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "VideoStatsCamera".
+ */
+export interface VideoStatsCamera {
+  fps?: number | null;
+  frames?: number | null;
+  latency_p50_ms?: number | null;
+  latency_p95_ms?: number | null;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "ConfirmBody".
+ */
+export interface ConfirmBody {
+  /**
+   * true: the operator checked that the robot's surroundings are clear
+   */
+  confirm?: boolean;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "ControlStatus".
+ */
+export interface ControlStatus {
+  rate_hz: number;
+  ik_failures: number;
+  deadline_misses: number;
+  last_error: string | null;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "DashboardInfo".
+ */
+export interface DashboardInfo {
+  url: string | null;
+  refused: number;
+  clients: number;
+  updates: number;
+  update_ms_p50: number;
+  update_ms_p99: number;
+}
+/**
+ * A rejected frame (at most one per code per second) or request.
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "ErrorMessage".
+ */
+export interface ErrorMessage {
+  type: "error";
+  code: string;
+  message: string;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "EstopBody".
+ */
+export interface EstopBody {
+  reason?: string;
+}
+/**
+ * The backend's health (docs/real-robots.md).
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "Health".
+ */
+export interface Health {
+  ok: boolean;
+  connected: boolean;
+  fault: boolean;
+  fault_code: number | string | null;
+  fault_text: string | null;
+  faults: number;
+  last_error: string | null;
+  command_latency_ms: number | null;
+}
+/**
+ * Once after connect.
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "Hello".
+ */
+export interface Hello {
+  type: "hello";
+  protocol: number;
+  role: "operator" | "viewer" | "none";
+  setup: string;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "InputStatus".
+ */
+export interface InputStatus {
+  frames_accepted: number;
+  frames_rejected: number;
+  frames_skipped: number;
+  rejected_by_code: {
+    [k: string]: number | undefined;
+  };
+  rate_hz: number;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "LatencyStatus".
+ */
+export interface LatencyStatus {
+  pipeline_p50: number;
+  pipeline_p99: number;
+  ik_p50: number;
+  ik_p99: number;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "OfferCamera".
+ */
+export interface OfferCamera {
+  name: string;
+  mid: string;
+  width: number;
+  height: number;
+  kind: string;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "Pong".
+ */
+export interface Pong {
+  type: "pong";
+  t_ms: number | null;
+  server_ns: number;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "Pose".
+ */
+export interface Pose {
+  position: number[];
+  wxyz: number[];
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "RobotStatus".
+ */
+export interface RobotStatus {
+  setup: string;
+  backend: string;
+  simulated: boolean;
+  health: Health;
+  homing: boolean;
+  joint_names: string[];
+  q: number[];
+  end_effectors: {
+    [k: string]: Pose | undefined;
+  };
+  grippers: {
+    [k: string]: number | undefined;
+  };
+  fingertips?: {
+    [k: string]:
+      | {
+          [k: string]: number[] | undefined;
+        }
+      | undefined;
+  } | null;
+  sim_time: number;
+  robot_time_s: number;
+  workspace: Workspace;
+  task?: TaskStatus | null;
+  targets?: {
+    [k: string]: Target | undefined;
+  } | null;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "Workspace".
+ */
+export interface Workspace {
+  min: number[];
+  max: number[];
+}
+/**
+ * LIBERO: the task and its success check (HUD, dashboard).
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "TaskStatus".
+ */
+export interface TaskStatus {
+  name: string;
+  language: string;
+  episode: number;
+  step: number;
+  success: boolean;
+  success_step: number;
+  objects: {
+    [k: string]: number[] | undefined;
+  };
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "Target".
+ */
+export interface Target {
+  position: number[];
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "ScaleBody".
+ */
+export interface ScaleBody {
+  /**
+   * motion scale (1.0 = 1:1)
+   */
+  scale: number;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "ServerInfo".
+ */
+export interface ServerInfo {
+  uptime_s: number;
+  scheme: string;
+}
+/**
+ * 10 times a second: the fields of GET /api/status and this socket's role.
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "StatusMessage".
+ */
+export interface StatusMessage {
+  protocol: number;
+  robot: RobotStatus;
+  teleop: TeleopStatus;
+  input: InputStatus;
+  latency_ms: LatencyStatus;
+  recording: RecordingStatus;
+  control: ControlStatus;
+  server: ServerInfo;
+  dashboard: DashboardInfo | null;
+  video: VideoStatus;
+  type: "status";
+  role: "operator" | "viewer" | "none";
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "TeleopStatus".
+ */
+export interface TeleopStatus {
+  state: "idle" | "engaged" | "paused" | "estopped";
+  scale: number;
+  operator_connected: boolean;
+  reason: string;
+  precision_scale: number;
+  inputs: {
+    [k: string]: SideInput | undefined;
+  };
+}
+/**
+ * What drives one operator side (server/inputs.py).
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "SideInput".
+ */
+export interface SideInput {
+  source: ("hand" | "controller") | null;
+  clutch: boolean;
+  grip: number | null;
+  trigger: number | null;
+  at_limit: boolean;
+  limit_events: number;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "VideoStatus".
+ */
+export interface VideoStatus {
+  cameras: {
+    [k: string]: VideoCamera | undefined;
+  };
+  viewers: number;
+  codec: string;
+  viewer_codecs: (string | null)[];
+  reaped: number;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "VideoCamera".
+ */
+export interface VideoCamera {
+  kind: string;
+  size: number[];
+  state: "ok" | "idle" | "starting" | "no_signal";
+  fps: number;
+  frames: number;
+  error: string | null;
+  viewers: number;
+  displayed_fps?: number[] | null;
+  latency_ms?: CameraLatency | null;
+}
+/**
+ * The offer: one send-only video transceiver per camera; `mid` maps a track to a camera.
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "WebrtcOffer".
+ */
+export interface WebrtcOffer {
+  type: "webrtc_offer";
+  sdp: string;
+  cameras: OfferCamera[];
+  ice_servers: string[];
+  server_ms: number;
+}
+/**
+ * Instead of an offer: this server streams no cameras.
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "VideoNone".
+ */
+export interface VideoNone {
+  type: "video_none";
+  message: string;
+}
+/**
+ * The server closed this socket's peer; send video_request to start again.
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "VideoClosed".
+ */
+export interface VideoClosed {
+  type: "video_closed";
+  reason: string;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "StartBody".
+ */
+export interface StartBody {
+  /**
+   * what the demonstration shows, e.g. 'put the cube in the bowl'
+   */
+  task: string;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "StateReply".
+ */
+export interface StateReply {
+  state: "idle" | "engaged" | "paused" | "estopped";
+  scale: number;
+  reason: string;
+}
+/**
+ * Live state of robot, session, input, latency and recording (docs/rest.md).
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "Status".
+ */
+export interface Status {
+  protocol: number;
+  robot: RobotStatus;
+  teleop: TeleopStatus;
+  input: InputStatus;
+  latency_ms: LatencyStatus;
+  recording: RecordingStatus;
+  control: ControlStatus;
+  server: ServerInfo;
+  dashboard: DashboardInfo | null;
+  video: VideoStatus;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "StopBody".
+ */
+export interface StopBody {
+  /**
+   * false discards the episode (nothing is written)
+   */
+  keep?: boolean;
+}
+
+/** Every `type` a client may send (server/messages.py ClientMessage). */
+export const CLIENT_MESSAGE_TYPES = ["engage","estop","estop_clear","pause","ping","record_start","record_stop","robot_home","robot_recover","scale","take_over","video_request","video_stats","webrtc_answer"] as const;
+/** Every `type` the server sends (server/messages.py ServerMessage). */
+export const SERVER_MESSAGE_TYPES = ["ack","error","hello","pong","status","video_closed","video_none","webrtc_offer"] as const;
