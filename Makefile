@@ -21,7 +21,7 @@ endif
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= $(MUJOCO_GL)
 
-.PHONY: install run test lint typecheck pytest client-test browser-test bench soak clean
+.PHONY: install run test lint typecheck pytest client-test browser-test bench soak clean messages
 
 install: $(VENV)/.installed $(LIBERO_VENV)/.installed node_modules/.installed static/app.js
 
@@ -68,6 +68,12 @@ test: lint typecheck client-test pytest browser-test
 
 bench: install
 	$(PY) bench/run.py
+
+# The JSON messages' one definition is server/messages.py: regenerate its JSON Schema and the page's
+# TypeScript types from it (checked in; tests/test_messages.py fails when they drift).
+messages: $(VENV)/.installed node_modules/.installed
+	$(PY) -m server.messages --schema > webxr_client/messages.schema.json
+	node webxr_client/gen_messages.mjs webxr_client/messages.schema.json
 
 # The long soak (10 minutes at 90 Hz with a viewer and recording on); `make test` runs 20 s of it.
 SOAK_S ?= 600

@@ -26,6 +26,7 @@ from pydantic import (
     ConfigDict,
     Field,
     TypeAdapter,
+    ValidationError,
     model_validator,
 )
 from pydantic.json_schema import GenerateJsonSchema
@@ -41,6 +42,7 @@ __all__ = [
     "ErrorMessage",
     "EstopBody",
     "Hello",
+    "MessageError",
     "Pong",
     "Role",
     "ScaleBody",
@@ -54,6 +56,7 @@ __all__ = [
     "VideoClosed",
     "VideoNone",
     "WebrtcOffer",
+    "decode_client",
     "json_schema",
 ]
 
@@ -84,6 +87,14 @@ def _finite_or_none(value: object) -> object:
     return value if finite_number(value) else None
 
 
+def _exactly_true(value: object) -> object:
+    if value is not True:
+        raise ValueError("must be true")
+    return value
+
+
+# `"confirm": true`: the operator checked the robot is clear (1 or "yes" do not count).
+Confirm = Annotated[Literal[True], BeforeValidator(_exactly_true)]
 FiniteNumber = Annotated[float, BeforeValidator(_finite)]
 # ping's t_ms: echoed when it is a plain finite number, else null (never an error).
 EchoNumber = Annotated[float | None, BeforeValidator(_finite_or_none)]
@@ -140,12 +151,12 @@ class TakeOver(Message):
 
 class RobotHome(Message):
     type: Literal["robot_home"] = "robot_home"
-    confirm: Literal[True]
+    confirm: Confirm
 
 
 class RobotRecover(Message):
     type: Literal["robot_recover"] = "robot_recover"
-    confirm: Literal[True]
+    confirm: Confirm
 
 
 class RecordStart(Message):
@@ -217,6 +228,49 @@ ClientMessage: TypeAlias = Annotated[
     Field(discriminator="type"),
 ]
 CLIENT_MESSAGE: TypeAdapter[ClientMessage] = TypeAdapter(ClientMessage)
+
+
+class MessageError(Exception):
+    """A client message the server refuses: `code` and `message` go into an `error` message."""
+
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+        self.message = message
+
+
+# A message of a known type that fails its model: the error each (type, field) gets.
+INVALID: dict[tuple[str, str], tuple[str, str]] = {
+    ("scale", "scale"): (
+        "bad_value",
+        f'"scale" must be a finite number from {MIN_SCALE} to {MAX_SCALE}',
+    ),
+    ("record_start", "task"): ("bad_task", '"task" must be a non-empty string'),
+    ("record_stop", "keep"): ("bad_value", '"keep" must be true or false'),
+    **{
+        (kind, "confirm"): (
+            "confirm_required",
+            f'{kind} needs "confirm": true (the operator checked the robot is clear)',
+        )
+        for kind in ("robot_home", "robot_recover")
+    },
+}
+
+
+def decode_client(message: dict[str, Any]) -> ClientMessage:
+    """A parsed JSON object with a `type` string as its model; raises `MessageError`."""
+    kind = message["type"]
+    if kind not in CLIENT_TYPES:
+        raise MessageError("unknown_type", f"unknown message type {kind!r}; see docs/protocol.md")
+    try:
+        return CLIENT_MESSAGE.validate_python(message)
+    except ValidationError as exc:
+        first = exc.errors(include_url=False)[0]
+        field = str(first["loc"][1]) if len(first["loc"]) > 1 else ""
+        default = ("bad_value", f"{kind}.{field}: {first['msg']}; see docs/protocol.md")
+        raise MessageError(*INVALID.get((kind, field), default)) from None
+
+
 CLIENT_TYPES: tuple[str, ...] = tuple(
     m.model_fields["type"].default
     for m in (

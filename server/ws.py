@@ -10,21 +10,20 @@ import time
 from typing import Any
 
 from fastapi import WebSocket, WebSocketDisconnect
-from pydantic import BaseModel, ValidationError
+from pydantic import BaseModel
 from starlette.websockets import WebSocketState
 
 from server.auth import origin_allowed, token_matches
 from server.cameras.webrtc import VideoError
 from server.control import ReceivedFrame
 from server.messages import (
-    CLIENT_MESSAGE,
-    CLIENT_TYPES,
     Ack,
     ClientMessage,
     Engage,
     ErrorMessage,
     EstopClear,
     Hello,
+    MessageError,
     Pause,
     Pong,
     RecordStart,
@@ -35,6 +34,7 @@ from server.messages import (
     VideoRequest,
     VideoStats,
     WebrtcAnswer,
+    decode_client,
     dump_json,
 )
 from server.protocol import (
@@ -47,7 +47,7 @@ from server.protocol import (
     decode_frame,
 )
 from server.runtime import Runtime
-from server.session import MAX_SCALE, MIN_SCALE, SessionError
+from server.session import SessionError
 
 log = logging.getLogger(__name__)
 
@@ -78,30 +78,6 @@ OPERATOR_ONLY = frozenset(
     {"engage", "pause", "scale", "estop_clear", "robot_home", "robot_recover"}
     | {"record_start", "record_stop"}
 )
-# A message of a known type that fails its model: the error each (type, field) gets.
-INVALID: dict[tuple[str, str], tuple[str, str]] = {
-    ("scale", "scale"): (
-        "bad_value",
-        f'"scale" must be a finite number from {MIN_SCALE} to {MAX_SCALE}',
-    ),
-    ("record_start", "task"): ("bad_task", '"task" must be a non-empty string'),
-    ("record_stop", "keep"): ("bad_value", '"keep" must be true or false'),
-    **{
-        (kind, "confirm"): (
-            "confirm_required",
-            f'{kind} needs "confirm": true (the operator checked the robot is clear)',
-        )
-        for kind in ("robot_home", "robot_recover")
-    },
-}
-
-
-def invalid(kind: str, exc: ValidationError) -> tuple[str, str]:
-    """The error code and text for a message of a known `kind` that failed its model."""
-    first = exc.errors(include_url=False)[0]
-    field = str(first["loc"][1]) if len(first["loc"]) > 1 else ""
-    default = ("bad_value", f"{kind}.{field}: {first['msg']}; see docs/protocol.md")
-    return INVALID.get((kind, field), default)
 
 
 def role(runtime: Runtime, conn_id: int) -> Role:
@@ -237,22 +213,13 @@ class Connection:
             )
 
     async def handle(self, message: dict[str, Any]) -> None:
-        kind = message["type"]
-        if kind not in CLIENT_TYPES:
-            await self.error(
-                "unknown_type",
-                f"unknown message type {kind!r}; see docs/protocol.md",
-                rate_limited=False,
-            )
-            return
-        if kind in OPERATOR_ONLY and not self.runtime.is_operator(self.id):
+        if message["type"] in OPERATOR_ONLY and not self.runtime.is_operator(self.id):
             await self.error("not_operator", NOT_OPERATOR, rate_limited=False)
             return
         try:
-            msg = CLIENT_MESSAGE.validate_python(message)
-        except ValidationError as exc:
-            code, text = invalid(kind, exc)
-            await self.error(code, text, rate_limited=False)
+            msg = decode_client(message)  # unknown_type, bad_value, ... (server/messages.py)
+        except MessageError as exc:
+            await self.error(exc.code, exc.message, rate_limited=False)
             return
         await self.dispatch(msg)
 

@@ -200,70 +200,24 @@ export class FrameEncoder {
 
 // ---- JSON messages -------------------------------------------------------------------------------
 
-export type TeleopState = "idle" | "engaged" | "paused" | "estopped";
+// The JSON messages are defined once, by the pydantic models of server/messages.py; their
+// TypeScript types are generated into messages.gen.ts (`make messages`, docs/protocol.md).
+import { SERVER_MESSAGE_TYPES, type Hello, type ServerMessage, type SideInput, type Status } from "./messages.gen";
+
+export type { ClientMessage, ServerMessage, StatusMessage, VideoStatsCamera, WebrtcOffer } from "./messages.gen";
+export { CLIENT_MESSAGE_TYPES, SERVER_MESSAGE_TYPES } from "./messages.gen";
+
+export type TeleopState = Status["teleop"]["state"];
 
 /** operator: this socket holds the lease; viewer: another one does; none: the lease is free
  * (the first tracked hand frame takes it). */
-export type Role = "operator" | "viewer" | "none";
+export type Role = Hello["role"];
 
 /** `status.teleop.inputs[side]`: what drives one operator side (server/inputs.py). */
-export interface SideInputStatus {
-  source: "hand" | "controller" | null;
-  /** The side's arm follows now (a hand while engaged; a controller while its grip is held). */
-  clutch: boolean;
-  grip: number | null;
-  trigger: number | null;
-  /** The arm is at a workspace or joint limit (haptic pulse). */
-  at_limit: boolean;
-  limit_events?: number;
-}
+export type SideInputStatus = SideInput;
 
-export interface ServerStatus {
-  protocol: number;
-  robot: {
-    setup: string;
-    backend: string;
-    end_effectors: Record<string, { position: number[]; wxyz: number[] }>;
-    grippers: Record<string, number>;
-    /** The backend's health (docs/real-robots.md); older servers: absent. */
-    health?: { ok: boolean; fault_text: string | null; last_error: string | null };
-    homing?: boolean;
-  };
-  teleop: {
-    state: TeleopState;
-    scale: number;
-    operator_connected: boolean;
-    /** The server's --precision-scale: what the Precision toggle switches to. */
-    precision_scale?: number;
-    /** Per operator side: hand or controller, clutch, limit (older servers: absent). */
-    inputs?: Partial<Record<Side, SideInputStatus>>;
-  };
-  input: { frames_accepted: number; frames_rejected: number; rate_hz: number };
-  latency_ms: { pipeline_p50: number; pipeline_p99: number };
-  recording: { active: boolean; episode_index: number | null; frames: number };
-}
-
-export type ServerMessage =
-  | { type: "hello"; protocol: number; role: Role; setup: string }
-  | ({ type: "status"; role?: Role } & ServerStatus)
-  | { type: "error"; code: string; message: string }
-  | { type: "ack"; request: string; state: TeleopState }
-  | { type: "pong"; t_ms: number; server_ns: number };
-
-export type ClientMessage =
-  | { type: "engage" }
-  | { type: "pause" }
-  | { type: "scale"; scale: number }
-  | { type: "estop" }
-  | { type: "estop_clear" }
-  | { type: "robot_recover"; confirm: true }
-  | { type: "robot_home"; confirm: true }
-  | { type: "record_start"; task: string }
-  | { type: "record_stop"; keep: boolean }
-  | { type: "ping"; t_ms: number }
-  | { type: "video_request" }
-  | { type: "webrtc_answer"; sdp: string }
-  | { type: "video_stats"; cameras: Record<string, unknown> };
+/** The fields of `GET /api/status` and of every `status` message. */
+export type ServerStatus = Status;
 
 /** Rejection codes of the binary frame (docs/protocol.md); an `error` with one means frames are refused. */
 export const FRAME_REJECTION_CODES: ReadonlySet<string> = new Set([
@@ -277,7 +231,10 @@ export const FRAME_REJECTION_CODES: ReadonlySet<string> = new Set([
   "not_operator",
 ]);
 
-/** Parse a text message from the server; null for anything that is not a JSON object with a type. */
+const SERVER_TYPES: ReadonlySet<string> = new Set(SERVER_MESSAGE_TYPES);
+
+/** Parse a text message from the server; null for anything that is not a JSON object with a type
+ * this client knows (a client ignores message types it does not know, docs/protocol.md). */
 export function parseServerMessage(text: string): ServerMessage | null {
   let value: unknown;
   try {
@@ -287,6 +244,6 @@ export function parseServerMessage(text: string): ServerMessage | null {
   }
   if (typeof value !== "object" || value === null) return null;
   const type = (value as { type?: unknown }).type;
-  if (typeof type !== "string") return null;
+  if (typeof type !== "string" || !SERVER_TYPES.has(type)) return null;
   return value as ServerMessage;
 }

@@ -6,7 +6,7 @@
  * every second (`video_stats`, also the heartbeat that keeps the peer alive).
  */
 
-import type { ClientMessage } from "./protocol";
+import type { ClientMessage, VideoStatsCamera, WebrtcOffer } from "./protocol";
 import { ClockSync, percentile, rateHz, readStamp, stampBlockSize, STAMP_BLOCKS, unwrapStamp } from "./video_stamp";
 
 /** After the last decoded frame, a feed shows "no signal" after this long [ms]. */
@@ -15,20 +15,8 @@ const REPORT_EVERY_MS = 1000;
 const LATENCY_WINDOW = 120;
 const RETRY_AFTER_MS = 3000;
 
-export interface OfferCamera {
-  name: string;
-  mid: string;
-  width: number;
-  height: number;
-  kind: string;
-}
-
-interface OfferMessage {
-  type: "webrtc_offer";
-  sdp: string;
-  cameras: OfferCamera[];
-  ice_servers?: string[];
-}
+export type OfferCamera = WebrtcOffer["cameras"][number];
+type OfferMessage = WebrtcOffer;
 
 export type VideoSend = (msg: ClientMessage) => boolean;
 
@@ -276,7 +264,7 @@ export class VideoClient {
     }
     if (this.ticks % 4 !== 0) return;
     const now = performance.now();
-    const cameras: Record<string, unknown> = {};
+    const cameras: Record<string, VideoStatsCamera> = {};
     for (const [name, feed] of this.feeds) {
       const p50 = feed.latencyP50();
       const p95 = feed.latencyP95();

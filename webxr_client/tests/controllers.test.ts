@@ -15,6 +15,7 @@ import {
 import { hudView, CONFIRM_MS } from "../hud";
 import type { SideInputStatus } from "../protocol";
 import { applyMessage, initialState } from "../state";
+import { statusVector } from "./vectors";
 
 function values(set: Partial<Record<keyof typeof VALUE, number>>): Float32Array {
   const v = new Float32Array(8);
@@ -43,6 +44,7 @@ const ctl = (clutch: boolean, at_limit = false): SideInputStatus => ({
   grip: clutch ? 1 : 0,
   trigger: 0,
   at_limit,
+  limit_events: 0,
 });
 const both = { left: true, right: true };
 const reasons = (p: Pulse[]) => p.map((x) => `${x.side}:${x.reason}`);
@@ -90,16 +92,23 @@ test("playPulse uses the first haptic actuator and survives browsers without one
 
 test("the HUD shows each side's input and confirms a controller action for a moment", () => {
   const s = initialState();
+  const base = statusVector();
   applyMessage(
     s,
     {
-      type: "status",
-      protocol: 1,
-      robot: { setup: "panda", backend: "sim", end_effectors: {}, grippers: {} },
-      teleop: { state: "engaged", scale: 1, operator_connected: true, inputs: { left: { source: "hand", clutch: true, grip: null, trigger: null, at_limit: false }, right: ctl(true) } },
-      input: { frames_accepted: 1, frames_rejected: 0, rate_hz: 90 },
-      latency_ms: { pipeline_p50: 1, pipeline_p99: 2 },
-      recording: { active: false, episode_index: null, frames: 0 },
+      ...base,
+      teleop: {
+        ...base.teleop,
+        state: "engaged",
+        scale: 1,
+        operator_connected: true,
+        inputs: {
+          left: { source: "hand", clutch: true, grip: null, trigger: null, at_limit: false, limit_events: 0 },
+          right: ctl(true),
+        },
+      },
+      input: { ...base.input, frames_accepted: 1, frames_rejected: 0, rate_hz: 90 },
+      recording: { ...base.recording, active: false, episode_index: null, frames: 0 },
     },
     0,
   );

@@ -8,6 +8,7 @@ import { buttonAt, localToUv, onDragBar, PANEL_HEIGHT_M, PANEL_WIDTH_M, PokeDete
 import { JOINT, POSE_FLOATS } from "../protocol";
 import { applyMessage, connectionChanged, connectionText, handLook, initialState } from "../state";
 import { socketUrl } from "../transport";
+import { statusVector } from "./vectors";
 
 /** A left hand with every fingertip 8 cm from the thumb tip, then chosen tips moved onto the thumb. */
 function hand(touching: number[]): Float32Array {
@@ -93,6 +94,7 @@ test("poke presses once per approach from the front, never from behind or sidewa
 
 test("client state follows status, acks and errors; hands turn red on frame rejections", () => {
   const s = initialState();
+  const base = statusVector();
   connectionChanged(s, "open");
   applyMessage(s, { type: "hello", protocol: 1, role: "none", setup: "panda" }, 0);
   assert.equal(s.role, "none");
@@ -100,14 +102,12 @@ test("client state follows status, acks and errors; hands turn red on frame reje
   applyMessage(
     s,
     {
-      type: "status",
+      ...base,
       role: "operator",
-      protocol: 1,
-      robot: { setup: "panda", backend: "sim", end_effectors: {}, grippers: {} },
-      teleop: { state: "engaged", scale: 0.3, operator_connected: true },
-      input: { frames_accepted: 10, frames_rejected: 1, rate_hz: 71.5 },
-      latency_ms: { pipeline_p50: 2.5, pipeline_p99: 9.0 },
-      recording: { active: true, episode_index: 3, frames: 40 },
+      teleop: { ...base.teleop, state: "engaged", scale: 0.3, operator_connected: true },
+      input: { ...base.input, frames_accepted: 10, frames_rejected: 1, rate_hz: 71.5 },
+      latency_ms: { ...base.latency_ms, pipeline_p50: 2.5, pipeline_p99: 9.0 },
+      recording: { ...base.recording, active: true, episode_index: 3, frames: 40 },
     },
     100,
   );
