@@ -101,7 +101,12 @@ def main() -> None:
         {
             "type": "video_stats",
             "cameras": {
-                "scene": {"fps": 29.8, "frames": 900, "latency_p50_ms": 41.0, "latency_p95_ms": 63.5}
+                "scene": {
+                    "fps": 29.8,
+                    "frames": 900,
+                    "latency_p50_ms": 41.0,
+                    "latency_p95_ms": 63.5,
+                }
             },
         },
     ]
