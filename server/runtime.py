@@ -244,13 +244,15 @@ class Runtime:
 
     def status_message_json(self, role: Role) -> str:
         """The socket's status message (the same fields and the socket's role), as sent."""
-        status = self.status_model()
-        fields = {name: getattr(status, name) for name in Status.model_fields}
-        message = StatusMessage.model_construct(**fields, type="status", role=role)
-        return dump_json(message)
+        fields = self._status_fields()
+        fields["type"], fields["role"] = "status", role
+        return dump_json(StatusMessage.model_validate(fields))  # validated once, then dumped
 
     def status_model(self) -> Status:
         """One typed status (server/messages.py) for REST, the socket and the dashboard alike."""
+        return Status.model_validate(self._status_fields())
+
+    def _status_fields(self) -> dict[str, Any]:
         snap = self.control.snapshot()
         state = snap.state
         health = snap.health
@@ -313,29 +315,27 @@ class Runtime:
                 name: {"position": [round(float(v), 6) for v in p]}
                 for name, (p, _R) in targets.items()
             }
-        return Status.model_validate(
-            {
-                "protocol": PROTOCOL_VERSION,
-                "robot": robot,
-                "teleop": {
-                    **self.session.snapshot(),
-                    "precision_scale": self.settings.precision_scale,  # the HUD's Precision toggle
-                    "inputs": snap.input_summary,  # hand or controller per side (HUD)
-                },
-                "input": self.telemetry.input_summary(),
-                "latency_ms": self.telemetry.latency_summary(),
-                "recording": self.recorder.summary(),
-                "control": {
-                    "rate_hz": self.spec.control_rate_hz,
-                    "ik_failures": self.telemetry.ik_failures,
-                    "deadline_misses": self.telemetry.deadline_misses,
-                    "last_error": snap.last_error,
-                },
-                "server": {
-                    "uptime_s": round((time.monotonic_ns() - self.started_ns) / 1e9, 2),
-                    "scheme": self.settings.scheme(),
-                },
-                "dashboard": self.dashboard.info() if self.dashboard is not None else None,
-                "video": self.video.summary(),
-            }
-        )
+        return {
+            "protocol": PROTOCOL_VERSION,
+            "robot": robot,
+            "teleop": {
+                **self.session.snapshot(),
+                "precision_scale": self.settings.precision_scale,  # the HUD's Precision toggle
+                "inputs": snap.input_summary,  # hand or controller per side (HUD)
+            },
+            "input": self.telemetry.input_summary(),
+            "latency_ms": self.telemetry.latency_summary(),
+            "recording": self.recorder.summary(),
+            "control": {
+                "rate_hz": self.spec.control_rate_hz,
+                "ik_failures": self.telemetry.ik_failures,
+                "deadline_misses": self.telemetry.deadline_misses,
+                "last_error": snap.last_error,
+            },
+            "server": {
+                "uptime_s": round((time.monotonic_ns() - self.started_ns) / 1e9, 2),
+                "scheme": self.settings.scheme(),
+            },
+            "dashboard": self.dashboard.info() if self.dashboard is not None else None,
+            "video": self.video.summary(),
+        }

@@ -413,30 +413,28 @@ class Dashboard:
 
     def _update_panels(self) -> None:
         rt = self.runtime
-        st = rt.status()
-        teleop, inp = st["teleop"], st["input"]
-        rec = st.get("recording", {})
-        lat = st["latency_ms"]
+        st = rt.status_model()  # the same typed status as REST and the socket
+        teleop, inp, rec, lat = st.teleop, st.input, st.recording, st.latency_ms
         lines = [
-            f"**Setup** `{rt.spec.setup}` ({st['robot']['backend']})  ",
-            f"**Teleop** **{teleop['state'].upper()}** — {teleop['reason']}  ",
-            f"**Operator** {'connected' if teleop['operator_connected'] else 'not connected'}  ",
-            f"**Input** {inp['rate_hz']:.0f} Hz · scale {teleop['scale']:.2f}  ",
-            f"**Pipeline** p50 {lat['pipeline_p50']:.2f} ms · p99 {lat['pipeline_p99']:.2f} ms  ",
-            f"**Uptime** {st['server']['uptime_s']:.0f} s · viewers {self.clients()}  ",
+            f"**Setup** `{rt.spec.setup}` ({st.robot.backend})  ",
+            f"**Teleop** **{teleop.state.upper()}** — {teleop.reason}  ",
+            f"**Operator** {'connected' if teleop.operator_connected else 'not connected'}  ",
+            f"**Input** {inp.rate_hz:.0f} Hz · scale {teleop.scale:.2f}  ",
+            f"**Pipeline** p50 {lat.pipeline_p50:.2f} ms · p99 {lat.pipeline_p99:.2f} ms  ",
+            f"**Uptime** {st.server.uptime_s:.0f} s · viewers {self.clients()}  ",
         ]
-        health = st["robot"]["health"]
-        if not health["ok"]:
-            what = health["fault_text"] or health["last_error"] or "not connected"
+        health = st.robot.health
+        if not health.ok:
+            what = health.fault_text or health.last_error or "not connected"
             lines.append(f"**ROBOT FAULT** {what} — check the robot, then Recover (press twice)  ")
-        if st["robot"]["homing"]:
+        if st.robot.homing:
             lines.append("**Homing** moving to the home configuration  ")
         if self.recorder is None:
             lines.append("**Recording** not available on this server")
-        elif rec.get("active"):
+        elif rec.active:
             lines.append(
-                f"**Recording** episode {rec.get('episode_index')} · {rec.get('frames', 0)} frames"
-                f" · {_md(rec.get('task') or '')}"
+                f"**Recording** episode {rec.episode_index} · {rec.frames} frames"
+                f" · {_md(rec.task or '')}"
             )
         else:
             lines.append("**Recording** idle")
