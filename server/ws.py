@@ -299,10 +299,21 @@ class Connection:
         await self.send_json(Ack(request=kind, state=self.runtime.session.state.value))
 
     async def status_loop(self) -> None:
+        failures = 0
         while not self.closed:
             await asyncio.sleep(STATUS_INTERVAL_S)
             self.runtime.expire_idle_operator()
-            await self.send_text(self.runtime.status_message_json(role(self.runtime, self.id)))
+            try:
+                text = self.runtime.status_message_json(role(self.runtime, self.id))
+            except Exception:  # e.g. a status field server/messages.py does not define: a bug
+                failures += 1
+                if failures == 1:  # once per socket: the log must not fill at 10 Hz
+                    log.exception("connection %d: the status does not fit its model", self.id)
+                    await self.error(
+                        "server_error", "the server could not build its status (logged)"
+                    )
+                continue
+            await self.send_text(text)
 
     async def pose_loop(self, twin: Any) -> None:
         """The twin's newest pose message, when there is a new one; a slow socket skips some."""
