@@ -161,18 +161,21 @@ def _dex_goal_rows(goals: dict[str, Any]) -> list[str]:
         "",
         "| setup | open: max flexion [rad] (≤ 0.15) | fist: least closure (≥ 0.6) | "
         "thumb–finger gap [mm] (0…3) | deepest penetration [mm] (≤ 1) | "
-        "contact to scaled pinch [mm] (≤ 30) | held: max step [mrad] (< 2), chatter frames |",
-        "|---|---|---|---|---|---|---|",
+        "contact to scaled pinch [mm] (≤ 30) | contact beyond the reachable bound [mm] (≤ 10) | "
+        "held: max step [mrad] (< 2), chatter frames |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for name, g in goals.items():
         opp = g["opposition"].values()
         gaps = [o["gap_mm"] for o in opp]
         offs = [o["contact_offset_mm"] for o in opp]
+        beyond = [o["contact_offset_mm"] - o.get("reachable_offset_mm", float("nan")) for o in opp]
         rest = g["rest"].values()
         rows.append(
             f"| `{name}` | {g['open_max_flex_rad']:.3f} | {g['fist_min_closure']:.2f} | "
             f"{min(gaps):.1f} … {max(gaps):.1f} | "
             f"{max(o['penetration_mm'] for o in opp):.2f} | {min(offs):.0f} … {max(offs):.0f} | "
+            f"{min(beyond):.0f} … {max(beyond):.0f} | "
             f"{max(r['max_step_rad'] for r in rest) * 1e3:.1f}, "
             f"{sum(r['chatter_frames'] for r in rest)} |"
         )
@@ -302,15 +305,18 @@ def _franka_rows(r: dict[str, Any]) -> list[str]:
 
 def _libero_rows(r: dict[str, Any]) -> list[str]:
     rows = [
-        "| task | launch | env.step | command → state | steps/s | control step | render 2 cams 320×240 |",
-        "|---|---|---|---|---|---|---|",
+        "| task | launch | env.step | command → state | steps/s | control step "
+        "| render 2 cams | fps per camera |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for key, t in r.items():
         c = t.get("control_step_ms", {})
         rows.append(
             f"| `{key}` {t['language']} | {t['launch_s']} s | p50 {t['step_ms_p50']} / p99 "
             f"{t['step_ms_p99']} ms | p50 {t['round_trip_ms_p50']} / p99 {t['round_trip_ms_p99']} ms "
-            f"| {t['steps_per_s']} | {_pp(c)} | {t['render_two_cameras_320x240_ms_p50']} ms |"
+            f"| {t['steps_per_s']} | {_pp(c)} | {t['render_size']}: p50 "
+            f"{t['render_two_cameras_ms_p50']} / p99 {t['render_two_cameras_ms_p99']} ms "
+            f"| {t['camera_fps_each']} |"
         )
     return rows
 

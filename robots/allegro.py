@@ -13,6 +13,7 @@ import numpy as np
 from retarget.transforms import mat_to_quat
 from robots.menagerie import load_spec
 from robots.scene_parts import add_cube, add_scene_camera, add_table
+from robots.scene_tasks import SceneTask, cube_flipped
 from robots.spec import ArmSpec, HandSpec, RobotSpec
 
 MENAGERIE_NAME = "wonik_allegro"
@@ -101,6 +102,10 @@ def make_hand(arm: str | None) -> HandSpec:
         arm=arm,
         max_joint_velocity=8.0,
         abduction_joints=tuple(f"{PREFIX}{f}j0" for f in ("ff", "mf", "rf")),
+        # Thumb rotation held near opposition (home 0.9 rad): see HandSpec.posture_overrides.
+        posture_overrides=((f"{PREFIX}thj0", 1.2, 0.05, 0.1),),
+        collision_gain=0.5,
+        collision_backtrack=True,
         flexion_joints=tuple(
             (finger, tuple(f"{PREFIX}{f}j{i}" for i in (1, 2, 3)))
             for finger, f in (("index", "ff"), ("middle", "mf"), ("ring", "rf"))
@@ -206,6 +211,14 @@ def kinematic_model() -> mujoco.MjModel:
     return _floating_spec(scene=False).compile()
 
 
+# The setup's task (status, recording).
+TASK = SceneTask(
+    name="allegro/cube_flipped",
+    language="flip the cube onto another face",
+    check=cube_flipped(),
+    objects=("cube", "peg"),
+)
+
 SPEC = RobotSpec(
     setup="allegro",
     description=(
@@ -229,6 +242,7 @@ SPEC = RobotSpec(
     workspace_min=(0.1, -0.33, TABLE_TOP + 0.02),
     workspace_max=(0.75, 0.33, 0.7),
     cameras=("scene", "wrist"),
+    task_success=True,
     notes=(
         "A 6-DoF position-controlled virtual wrist (3 slides + yaw/pitch/roll hinges) stands in "
         "for the reference's free-floating Isaac Gym hand."

@@ -52,6 +52,7 @@ __all__ = [
     "Status",
     "StatusMessage",
     "StopBody",
+    "TaskStatus",
     "TeleopStateName",
     "VideoClosed",
     "VideoNone",
@@ -488,6 +489,7 @@ class EpisodeInfo(Model):
     length: int
     duration_s: float
     cameras: list[str]
+    success: bool | None  # the task's success check passed (null: the setup has no task)
 
 
 class RecordingStopped(Model):

@@ -21,6 +21,8 @@ from robots.libero.driver import LiberoRobot, default_python
 from robots.libero.tasks import PAPER_TASKS, UnknownTask, catalog, resolve_task
 from robots.spec import EndEffectorPose, RobotCommand
 from server.recording.check import check_dataset
+from server.recording.layout import EPISODES_PATH
+from server.recording.replay import libero_step_actions, replay_libero_episode
 from tests.conftest import RunningServer, start_server
 from tests.setup_helpers import FORWARD, LEFT, LOADED_MACHINE, UP, start_operator, wait_for
 
@@ -74,6 +76,19 @@ def test_lerobot_libero_state_matches_robosuites_axis_angle() -> None:
     f = dataset.features()
     assert f["observation.state"]["shape"] == [8] and f["action"]["shape"] == [7]
     assert "observation.images.image" in f and "observation.images.wrist_image" in f
+
+
+def test_recorded_frames_become_one_action_per_worker_step() -> None:
+    """Frame k saw step steps[k]: steps after it, up to the next frame's, get its action; a
+    repeated step (two samples of one state) keeps the newest; steps before the first are holds."""
+    steps = np.array([3, 4, 4, 6])
+    actions = np.zeros((4, 7))
+    actions[:, 0] = [0.1, 0.2, 0.3, 0.4]
+    actions[:, 6] = [1.0, 1.0, -1.0, -1.0]
+    out, held = libero_step_actions(steps, actions)
+    assert held == 3 and out.shape == (6, 7)
+    np.testing.assert_allclose(out[:, 0], [0.0, 0.0, 0.0, 0.1, 0.3, 0.3])
+    np.testing.assert_allclose(out[:, 6], [1.0, 1.0, 1.0, 1.0, -1.0, -1.0])
 
 
 def test_catalog_has_the_suites_and_the_papers_tasks() -> None:
@@ -165,6 +180,7 @@ def server(workdir: Path) -> Iterator[RunningServer]:
     srv = start_server(
         workdir,
         "--robot", "libero", "--libero-task", DRAWER_TASK, *LOADED_MACHINE,
+        "--cameras", "all",  # both recorded, at libero's default size
         timeout_s=180,
     )  # fmt: skip
     yield srv
@@ -225,6 +241,14 @@ def test_scripted_operator_closes_the_drawer(server: RunningServer, workdir: Pat
     # LeRobot's LIBERO layout: 8-D end-effector state, 7-D OSC delta action in [-1, 1].
     assert info["features"]["observation.state"]["shape"] == [8]
     assert info["features"]["action"]["shape"] == [7]
+    # --robot libero's defaults: the control rate, both cameras under LeRobot's LIBERO keys, 256².
+    assert info["fps"] == 20
+    for key in ("observation.images.image", "observation.images.wrist_image"):
+        assert info["features"][key]["shape"] == [256, 256, 3], info["features"][key]
+    assert not any(k.startswith("observation.images.scene") for k in info["features"])
+    stats = json.loads((dataset / "meta" / "stats.json").read_text())
+    for key in ("observation.images.image", "observation.images.wrist_image"):
+        assert np.max(stats[key]["std"]) > 0.02, stats[key]  # rendered scenes, not blank frames
     table = pq.read_table(next((dataset / "data").rglob("*.parquet")))
     state = np.array(table["observation.state"].to_pylist())
     action = np.array(table["action"].to_pylist())
@@ -236,7 +260,19 @@ def test_scripted_operator_closes_the_drawer(server: RunningServer, workdir: Pat
     success = table["next.success"].to_pylist()
     assert success[0] is False and success[-1] is True
     tail = len(success) - success.index(True)
-    assert 0.3 * 30 <= tail <= 1.0 * 30, tail  # ended ~0.5 s after success (30 fps)
+    assert 0.3 * 20 <= tail <= 1.0 * 20, tail  # ended ~0.5 s after success (20 fps)
+    episodes = pq.read_table(dataset / EPISODES_PATH)
+    assert episodes["success"].to_pylist() == [True]  # stored with the episode
+    # `xrteach replay`: the recorded actions, stepped open-loop in a new worker from the init
+    # state the episode started from, close the drawer too, near the same step.
+    init = table["observation.libero.init_state"].to_pylist()
+    steps = np.array(table["observation.libero.step"].to_pylist())
+    assert len(set(init)) == 1 and init[0] >= 0 and (np.diff(steps) >= 0).all()
+    report = replay_libero_episode(dataset, 0)
+    assert report.recorded_success and report.success, report
+    assert report.task == DRAWER_TASK and report.init_state == init[0]
+    assert report.steps == steps[-1] and report.held_steps == steps[0]
+    assert abs(report.success_step - report.recorded_success_step) <= 10, report
 
 
 def _worker_pids(server: RunningServer) -> list[int]:

@@ -75,6 +75,7 @@ export interface EpisodeInfo {
   length: number;
   duration_s: number;
   cameras: string[];
+  success: boolean | null;
 }
 /**
  * This interface was referenced by `Messages`'s JSON-Schema

@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from server.dashboard.gate import PROXY_HEADER
+from server.messages import TaskStatus
 from server.session import MAX_SCALE, MIN_SCALE, SessionError
 from server.text import printable
 
@@ -54,6 +55,16 @@ def _md(text: object) -> str:
     for ch in "\\`*_{}[]<>()#+!|~":
         out = out.replace(ch, "\\" + ch)
     return out
+
+
+SUCCESS_CELL = {True: "yes", False: "no", None: "–"}
+
+
+def task_text(task: TaskStatus) -> str:
+    """The task's state in a few words: SUCCESS (at which step) or in progress."""
+    if task.success:
+        return f"**SUCCESS** at step {task.success_step}"
+    return f"in progress (step {task.step})"
 
 
 class Dashboard:
@@ -429,6 +440,10 @@ class Dashboard:
             lines.append(f"**ROBOT FAULT** {what} — check the robot, then Recover (press twice)  ")
         if st.robot.homing:
             lines.append("**Homing** moving to the home configuration  ")
+        task = st.robot.task
+        if task is not None:  # the setup's task and its success check (LIBERO, our scenes)
+            what = _md(task.language or task.name)
+            lines.append(f"**Task** {what} — {task_text(task)}  ")
         if self.recorder is None:
             lines.append("**Recording** not available on this server")
         elif rec.active:
@@ -456,12 +471,13 @@ class Dashboard:
                 episodes = []
                 log.debug("episode list failed: %s", exc)
             rows = [
-                f"| {e.get('index', '?')} | {_md(e.get('task', ''))} | {e.get('duration_s', 0):.1f} |"
+                f"| {e.get('index', '?')} | {_md(e.get('task', ''))} | {e.get('duration_s', 0):.1f} "
+                f"| {SUCCESS_CELL[e.get('success')]} |"
                 for e in episodes[-10:]
             ]
             text = (
                 f"{len(episodes)} episode(s); the last ones:\n\n"
-                "| # | task | s |\n|---|---|---|\n" + "\n".join(rows)
+                "| # | task | s | success |\n|---|---|---|---|\n" + "\n".join(rows)
                 if rows
                 else "*no episodes yet*"
             )

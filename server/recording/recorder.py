@@ -285,7 +285,7 @@ class Recorder:
             **{
                 key: f"videos/{key}/chunk-{row[f'videos/{key}/chunk_index']:03d}/"
                 f"file-{row[f'videos/{key}/file_index']:03d}.mp4"
-                for key in (camera_key(c) for c in ep.cameras)
+                for key in (camera_key(c, self.spec.dataset_layout) for c in ep.cameras)
             },
         }
         return out
@@ -350,6 +350,9 @@ class Recorder:
         }
         if spec.task_success:
             values["next.success"] = state.task is not None and state.task.success
+        if spec.dataset_layout == "libero":
+            values["observation.libero.init_state"] = state.task.init_state if state.task else -1
+            values["observation.libero.step"] = state.task.step if state.task else -1
         fresh = received is not None and now_ns - received.t_recv_ns <= self.session.stale_after_ns
         if received is not None and fresh:
             frame = received.frame
@@ -392,10 +395,12 @@ class Recorder:
         for name, cam in self.cameras.items():
             frame_c = cam.latest()
             if frame_c is None:
-                images[camera_key(name)] = np.zeros((cam.height, cam.width, 3), np.uint8)
+                images[camera_key(name, self.spec.dataset_layout)] = np.zeros(
+                    (cam.height, cam.width, 3), np.uint8
+                )
                 values[f"observation.camera_time.{name}"] = 0.0
             else:
-                images[camera_key(name)] = frame_c.rgb
+                images[camera_key(name, self.spec.dataset_layout)] = frame_c.rgb
                 values[f"observation.camera_time.{name}"] = to_unix + frame_c.t_capture_ns / 1e9
         return values, images
 
