@@ -19,6 +19,7 @@ from server.cameras.webrtc import VideoService
 from server.config import Settings
 from server.control import ControlLoop, ReceivedFrame
 from server.inputs import has_driving_input
+from server.messages import Role, Status, StatusMessage, dump_json
 from server.protocol import PROTOCOL_VERSION
 from server.recording import CameraSource, Recorder, SyntheticCamera, VideoOptions
 from server.session import Session, SessionError, TeleopState
@@ -238,6 +239,20 @@ class Runtime:
 
     # -- status ---------------------------------------------------------------------------------
     def status(self) -> dict[str, Any]:
+        """`GET /api/status` and the dashboard: the `Status` model as JSON-ready values."""
+        return self.status_model().model_dump(mode="json", exclude_unset=True)
+
+    def status_message_json(self, role: Role) -> str:
+        """The socket's status message (the same fields and the socket's role), as sent."""
+        fields = self._status_fields()
+        fields["type"], fields["role"] = "status", role
+        return dump_json(StatusMessage.model_validate(fields))  # validated once, then dumped
+
+    def status_model(self) -> Status:
+        """One typed status (server/messages.py) for REST, the socket and the dashboard alike."""
+        return Status.model_validate(self._status_fields())
+
+    def _status_fields(self) -> dict[str, Any]:
         snap = self.control.snapshot()
         state = snap.state
         health = snap.health

@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from server.dashboard.gate import PROXY_HEADER
+from server.messages import TaskStatus
 from server.session import MAX_SCALE, MIN_SCALE, SessionError
 from server.text import printable
 
@@ -59,11 +60,11 @@ def _md(text: object) -> str:
 SUCCESS_CELL = {True: "yes", False: "no", None: "–"}
 
 
-def task_text(task: dict[str, object]) -> str:
+def task_text(task: TaskStatus) -> str:
     """The task's state in a few words: SUCCESS (at which step) or in progress."""
-    if task.get("success"):
-        return f"**SUCCESS** at step {task.get('success_step')}"
-    return f"in progress (step {task.get('step')})"
+    if task.success:
+        return f"**SUCCESS** at step {task.success_step}"
+    return f"in progress (step {task.step})"
 
 
 class Dashboard:
@@ -423,34 +424,32 @@ class Dashboard:
 
     def _update_panels(self) -> None:
         rt = self.runtime
-        st = rt.status()
-        teleop, inp = st["teleop"], st["input"]
-        rec = st.get("recording", {})
-        lat = st["latency_ms"]
+        st = rt.status_model()  # the same typed status as REST and the socket
+        teleop, inp, rec, lat = st.teleop, st.input, st.recording, st.latency_ms
         lines = [
-            f"**Setup** `{rt.spec.setup}` ({st['robot']['backend']})  ",
-            f"**Teleop** **{teleop['state'].upper()}** — {teleop['reason']}  ",
-            f"**Operator** {'connected' if teleop['operator_connected'] else 'not connected'}  ",
-            f"**Input** {inp['rate_hz']:.0f} Hz · scale {teleop['scale']:.2f}  ",
-            f"**Pipeline** p50 {lat['pipeline_p50']:.2f} ms · p99 {lat['pipeline_p99']:.2f} ms  ",
-            f"**Uptime** {st['server']['uptime_s']:.0f} s · viewers {self.clients()}  ",
+            f"**Setup** `{rt.spec.setup}` ({st.robot.backend})  ",
+            f"**Teleop** **{teleop.state.upper()}** — {teleop.reason}  ",
+            f"**Operator** {'connected' if teleop.operator_connected else 'not connected'}  ",
+            f"**Input** {inp.rate_hz:.0f} Hz · scale {teleop.scale:.2f}  ",
+            f"**Pipeline** p50 {lat.pipeline_p50:.2f} ms · p99 {lat.pipeline_p99:.2f} ms  ",
+            f"**Uptime** {st.server.uptime_s:.0f} s · viewers {self.clients()}  ",
         ]
-        health = st["robot"]["health"]
-        if not health["ok"]:
-            what = health["fault_text"] or health["last_error"] or "not connected"
+        health = st.robot.health
+        if not health.ok:
+            what = health.fault_text or health.last_error or "not connected"
             lines.append(f"**ROBOT FAULT** {what} — check the robot, then Recover (press twice)  ")
-        if st["robot"]["homing"]:
+        if st.robot.homing:
             lines.append("**Homing** moving to the home configuration  ")
-        task = st["robot"].get("task")
+        task = st.robot.task
         if task is not None:  # the setup's task and its success check (LIBERO, our scenes)
-            what = _md(task.get("language") or task.get("name") or "")
+            what = _md(task.language or task.name)
             lines.append(f"**Task** {what} — {task_text(task)}  ")
         if self.recorder is None:
             lines.append("**Recording** not available on this server")
-        elif rec.get("active"):
+        elif rec.active:
             lines.append(
-                f"**Recording** episode {rec.get('episode_index')} · {rec.get('frames', 0)} frames"
-                f" · {_md(rec.get('task') or '')}"
+                f"**Recording** episode {rec.episode_index} · {rec.frames} frames"
+                f" · {_md(rec.task or '')}"
             )
         else:
             lines.append("**Recording** idle")

@@ -9,6 +9,7 @@ import { hudView } from "../hud";
 import { JOINT, POSE_FLOATS, type ServerMessage, type ServerStatus } from "../protocol";
 import { applyMessage, connectionChanged, connectionText, handLook, initialState, taskText } from "../state";
 import { socketUrl } from "../transport";
+import { statusVector } from "./vectors";
 
 /** A left hand with every fingertip 8 cm from the thumb tip, then chosen tips moved onto the thumb. */
 function hand(touching: number[]): Float32Array {
@@ -94,6 +95,7 @@ test("poke presses once per approach from the front, never from behind or sidewa
 
 test("client state follows status, acks and errors; hands turn red on frame rejections", () => {
   const s = initialState();
+  const base = statusVector();
   connectionChanged(s, "open");
   applyMessage(s, { type: "hello", protocol: 1, role: "none", setup: "panda" }, 0);
   assert.equal(s.role, "none");
@@ -101,14 +103,12 @@ test("client state follows status, acks and errors; hands turn red on frame reje
   applyMessage(
     s,
     {
-      type: "status",
+      ...base,
       role: "operator",
-      protocol: 1,
-      robot: { setup: "panda", backend: "sim", end_effectors: {}, grippers: {} },
-      teleop: { state: "engaged", scale: 0.3, operator_connected: true },
-      input: { frames_accepted: 10, frames_rejected: 1, rate_hz: 71.5 },
-      latency_ms: { pipeline_p50: 2.5, pipeline_p99: 9.0 },
-      recording: { active: true, episode_index: 3, frames: 40 },
+      teleop: { ...base.teleop, state: "engaged", scale: 0.3, operator_connected: true },
+      input: { ...base.input, frames_accepted: 10, frames_rejected: 1, rate_hz: 71.5 },
+      latency_ms: { ...base.latency_ms, pipeline_p50: 2.5, pipeline_p99: 9.0 },
+      recording: { ...base.recording, active: true, episode_index: 3, frames: 40 },
     },
     100,
   );
@@ -134,16 +134,23 @@ test("client state follows status, acks and errors; hands turn red on frame reje
 
 test("the task's success from status robot.task shows on the HUD (green line), absent without a task", () => {
   const s = initialState();
+  const base = statusVector();
+  const { task: _noTask, ...robot } = base.robot;
   const status = (task: ServerStatus["robot"]["task"]): ServerMessage => ({
-    type: "status",
-    protocol: 1,
-    robot: { setup: "libero", backend: "libero", end_effectors: {}, grippers: {}, ...(task ? { task } : {}) },
-    teleop: { state: "engaged", scale: 1, operator_connected: true },
-    input: { frames_accepted: 1, frames_rejected: 0, rate_hz: 20 },
-    latency_ms: { pipeline_p50: 1, pipeline_p99: 2 },
-    recording: { active: true, episode_index: 0, frames: 10 },
+    ...base,
+    robot: { ...robot, setup: "libero", backend: "libero", ...(task ? { task } : {}) },
+    teleop: { ...base.teleop, state: "engaged", scale: 1, operator_connected: true },
+    recording: { ...base.recording, active: true, episode_index: 0, frames: 10 },
   });
-  const task = { name: "libero_90/0", language: "close the top drawer of the cabinet", episode: 0, step: 40, success: false, success_step: -1 };
+  const task = {
+    name: "libero_90/0",
+    language: "close the top drawer of the cabinet",
+    episode: 0,
+    step: 40,
+    success: false,
+    success_step: -1,
+    objects: {},
+  };
   applyMessage(s, status(task), 0);
   assert.equal(taskText(s), "task: in progress, step 40 (close the top drawer of the cabinet)");
   assert.ok(hudView(s, 0, 0).lines.includes(taskText(s)));
