@@ -160,6 +160,8 @@ class TaskState:
     success: bool  # the task's success check passed in this episode (it stays True)
     success_step: int = -1  # the step it first passed, -1 before
     init_state: int = -1  # the benchmark init state the episode started from (LIBERO), else -1
+    # The action the backend applied at `step` (LIBERO: the 7-D OSC delta and gripper), if any.
+    applied_action: Array | None = None
     # Poses of the scene's objects and fixtures [m, world frame]: for scripted operators.
     objects: dict[str, EndEffectorPose] = field(default_factory=dict)
 

@@ -155,6 +155,10 @@ def test_screenshot_shows_robot_and_hands_after_teleop(app: _App) -> None:
         time.sleep(0.5)
         assert app.runtime.control.targets, "the control loop never set a target"
         with HeadlessTab(f"{dash.url}?token={app.token}", width=VIEW_W, height=VIEW_H) as tab:
+            # "ready" is the canvas; viser's socket opens just after it.
+            deadline = time.monotonic() + 10
+            while dash.clients() != 1 and time.monotonic() < deadline:
+                time.sleep(0.05)
             assert dash.clients() == 1 and len(dash.admitted) == 1
             full = _settled_shot(tab, ARTIFACTS / "dashboard.png")
             dash.set_layer_visible("robot", False)

@@ -268,7 +268,11 @@ def test_scripted_operator_closes_the_drawer(server: RunningServer, workdir: Pat
     init = table["observation.libero.init_state"].to_pylist()
     steps = np.array(table["observation.libero.step"].to_pylist())
     assert len(set(init)) == 1 and init[0] >= 0 and (np.diff(steps) >= 0).all()
+    applied = np.array(table["observation.libero.applied_action"].to_pylist())
+    assert applied.shape == (len(table), 7) and np.abs(applied[:, :3]).max() > 0.2
     report = replay_libero_episode(dataset, 0)
+    # Every step the recording caught is replayed with the action the worker applied.
+    assert report.exact_steps == len(set(steps.tolist()) - {0}), report
     assert report.recorded_success and report.success, report
     assert report.task == DRAWER_TASK and report.init_state == init[0]
     assert report.steps == steps[-1] and report.held_steps == steps[0]

@@ -295,6 +295,7 @@ class LiberoRobot:
                 success_step=int(header.get("success_step", -1)),
                 init_state=int(header.get("init_index", -1)),
                 objects=objects,
+                applied_action=np.asarray(arrays["action"], dtype=np.float64).copy(),
             )
             gq = arrays["gripper_qpos"]
             width = float(gq[0] - gq[1])

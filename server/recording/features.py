@@ -143,6 +143,10 @@ def build_features(
     if spec.dataset_layout == "libero":  # where in the robot episode: for `xrteach replay`
         features["observation.libero.init_state"] = _scalar("int64", "init_state")
         features["observation.libero.step"] = _scalar("int64", "step")
+        # The OSC action the worker applied at that step: replay steps these exactly.
+        features["observation.libero.applied_action"] = _vector(
+            ["x", "y", "z", "roll", "pitch", "yaw", "gripper"]
+        )
     for name in cameras:
         features[f"observation.camera_time.{name}"] = _scalar("float64", "unix_time_s")
     for name, (height, width) in cameras.items():

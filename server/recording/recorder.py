@@ -353,6 +353,10 @@ class Recorder:
         if spec.dataset_layout == "libero":
             values["observation.libero.init_state"] = state.task.init_state if state.task else -1
             values["observation.libero.step"] = state.task.step if state.task else -1
+            applied = state.task.applied_action if state.task else None
+            values["observation.libero.applied_action"] = (
+                applied if applied is not None and len(applied) == 7 else np.zeros(7)
+            )
         fresh = received is not None and now_ns - received.t_recv_ns <= self.session.stale_after_ns
         if received is not None and fresh:
             frame = received.frame

@@ -189,6 +189,7 @@ class LiberoReplayReport:
     success: bool  # the replay's
     success_step: int
     seconds: float
+    exact_steps: int = 0  # steps replayed with the action the worker applied (not an estimate)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -204,6 +205,7 @@ class LiberoReplayReport:
             "success": self.success,
             "success_step": self.success_step,
             "seconds": self.seconds,
+            "exact_steps": self.exact_steps,
         }
 
 
@@ -259,6 +261,11 @@ def replay_libero_episode(
         actions = column_numpy(table, "action", (7,)).astype(np.float64)
         init = column_numpy(table, "observation.libero.init_state", (1,)).astype(np.int64)
         steps = column_numpy(table, "observation.libero.step", (1,)).astype(np.int64)
+        applied = (
+            column_numpy(table, "observation.libero.applied_action", (7,)).astype(np.float64)
+            if "observation.libero.applied_action" in table.column_names
+            else None
+        )
         success = (
             column_numpy(table, "next.success", (1,)).astype(bool)
             if "next.success" in table.column_names
@@ -290,6 +297,15 @@ def replay_libero_episode(
             f" ({exc})"
         ) from exc
     step_actions, held = libero_step_actions(steps, actions)
+    exact = 0
+    if applied is not None and np.isfinite(applied).all():
+        # A frame that saw step s recorded the action applied at s: where the recording caught
+        # a step, replay exactly what the worker did (the sampled estimate fills the others).
+        steps_flat = steps.reshape(-1)
+        for k, s in enumerate(steps_flat):
+            if 1 <= s <= len(step_actions) and (k == 0 or steps_flat[k - 1] != s):
+                step_actions[s - 1] = applied[k]
+                exact += 1
     rec_step = int(steps[int(np.argmax(success))]) if success.any() else -1
     robot: LiberoRobot | None = None
     try:
@@ -313,4 +329,5 @@ def replay_libero_episode(
         success=bool(result["success"]),
         success_step=int(result["success_step"]),
         seconds=float(result["seconds"]),
+        exact_steps=exact,
     )
