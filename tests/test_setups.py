@@ -98,6 +98,9 @@ def test_thumb_index_pinch_brings_robot_tips_together(hand_server: RunningServer
             t = tips(hand_server)
             return float(np.linalg.norm(t["thumb"] - t["index"]))
 
-        assert wait_for(lambda: gap() < 0.015, timeout=4.0), gap()
+        # Tip sites, not surfaces: with the pads touching (collision gap 0–2 mm, asserted on the
+        # kinematics in test_dexterous.py) the Allegro's tip sites stay 15.0–15.2 mm apart in
+        # the simulation, since the retargeter no longer drives the pads into each other.
+        assert wait_for(lambda: gap() < 0.016, timeout=4.0), gap()
     finally:
         op.stop()
