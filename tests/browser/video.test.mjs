@@ -149,9 +149,13 @@ if (!INSIDE) {
       console.log(`xr: ${JSON.stringify({ sendHz: await page.evaluate(() => window.xrteach.hud.sendHz) })}`);
       for (const name of names) assert.ok(fps[name] >= 10, `${name}: ${fps[name]} fps < 10 (${JSON.stringify(fps)})`);
       const panels = await page.evaluate(() => window.xrteachVideo.panels());
+      const { latencies } = await page.evaluate(() => window.xrteachVideo.debug());
       for (const p of panels) {
         assert.equal(p.noSignal, false, `${p.name} shows no signal`);
-        assert.ok(Number.isFinite(p.latencyP95) && p.latencyP95 > 0 && p.latencyP95 < 1000, `${p.name} latency ${p.latencyP95}`);
+        // Measured from stamped frames. The clock offset is known to ± half the best ping round
+        // trip (over 100 ms on a loaded machine), so a camera a few ms behind can read 0.
+        assert.ok((latencies[p.name] ?? []).length > 0, `${p.name}: no latency measured`);
+        assert.ok(Number.isFinite(p.latencyP95) && p.latencyP95 >= 0 && p.latencyP95 < 1000, `${p.name} latency ${p.latencyP95}`);
       }
       assert.match(await page.evaluate(() => window.xrteachVideo.hudLine()), /scene \d+ fps \d+\/\d+ ms/);
       // The in-XR HUD shows the same line (its last line, while no error is shown).
