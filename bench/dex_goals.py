@@ -20,7 +20,6 @@ target held at its home pose. Measured:
 from __future__ import annotations
 
 import os
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,45 +33,22 @@ _shared = REPO.parent / "shared" / "menagerie"
 if "MENAGERIE_ROOT" not in os.environ and _shared.is_dir():
     os.environ["MENAGERIE_ROOT"] = str(_shared)
 
+from bench import bench_setups  # noqa: E402
 from retarget.dexterous import DexterousRetargeter, HandGeometry, fingertips_in_wrist  # noqa: E402
 from retarget.hand import Joint  # noqa: E402
 from retarget.ik import ArmIK  # noqa: E402
 from retarget.synthetic_hand import synthetic_hand  # noqa: E402
-from retarget.transforms import mat_to_quat  # noqa: E402
 from robots.spec import HandSpec, RobotSpec  # noqa: E402
 
 Array = npt.NDArray[np.float64]
 HAND_SETUPS = ("allegro", "franka-allegro", "kinova-allegro", "xarm7-leap")
-IWER_POSES = REPO / "node_modules" / "iwer" / "lib" / "device" / "configs" / "hand"
 REST_STEP = 0.002  # [rad] per frame
 TIP_ROWS = {"index": 9, "middle": 14, "ring": 19}
 
 
 def iwer_poses() -> dict[str, Array]:
     """IWER's shipped hand poses (relaxed, pinch, point) as (25, 7) right-hand arrays."""
-    out: dict[str, Array] = {}
-    names = [j.name.lower().replace("_", "-") for j in Joint]
-    for path in sorted(IWER_POSES.glob("*.js")):
-        text = path.read_text()
-        joints = np.zeros((25, 7))
-        found = 0
-        for k, name in enumerate(names):
-            key = name if name == "wrist" or name.startswith("thumb") else None
-            if key is None:  # WebXR names the fingers "index-finger-…"
-                finger, rest = name.split("-", 1)
-                key = f"{finger}-finger-{rest}"
-            m = re.search(
-                rf"['\"]?{re.escape(key)}['\"]?\s*:\s*\{{\s*offsetMatrix:\s*\[([^\]]+)\]", text
-            )
-            if m is None:
-                break
-            M = np.array([float(v) for v in m.group(1).split(",") if v.strip()]).reshape(4, 4).T
-            joints[k, :3] = M[:3, 3]
-            joints[k, 3:7] = mat_to_quat(M[:3, :3])
-            found += 1
-        if found == 25:
-            out[path.stem] = as_right_hand(joints)
-    return out
+    return {name: as_right_hand(joints) for name, joints in bench_setups.iwer_poses().items()}
 
 
 def as_right_hand(joints: Array) -> Array:
