@@ -31,6 +31,23 @@ class ReplayError(ValueError):
     pass
 
 
+def _episode_rows(root: Path, info: dict[str, Any], row: dict[str, Any], episode: int) -> pa.Table:
+    """One episode's rows of its data file (read inside the dataset root only)."""
+    path = data_file(root, info, row)
+    table = pq.read_table(regular_file(root, path.relative_to(root), limit=1 << 40))
+    return table.filter(table["episode_index"].to_numpy() == episode)
+
+
+def _unreadable(root: Path, episode: int, exc: Exception) -> ReplayError:
+    """The error for an episode whose data cannot be read (a dataset error says its own fix)."""
+    if isinstance(exc, DatasetError):
+        return ReplayError(str(exc))
+    return ReplayError(
+        f"episode {episode}'s data file cannot be replayed ({type(exc).__name__}: {exc}): "
+        f"`xrteach episodes check {root}` lists the problems"
+    )
+
+
 @dataclass(frozen=True)
 class ReplayReport:
     episode: int
@@ -97,21 +114,14 @@ def replay_episode(
         )
     row = episodes[episode]
     try:
-        path = data_file(root, info, row)
-        table = pq.read_table(regular_file(root, path.relative_to(root), limit=1 << 40))
-        table = table.filter(table["episode_index"].to_numpy() == episode)
+        table = _episode_rows(root, info, row, episode)
         dim = features["action"]["shape"][0]
         actions = column_numpy(table, "action", (dim,)).astype(np.float64)
         states = column_numpy(table, "observation.state", (dim,)).astype(np.float64)
         ee_dim = features["observation.ee_pose"]["shape"][0]
         ee_rec = column_numpy(table, "observation.ee_pose", (ee_dim,)).reshape(len(table), -1, 7)
-    except DatasetError as exc:
-        raise ReplayError(str(exc)) from exc
-    except (KeyError, ValueError, TypeError, pa.ArrowException) as exc:
-        raise ReplayError(
-            f"episode {episode}'s data file cannot be replayed ({type(exc).__name__}: {exc}): "
-            f"`xrteach episodes check {root}` lists the problems"
-        ) from exc
+    except (DatasetError, KeyError, ValueError, TypeError, pa.ArrowException) as exc:
+        raise _unreadable(root, episode, exc) from exc
     if len(table) == 0 or not (np.isfinite(actions).all() and np.isfinite(states).all()):
         raise ReplayError(
             f"episode {episode} has no rows or non-finite actions: "
@@ -255,9 +265,7 @@ def replay_libero_episode(
             )
     row = episodes[episode]
     try:
-        path = data_file(root, info, row)
-        table = pq.read_table(regular_file(root, path.relative_to(root), limit=1 << 40))
-        table = table.filter(table["episode_index"].to_numpy() == episode)
+        table = _episode_rows(root, info, row, episode)
         actions = column_numpy(table, "action", (7,)).astype(np.float64)
         init = column_numpy(table, "observation.libero.init_state", (1,)).astype(np.int64)
         steps = column_numpy(table, "observation.libero.step", (1,)).astype(np.int64)
@@ -271,13 +279,8 @@ def replay_libero_episode(
             if "next.success" in table.column_names
             else np.zeros(len(table), dtype=bool)
         )
-    except DatasetError as exc:
-        raise ReplayError(str(exc)) from exc
-    except (KeyError, ValueError, TypeError, pa.ArrowException) as exc:
-        raise ReplayError(
-            f"episode {episode}'s data file cannot be replayed ({type(exc).__name__}: {exc}): "
-            f"`xrteach episodes check {root}` lists the problems"
-        ) from exc
+    except (DatasetError, KeyError, ValueError, TypeError, pa.ArrowException) as exc:
+        raise _unreadable(root, episode, exc) from exc
     if len(table) == 0 or not np.isfinite(actions).all():
         raise ReplayError(
             f"episode {episode} has no rows or non-finite actions: "
