@@ -388,8 +388,9 @@ class ControlLoop:
             },
             t_ns=now_ns,
         )
+        if not self.session.send_if((TeleopState.ENGAGED,), lambda: self.robot.command(command)):
+            return False  # paused or e-stopped while this tick computed: nothing is sent
         self.last_command = command  # read by the recorder (latest value, never blocks)
-        self.robot.command(command)
         t_cmd = time.monotonic_ns()
         self.telemetry.frame_commanded(
             received.t_recv_ns, received.t_decoded_ns, t_retargeted, t_ik, t_cmd
@@ -442,9 +443,13 @@ class ControlLoop:
         command = RobotCommand(
             arm_q=arm_q, grippers=dict(self._closures), hand_q=hand_q, t_ns=now_ns
         )
+        if not self.session.send_if(
+            (TeleopState.IDLE, TeleopState.PAUSED), lambda: self.robot.command(command)
+        ):
+            self._abort_homing()  # engaged or e-stopped since the check above
+            return False
         self.last_command = command
         self.targets = {}
-        self.robot.command(command)
         if done:
             self._homing = None
             log.info("home motion done")

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from enum import Enum
 
 
@@ -46,6 +46,9 @@ class Session:
         self.engage_blocker: Callable[[], SessionError | None] = lambda: None
         # Called (outside the lock) at every e-stop: stop the motion on the robot itself.
         self.on_estop: list[Callable[[], None]] = []
+        # Held while a command goes to the robot and while the e-stop halts it: a command the
+        # control loop computed before an e-stop can never reach the robot after the halt.
+        self._motion = threading.Lock()
 
     # -- read ----------------------------------------------------------------------------------------
     @property
@@ -106,9 +109,22 @@ class Session:
     def estop(self, reason: str = "e-stop") -> TeleopState:
         with self._lock:
             self._set(TeleopState.ESTOPPED, reason)
-        for stop_motion in self.on_estop:
-            stop_motion()
+        with self._motion:  # waits for a command in flight, then halts after it
+            for stop_motion in self.on_estop:
+                stop_motion()
         return TeleopState.ESTOPPED
+
+    def send_if(self, states: Collection[TeleopState], send: Callable[[], None]) -> bool:
+        """Call `send` (one robot command) only if the session is in one of `states` now.
+
+        The state is re-read under the motion lock the e-stop also takes, so the check and the
+        send are one step as far as an e-stop is concerned. Returns whether it was sent.
+        """
+        with self._motion:
+            if self._state not in states:
+                return False
+            send()
+            return True
 
     def clear_estop(self) -> TeleopState:
         with self._lock:

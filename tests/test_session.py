@@ -93,3 +93,28 @@ def test_terminal_enter_estops_and_clear_clears() -> None:
     assert s.state is TeleopState.ESTOPPED
     assert "cleared" in handle_line("clear\n", s)
     assert s.state is TeleopState.IDLE
+
+
+def test_a_command_in_flight_at_an_estop_lands_before_the_halt_and_none_after() -> None:
+    import threading
+    import time
+
+    s = live_session()
+    s.engage(1_000 * MS)
+    log: list[str] = []
+    s.on_estop.append(lambda: log.append("halt"))
+    in_flight = threading.Event()
+
+    def slow_send() -> None:  # the robot takes 50 ms to accept a command
+        in_flight.set()
+        time.sleep(0.05)
+        log.append("command")
+
+    sender = threading.Thread(target=s.send_if, args=((TeleopState.ENGAGED,), slow_send))
+    sender.start()
+    assert in_flight.wait(1.0)
+    s.estop()  # arrives while the command is in flight
+    sender.join(1.0)
+    assert log == ["command", "halt"]  # the halt comes last, so it wins
+    assert not s.send_if((TeleopState.ENGAGED,), lambda: log.append("late command"))
+    assert log == ["command", "halt"]

@@ -142,6 +142,7 @@ class FrankaDriver:
         self._last_error: str | None = None
         self._latency_ms: float | None = None
         self._halting = False
+        self._stop_pending = False  # halt() could not take the robot: the stream thread stops it
         self.clipped_targets = 0  # targets moved inside the joint limits before streaming
         self.sent_motions = 0
         self.tick_periods_s: deque[float] = deque(maxlen=20_000)  # stream tick start → start
@@ -259,21 +260,28 @@ class FrankaDriver:
             self._ff = np.zeros_like(self._ff)
             self._halting = True
         if not self._io.acquire(timeout=0.05):
-            return  # the stream thread is stuck on the network; it sees `_target = None`
+            # The stream thread holds the robot (a move in flight, a slow network): it sends
+            # the stop itself at its next tick, and sends no motion before it.
+            with self._lock:
+                self._stop_pending = True
+            return
         try:
-            robot = self._robot
-            if robot is not None:
-                try:
-                    # Sent at once; the "preempted" error it leaves for the stream thread's next
-                    # poll is expected and ignored there.
-                    robot.stop()
-                except Exception as exc:
-                    if "preempted" not in str(exc):
-                        log.warning("franka: halt: %s", exc)
+            if self._robot is not None:
+                self._stop_motion(self._robot)
         finally:
             with self._lock:
                 self._halting = False
             self._io.release()
+
+    @staticmethod
+    def _stop_motion(robot: Any) -> None:
+        try:
+            # Sent at once; the "preempted" error it leaves for the stream thread's next poll is
+            # expected and ignored there.
+            robot.stop()
+        except Exception as exc:
+            if "preempted" not in str(exc):
+                log.warning("franka: halt: %s", exc)
 
     def health(self) -> RobotHealth:
         with self._lock:
@@ -458,9 +466,13 @@ class FrankaDriver:
                     "contact, then recover",
                 )
                 return
+            with self._lock:
+                stop_now, self._stop_pending = self._stop_pending, False
+            if stop_now:
+                self._stop_motion(robot)
             robot.poll_motion()  # raises what the control thread stored (reflex, network)
             with self._lock:
-                target = None if self._halting else self._target
+                target = None if self._halting or self._stop_pending else self._target
                 ff = self._ff.copy()
                 t_ns = self._target_t_ns
             if target is None:
