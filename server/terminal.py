@@ -7,6 +7,7 @@ import threading
 from typing import TextIO
 
 from server.session import Session
+from server.worker import Worker
 
 HELP = "Terminal: press Enter for an E-STOP; type 'clear' and Enter to clear it."
 
@@ -21,16 +22,19 @@ def handle_line(line: str, session: Session) -> str:
     return "E-STOP: the robot holds. Type 'clear' and Enter to clear it."
 
 
-def watch_terminal(session: Session, stream: TextIO | None = None) -> threading.Thread | None:
-    """Start thread `terminal-estop` when the server runs in an interactive terminal."""
-    stream = stream or sys.stdin
-    if not stream.isatty():
+def watch_terminal(session: Session, stream: TextIO | None = None) -> Worker | None:
+    """Start thread `terminal-estop` when the server runs in an interactive terminal.
+
+    It blocks reading the terminal, so it ends with the process (a daemon), not on a stop.
+    """
+    source = stream or sys.stdin
+    if not source.isatty():
         return None
 
-    def run() -> None:
-        for line in stream:
+    def run(_stop: threading.Event) -> None:
+        for line in source:
             print(handle_line(line, session), flush=True)
 
-    thread = threading.Thread(target=run, name="terminal-estop", daemon=True)
-    thread.start()
-    return thread
+    worker = Worker("terminal-estop", run)
+    worker.start()
+    return worker

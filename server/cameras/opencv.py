@@ -21,6 +21,7 @@ from server.cameras.base import CameraStats
 from server.cameras.sim import lower_priority
 from server.recording.cameras import CameraFrame
 from server.slots import LatestSlot
+from server.worker import Worker
 
 log = logging.getLogger(__name__)
 
@@ -40,8 +41,7 @@ class OpenCVCamera:
         self.fps = fps
         self.slot: LatestSlot[CameraFrame] = LatestSlot()
         self.stats = CameraStats()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._worker = Worker(f"camera-{name}", self._run)
 
     def latest(self) -> CameraFrame | None:
         return self.slot.get()[0]
@@ -50,17 +50,10 @@ class OpenCVCamera:
         return True
 
     def start(self) -> None:
-        if self._thread is not None:
-            return
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name=f"camera-{self.name}", daemon=True)
-        self._thread.start()
+        self._worker.start()
 
     def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=3.0)
-            self._thread = None
+        self._worker.stop()
 
     def _open(self) -> Any:
         import cv2  # optional dependency, imported only when a real camera is configured
@@ -75,7 +68,7 @@ class OpenCVCamera:
         cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)
         return cap
 
-    def _run(self) -> None:
+    def _run(self, stop: threading.Event) -> None:
         lower_priority()
         try:
             import cv2
@@ -85,14 +78,14 @@ class OpenCVCamera:
             self.stats.failed(reason)
             return
         reported = False  # one log line per outage, not one per retry
-        while not self._stop.is_set():
+        while not stop.is_set():
             cap = self._open()
             if cap is None:
                 if not reported:
                     log.error("camera %s: cannot open device %r; retrying", self.name, self.device)
                     reported = True
                 self.stats.failed(f"cannot open device {self.device!r}")
-                self._stop.wait(REOPEN_AFTER_S)
+                stop.wait(REOPEN_AFTER_S)
                 continue
             if reported:
                 log.info("camera %s: device %r is delivering again", self.name, self.device)
@@ -101,10 +94,10 @@ class OpenCVCamera:
             paced = isinstance(self.device, str) and os.path.isfile(self.device)
             next_t = time.monotonic()
             try:
-                while not self._stop.is_set():
+                while not stop.is_set():
                     if paced:
                         next_t += 1.0 / self.fps
-                        self._stop.wait(max(0.0, next_t - time.monotonic()))
+                        stop.wait(max(0.0, next_t - time.monotonic()))
                     ok, bgr = cap.read()
                     t = time.monotonic_ns()
                     if not ok or bgr is None:
@@ -119,4 +112,4 @@ class OpenCVCamera:
                     self.stats.frame(t)
             finally:
                 cap.release()
-            self._stop.wait(REOPEN_AFTER_S)
+            stop.wait(REOPEN_AFTER_S)

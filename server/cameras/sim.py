@@ -23,6 +23,7 @@ import numpy as np
 from server.cameras.base import CameraStats
 from server.recording.cameras import CameraFrame
 from server.slots import LatestSlot
+from server.worker import Worker
 
 log = logging.getLogger(__name__)
 
@@ -88,9 +89,8 @@ class SimRenderThread:
         self.reuse_still = True  # benchmarks turn this off to measure rendering itself
         self.rendered = 0  # frames actually rendered (the rest were a still scene re-published)
         self.cameras: list[SimCamera] = []
-        self._stop = threading.Event()
         self._wake = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._worker = Worker("sim-render", self._run)
         self.error: str | None = None
         self.render_ms = 0.0  # mean render time of one camera frame, last second [ms]
 
@@ -106,18 +106,12 @@ class SimRenderThread:
             self._wake.set()
 
     def start(self) -> None:
-        if self._thread is not None:
-            return
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="sim-render", daemon=True)
-        self._thread.start()
+        self._worker.start()
 
     def stop(self) -> None:
-        self._stop.set()
-        self._wake.set()
-        if self._thread is not None:
-            self._thread.join(timeout=3.0)
-            self._thread = None
+        self._worker.request_stop()
+        self._wake.set()  # an idle render thread waits on this, not on the stop event
+        self._worker.join()
 
     # -- the render thread ---------------------------------------------------------------------
     def _setup(
@@ -143,7 +137,7 @@ class SimRenderThread:
                 renderers[size] = mujoco.Renderer(model, height=c.height, width=c.width)
         return model, data, renderers
 
-    def _run(self) -> None:
+    def _run(self, stop: threading.Event) -> None:
         lower_priority()  # before the GL context: llvmpipe's own threads inherit it
         try:
             model, data, renderers = self._setup()
@@ -167,7 +161,7 @@ class SimRenderThread:
         last_rgb: dict[str, np.ndarray] = {}
         primed = False
         try:
-            while not self._stop.is_set():
+            while not stop.is_set():
                 now = time.monotonic()
                 wanted = [c for c in self.cameras if c.wanted(now)]
                 if not primed:  # one frame of every camera at start: no reader ever gets None
@@ -218,7 +212,7 @@ class SimRenderThread:
                 next_t += period
                 delay = next_t - time.monotonic()
                 if delay > 0:
-                    self._stop.wait(delay)
+                    stop.wait(delay)
                 else:  # behind: render again at once, but never try to catch up
                     next_t = time.monotonic()
         except Exception as exc:

@@ -31,6 +31,7 @@ from server.dashboard.gate import PROXY_HEADER
 from server.messages import TaskStatus
 from server.session import MAX_SCALE, MIN_SCALE, SessionError
 from server.text import printable
+from server.worker import Worker
 
 if TYPE_CHECKING:
     import viser
@@ -94,8 +95,7 @@ class Dashboard:
         self.updates = 0
         self.update_ms: deque[float] = deque(maxlen=512)
         self._stats_lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._worker = Worker("dashboard", self._run, join_timeout_s=5.0)
         self._plot_t: deque[float] = deque()
         self._plot_rows: deque[tuple[float, ...]] = deque()
         self._last_commanded = 0
@@ -122,16 +122,11 @@ class Dashboard:
         cam.up = (0.0, 0.0, 1.0)
         self.scene = RobotScene(self.server, self.runtime)
         self._build_gui()
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="dashboard", daemon=True)
-        self._thread.start()
+        self._worker.start()
         log.info("dashboard (viser) on %s", self.url)
 
     def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            self._thread = None
+        self._worker.stop()
         if self.server is not None:
             self.server.stop()
             self.server = None
@@ -397,9 +392,9 @@ class Dashboard:
         return toggle
 
     # -- the dashboard thread ----------------------------------------------------------------------
-    def _run(self) -> None:
+    def _run(self, stop: threading.Event) -> None:
         next_panel = next_plot = next_cam = 0.0
-        while not self._stop.is_set():
+        while not stop.is_set():
             t0 = time.monotonic()
             watched = self.clients() > 0
             try:
@@ -420,7 +415,7 @@ class Dashboard:
                 self.updates += 1
                 self.update_ms.append((time.monotonic() - t0) * 1e3)
             period = 1.0 / (self.rate_hz if watched else IDLE_HZ)
-            self._stop.wait(max(0.0, period - (time.monotonic() - t0)))
+            stop.wait(max(0.0, period - (time.monotonic() - t0)))
 
     def _update_panels(self) -> None:
         rt = self.runtime

@@ -16,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from server.slots import LatestSlot
+from server.worker import Worker
 
 
 @dataclass(frozen=True)
@@ -43,8 +44,7 @@ class SyntheticCamera:
         self.height = height
         self.fps = fps
         self._slot: LatestSlot[CameraFrame] = LatestSlot()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._worker = Worker(f"camera-{name}", self._run, join_timeout_s=2.0)
         y, x = np.mgrid[0:height, 0:width]
         self._base = np.stack(
             [x * 255 // max(1, width - 1), y * 255 // max(1, height - 1), (x + y) % 256], axis=-1
@@ -61,28 +61,21 @@ class SyntheticCamera:
         return self._slot.get()[0]
 
     def start(self) -> None:
-        if self._thread is not None:
-            return
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name=f"camera-{self.name}", daemon=True)
-        self._thread.start()
+        self._worker.start()
 
     def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self._worker.stop()
 
-    def _run(self) -> None:
+    def _run(self, stop: threading.Event) -> None:
         period = 1.0 / self.fps
         next_t = time.monotonic()
-        while not self._stop.is_set():
+        while not stop.is_set():
             t = time.monotonic_ns()
             self._slot.put(CameraFrame(self.render(self.frames), t))
             self.frames += 1
             next_t += period
             delay = next_t - time.monotonic()
             if delay > 0:
-                self._stop.wait(delay)
+                stop.wait(delay)
             else:
                 next_t = time.monotonic()

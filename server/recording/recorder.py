@@ -8,6 +8,7 @@ and counted as dropped (so `timestamp = frame_index / fps` stays true to time).
 
 from __future__ import annotations
 
+import functools
 import logging
 import queue
 import threading
@@ -36,6 +37,7 @@ from server.recording.features import (
 from server.session import Session, SessionError
 from server.slots import LatestSlot
 from server.text import control_character, printable
+from server.worker import Worker
 
 log = logging.getLogger(__name__)
 
@@ -80,8 +82,7 @@ class Recorder:
         self.dataset: Dataset | None = None
         self._lock = threading.Lock()  # start/stop transitions
         self._writer: EpisodeWriter | None = None
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
+        self._worker: Worker | None = None  # thread `recorder`, one per episode
         self._started_ns = 0
         self.dropped = 0
         self.ended_on_success = 0  # episodes ended (kept) by their task's success
@@ -173,12 +174,11 @@ class Recorder:
             self.tick_late_ns = []
             self.thread_cpu_s = 0.0
             self._writer = writer
-            self._stop.clear()
             self._started_ns = time.monotonic_ns()
-            self._thread = threading.Thread(
-                target=self._run, args=(writer,), name="recorder", daemon=True
+            self._worker = Worker(
+                "recorder", functools.partial(self._run, writer), join_timeout_s=10.0
             )
-            self._thread.start()
+            self._worker.start()
             log.info("recording episode %d: %r", writer.episode_index, task)
             return self.summary()
 
@@ -186,16 +186,15 @@ class Recorder:
         with self._lock:
             writer = self._writer
             if writer is None:
-                self._thread = None
+                self._worker = None
                 raise RecordingError(
                     "not_recording",
                     "nothing is being recorded"
                     + (f" (last error: {self.error})" if self.error else ""),
                 )
-            self._stop.set()
-            if self._thread is not None:
-                self._thread.join(timeout=10.0)
-                self._thread = None
+            if self._worker is not None:
+                self._worker.stop()
+                self._worker = None
             self._writer = None
             frames = writer.frames
             if not writer.folder.exists():  # the thread hit an error and discarded it
@@ -408,7 +407,7 @@ class Recorder:
                 values[f"observation.camera_time.{name}"] = to_unix + frame_c.t_capture_ns / 1e9
         return values, images
 
-    def _run(self, writer: EpisodeWriter) -> None:
+    def _run(self, writer: EpisodeWriter, stop: threading.Event) -> None:
         """Thread `recorder`: sample on the grid and hand the samples to `recorder-writer`.
 
         Sampling only takes references to the newest values (< 1 ms), so GIL contention or a
@@ -421,8 +420,11 @@ class Recorder:
             maxsize=self.fps
         )
         failure: list[BaseException] = []
-        writer_thread = threading.Thread(
-            target=self._write, args=(writer, samples, failure), name="recorder-writer", daemon=True
+        # Ends on the None that ends `samples`, not on a stop event; joined however long it takes.
+        writer_thread = Worker(
+            "recorder-writer",
+            lambda _stop: self._write(writer, samples, failure),
+            join_timeout_s=None,
         )
         cpu0 = time.thread_time()
         writer_thread.start()
@@ -434,9 +436,9 @@ class Recorder:
             while not failure:
                 target = t0 + k * period_ns
                 delay = (target - time.monotonic_ns()) / 1e9
-                if delay > 0 and self._stop.wait(delay):
+                if delay > 0 and stop.wait(delay):
                     break
-                if self._stop.is_set():
+                if stop.is_set():
                     break
                 now = time.monotonic_ns()
                 values, images = self._sample(now, to_unix)
@@ -446,7 +448,7 @@ class Recorder:
                     elif unsolved_seen and not solved_ns:
                         solved_ns = now
                     elif solved_ns and now - solved_ns >= SUCCESS_TAIL_NS:
-                        self._end_on_success(writer)
+                        self._end_on_success(writer, stop)
                 due = (now - t0) // period_ns + 1  # grid slots up to now
                 n = max(1, due - k)
                 while not failure:
@@ -479,7 +481,7 @@ class Recorder:
             if self._writer is writer:  # no lock: stop() may hold it while joining this thread
                 self._writer = None
 
-    def _end_on_success(self, writer: EpisodeWriter) -> None:
+    def _end_on_success(self, writer: EpisodeWriter, stop: threading.Event) -> None:
         """The task succeeded (and a short tail is recorded): keep the episode, from a helper
         thread, since `stop()` joins this one."""
         self.ended_on_success += 1
@@ -491,8 +493,8 @@ class Recorder:
             except RecordingError as exc:  # the operator stopped it in the same instant
                 log.info("ending the succeeded episode: %s", exc.message)
 
-        self._stop.set()
-        threading.Thread(target=end, name="recorder-success", daemon=True).start()
+        stop.set()
+        Worker("recorder-success", lambda _stop: end()).start()
 
     def _write(
         self,

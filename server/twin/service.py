@@ -5,7 +5,6 @@ from __future__ import annotations
 import asyncio
 import gzip
 import logging
-import threading
 import time
 from concurrent.futures import Future
 from typing import TYPE_CHECKING, Any
@@ -13,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 from server.twin.export import load_or_build
 from server.twin.scene import SceneInfo
 from server.twin.stream import PoseSource
+from server.worker import Worker
 
 if TYPE_CHECKING:
     from server.runtime import Runtime
@@ -28,13 +28,14 @@ class Twin:
         self.info = SceneInfo(model, runtime.spec)
         self.poses = PoseSource(runtime, self.info)
         self._glb: Future[tuple[bytes, bytes]] = Future()  # (GLB, its gzip)
-        self._builder: threading.Thread | None = None
+        self._builder = Worker("twin-export", lambda _stop: self._build())
+        self._built = False
         self.build_s: float | None = None
 
     def start(self) -> None:
         self.poses.start()
-        if self._builder is None:
-            self._builder = threading.Thread(target=self._build, name="twin-export", daemon=True)
+        if not self._built:  # once: the GLB does not change while the server runs
+            self._built = True
             self._builder.start()
 
     def stop(self) -> None:

@@ -17,6 +17,7 @@ import numpy as np
 
 from server.twin.poses import POSE_FLOATS, PoseEncoder
 from server.twin.scene import SceneInfo
+from server.worker import Worker
 
 if TYPE_CHECKING:
     from server.runtime import Runtime
@@ -52,8 +53,7 @@ class PoseSource:
         self._version = 0
         self._listeners = 0
         self._wake = threading.Event()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._worker = Worker("twin-poses", self._run, join_timeout_s=2.0)
         self.messages = 0
         self.cpu_ns = 0  # thread CPU spent sampling and encoding
 
@@ -130,22 +130,16 @@ class PoseSource:
 
     # -- the thread -----------------------------------------------------------------------------
     def start(self) -> None:
-        if self._thread is not None:
-            return
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="twin-poses", daemon=True)
-        self._thread.start()
+        self._worker.start()
 
     def stop(self) -> None:
-        self._stop.set()
-        self._wake.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self._worker.request_stop()
+        self._wake.set()  # an idle stream waits on this, not on the stop event
+        self._worker.join()
 
-    def _run(self) -> None:
+    def _run(self, stop: threading.Event) -> None:
         next_t = time.monotonic()
-        while not self._stop.is_set():
+        while not stop.is_set():
             if self._listeners <= 0:
                 self._wake.wait(IDLE_WAIT_S)
                 self._wake.clear()
@@ -157,7 +151,7 @@ class PoseSource:
             if delay < -self.period_s:  # fell behind (machine busy): do not catch up
                 next_t = time.monotonic()
             elif delay > 0:
-                self._stop.wait(delay)
+                stop.wait(delay)
 
     def stats(self) -> dict[str, Any]:
         return {

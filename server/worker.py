@@ -1,0 +1,89 @@
+"""One named daemon thread with a stop event: what every server thread (but the control loop) is.
+
+A `Worker` runs `target(stop)` on thread `name` until `stop` (a `threading.Event`) is set or the
+target returns. An exception that ends the target is logged with the thread's name and kept in
+`error`, so a thread never dies silently. Each `start()` hands the target a fresh event, so a
+thread that outlived its `join` timeout still sees its own stop and ends.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+
+log = logging.getLogger(__name__)
+
+__all__ = ["Worker"]
+
+
+class Worker:
+    """Thread `name` running `target(stop)`; `stop()` sets the event and joins (up to `join_timeout_s`)."""
+
+    def __init__(
+        self,
+        name: str,
+        target: Callable[[threading.Event], object],
+        *,
+        join_timeout_s: float | None = 3.0,
+    ) -> None:
+        self.name = name
+        self.join_timeout_s = join_timeout_s  # [s]; None waits for the thread however long
+        self.error: BaseException | None = None  # what ended the target, when it raised
+        self._target = target
+        self._stopping = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    @property
+    def stopping(self) -> threading.Event:
+        """The running thread's stop event (set by `request_stop`)."""
+        return self._stopping
+
+    @property
+    def alive(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def start(self) -> None:
+        """Start the thread; nothing happens while one started by this worker still runs."""
+        if self._thread is not None and self._thread.is_alive() and not self._stopping.is_set():
+            return
+        self._stopping = threading.Event()
+        self.error = None
+        self._thread = threading.Thread(
+            target=self._run, args=(self._stopping,), name=self.name, daemon=True
+        )
+        self._thread.start()
+
+    def request_stop(self) -> None:
+        """Ask the thread to end (sets its stop event); returns at once."""
+        self._stopping.set()
+
+    def join(self, timeout: float | None = None) -> bool:
+        """Wait for the thread (up to `timeout` [s], default `join_timeout_s`); True when it ended.
+
+        Called from the worker's own thread it returns at once (a thread cannot join itself).
+        """
+        thread = self._thread
+        if thread is None:
+            return True
+        if thread is threading.current_thread():
+            return False
+        thread.join(self.join_timeout_s if timeout is None else timeout)
+        if thread.is_alive():
+            log.warning("thread %s did not end within its join timeout", self.name)
+            return False
+        if self._thread is thread:
+            self._thread = None
+        return True
+
+    def stop(self, timeout: float | None = None) -> bool:
+        """`request_stop()` then `join(timeout)`; True when the thread ended."""
+        self.request_stop()
+        return self.join(timeout)
+
+    def _run(self, stopping: threading.Event) -> None:
+        try:
+            self._target(stopping)
+        except Exception as exc:  # logged and kept: the owner reports it, the server goes on
+            self.error = exc
+            log.exception("thread %s stopped by an error", self.name)
