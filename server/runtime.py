@@ -14,14 +14,14 @@ from typing import Any
 
 from robots.base import DriverRequest, RecoverFailed, Robot
 from robots.registry import UnknownBackend, get_setup
-from server.cameras import LiveCamera, build_cameras
+from server.cameras import Camera, build_cameras
 from server.cameras.webrtc import VideoService
 from server.config import Settings
 from server.control import ControlLoop, ReceivedFrame
 from server.inputs import has_driving_input
 from server.messages import Role, Status, StatusMessage, dump_json
 from server.protocol import PROTOCOL_VERSION
-from server.recording import CameraSource, Recorder, SyntheticCamera, VideoOptions
+from server.recording import Recorder, VideoOptions
 from server.session import Session, SessionError, TeleopState
 from server.slots import LatestSlot
 from server.telemetry import Telemetry
@@ -56,14 +56,9 @@ class Runtime:
         self.control = ControlLoop(self.robot, self.session, self.frames, self.telemetry, settings)
         # Cameras the recorder records (and, later, video streams to the headset); register
         # them before start(): the dataset's features are fixed when it opens.
-        self.cameras: dict[str, CameraSource] = {}
-        width, height = (int(v) for v in settings.synthetic_camera_size.split("x"))
-        for i in range(settings.synthetic_cameras):
-            name = f"synthetic{i}"
-            self.cameras[name] = SyntheticCamera(name, width=width, height=height, fps=settings.fps)
-        # Sim and OpenCV cameras (server/cameras), streamed by `self.video` (docs/video.md).
-        self.cameras.update(build_cameras(settings, self.robot))
-        self.video = VideoService(self.live_cameras(), settings)
+        # Synthetic, sim and OpenCV cameras (server/cameras), streamed by `self.video` (docs/video.md).
+        self.cameras: dict[str, Camera] = build_cameras(settings, self.robot)
+        self.video = VideoService(self.cameras, settings)
         self.recorder = Recorder(
             root=settings.dataset_dir(),
             robot=self.robot,
@@ -93,9 +88,7 @@ class Runtime:
         self.connect()
         self.control.start()
         for camera in self.cameras.values():
-            start = getattr(camera, "start", None)
-            if start is not None:
-                start()
+            camera.start()
         self.recorder.open()
         self._running = True
         log.info("robot %s (%s) and control loop started", self.spec.setup, self.robot.backend)
@@ -112,18 +105,12 @@ class Runtime:
         self.session.pause("server shutting down")
         self.recorder.close()  # an episode being recorded is kept
         for camera in self.cameras.values():
-            stop = getattr(camera, "stop", None)
-            if stop is not None:
-                stop()
+            camera.stop()
         self.control.stop()
         self.robot.stop()
         self._connected = False
         self._running = False
         log.info("control loop and robot stopped")
-
-    def live_cameras(self) -> dict[str, LiveCamera]:
-        """The cameras that can be streamed (those with a latest-frame slot)."""
-        return {n: c for n, c in self.cameras.items() if hasattr(c, "slot")}  # type: ignore[misc]
 
     # -- the operator ---------------------------------------------------------------------------
     # The lease: taken by the first valid hand frame of an authenticated socket when nobody holds

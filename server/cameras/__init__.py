@@ -1,51 +1,35 @@
-"""Camera sources: sim cameras (one `sim-render` thread) and real cameras (OpenCV).
+"""Cameras: synthetic test patterns, sim cameras (one `sim-render` thread), real ones (OpenCV).
 
-Every camera implements the recorder's `CameraSource` (name, width, height, `latest()`) and adds
-`slot` (a `LatestSlot[CameraFrame]` that video tracks wait on), `stats` and `kind`. Which cameras
-run is chosen by settings (`--cameras`, `--camera-devices`); see docs/video.md.
+Every camera implements `Camera` (server/cameras/base.py): name, size, kind, a latest-frame
+`slot`, `stats`, `latest()`, `wanted()`, `start()` and `stop()`; the recorder, the WebRTC tracks
+and the runtime use nothing else. Which cameras run is chosen by settings (`--synthetic-cameras`,
+`--cameras`, `--camera-devices`); see docs/video.md.
 """
 
 from __future__ import annotations
 
 import logging
-from typing import Protocol
 
 from robots.base import Robot
-from server.cameras.base import CameraStats
+from server.cameras.base import Camera, CameraFrame, CameraStats
 from server.cameras.opencv import OpenCVCamera
 from server.cameras.sim import SimCamera, SimRenderThread, build_sim_cameras
+from server.cameras.synthetic import SyntheticCamera
 from server.config import Settings
-from server.recording.cameras import CameraFrame
-from server.slots import LatestSlot
 
 log = logging.getLogger(__name__)
 
 __all__ = [
+    "Camera",
+    "CameraFrame",
     "CameraStats",
-    "LiveCamera",
     "OpenCVCamera",
     "SimCamera",
     "SimRenderThread",
+    "SyntheticCamera",
     "build_cameras",
     "parse_size",
 ]
-
-
-class LiveCamera(Protocol):
-    name: str
-    width: int
-    height: int
-    kind: str
-    slot: LatestSlot[CameraFrame]
-    stats: CameraStats
-
-    def latest(self) -> CameraFrame | None: ...
-
-    def wanted(self, now: float) -> bool: ...
-
-    def start(self) -> None: ...
-
-    def stop(self) -> None: ...
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -80,10 +64,16 @@ def parse_devices(text: str) -> list[tuple[str, int | str]]:
     return out
 
 
-def build_cameras(settings: Settings, robot: Robot) -> dict[str, LiveCamera]:
-    """The cameras the settings ask for (not started)."""
+def build_cameras(settings: Settings, robot: Robot) -> dict[str, Camera]:
+    """The cameras the settings ask for (not started): synthetic, then sim, then OpenCV."""
+    cameras: dict[str, Camera] = {}
+    synthetic_w, synthetic_h = parse_size(settings.synthetic_camera_size)
+    for i in range(settings.synthetic_cameras):
+        name = f"synthetic{i}"
+        cameras[name] = SyntheticCamera(
+            name, width=synthetic_w, height=synthetic_h, fps=settings.fps
+        )
     width, height = parse_size(settings.camera_size)
-    cameras: dict[str, LiveCamera] = {}
     names = selected_sim_cameras(settings.cameras, robot.spec.cameras)
     if names:
         sim = robot.sim

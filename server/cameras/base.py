@@ -1,16 +1,31 @@
-"""What every camera shares: the `CameraSource` interface (server.recording.cameras) and stats.
+"""The one camera interface (`Camera`), the frame it publishes (`CameraFrame`) and its stats.
 
-A camera publishes `CameraFrame`s (RGB, capture time) into a `LatestSlot`; readers (the recorder,
-the WebRTC tracks) take the newest frame and never wait in a queue.
+Every camera (synthetic, sim, OpenCV; LIBERO's are sim cameras of its scene) publishes
+`CameraFrame`s (RGB, capture time) into a `LatestSlot`; readers (the recorder, the WebRTC tracks,
+the dashboard) take the newest frame and never wait in a queue. See docs/video.md.
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from server.slots import LatestSlot
+
+__all__ = ["STALE_AFTER_NS", "Camera", "CameraFrame", "CameraStats"]
 
 STALE_AFTER_NS = 1_000_000_000  # no frame for this long while wanted: "no signal"
+
+
+@dataclass(frozen=True)
+class CameraFrame:
+    rgb: npt.NDArray[np.uint8]  # (height, width, 3), not written to after it is published
+    t_capture_ns: int  # time.monotonic_ns() when captured
 
 
 class CameraStats:
@@ -59,3 +74,30 @@ class CameraStats:
                 "frames": self.frames,
                 "error": self.error,
             }
+
+
+class Camera(Protocol):
+    """What the recorder, the video tracks and the runtime use of any camera."""
+
+    name: str
+    width: int  # [px]
+    height: int  # [px]
+    kind: str  # "synthetic", "sim" or "opencv": shown in the status
+    slot: LatestSlot[CameraFrame]  # the newest frame; video tracks wait on it
+    stats: CameraStats
+
+    def latest(self) -> CameraFrame | None:
+        """The newest frame, or None before the first one (marks the camera as read)."""
+        ...
+
+    def wanted(self, now: float) -> bool:
+        """Whether somebody read it lately (`now` from time.monotonic()); idle cameras may rest."""
+        ...
+
+    def start(self) -> None:
+        """Start producing frames (its thread); a second call does nothing."""
+        ...
+
+    def stop(self) -> None:
+        """Stop producing frames and join its thread."""
+        ...

@@ -17,9 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from server.cameras.base import CameraStats
+from server.cameras.base import CameraFrame, CameraStats
 from server.cameras.sim import lower_priority
-from server.recording.cameras import CameraFrame
 from server.slots import LatestSlot
 from server.worker import Worker
 

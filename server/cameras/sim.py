@@ -20,8 +20,7 @@ from collections.abc import Callable, Sequence
 import mujoco
 import numpy as np
 
-from server.cameras.base import CameraStats
-from server.recording.cameras import CameraFrame
+from server.cameras.base import CameraFrame, CameraStats
 from server.slots import LatestSlot
 from server.worker import Worker
 

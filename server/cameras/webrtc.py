@@ -32,7 +32,7 @@ from aiortc import (
 from aiortc.contrib.media import MediaRelay
 from aiortc.mediastreams import MediaStreamError, MediaStreamTrack
 
-from server.cameras import LiveCamera
+from server.cameras.base import Camera
 from server.cameras.stamp import stamped
 from server.config import Settings
 from server.messages import OfferCamera, VideoClosed, VideoNone, VideoStats, WebrtcOffer
@@ -88,7 +88,7 @@ class CameraTrack(MediaStreamTrack):
 
     kind = "video"
 
-    def __init__(self, camera: LiveCamera, viewers: Any, max_fps: float) -> None:
+    def __init__(self, camera: Camera, viewers: Any, max_fps: float) -> None:
         super().__init__()
         self.camera = camera
         self._viewers = viewers  # () -> int: nobody watching, nothing is read (or rendered)
@@ -154,7 +154,7 @@ class VideoError(Exception):
 class VideoService:
     """The cameras' WebRTC side; all methods run on the server's event loop."""
 
-    def __init__(self, cameras: dict[str, LiveCamera], settings: Settings) -> None:
+    def __init__(self, cameras: dict[str, Camera], settings: Settings) -> None:
         self.cameras = cameras
         self.settings = settings
         self.peers: dict[int, Peer] = {}

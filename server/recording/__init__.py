@@ -1,19 +1,15 @@
 """Recording demonstrations into LeRobot v3 datasets: writer, recorder thread, check, replay."""
 
-from server.recording.cameras import CameraFrame, CameraSource, SyntheticCamera
 from server.recording.dataset import CommittedEpisode, Dataset, DatasetMismatch
 from server.recording.features import VideoOptions, build_features
 from server.recording.recorder import Recorder, RecordingError
 
 __all__ = [
-    "CameraFrame",
-    "CameraSource",
     "CommittedEpisode",
     "Dataset",
     "DatasetMismatch",
     "Recorder",
     "RecordingError",
-    "SyntheticCamera",
     "VideoOptions",
     "build_features",
 ]

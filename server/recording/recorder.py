@@ -22,9 +22,9 @@ import numpy as np
 from robots.base import Robot
 from robots.libero.dataset import libero_sample
 from robots.spec import RobotSpec
+from server.cameras.base import Camera
 from server.control import ControlLoop, ReceivedFrame
 from server.inputs import SOURCES, controller_section
-from server.recording.cameras import CameraSource
 from server.recording.dataset import CommittedEpisode, Dataset, DatasetMismatch
 from server.recording.episode import EpisodeWriter
 from server.recording.features import (
@@ -66,7 +66,7 @@ class Recorder:
         control: ControlLoop,
         session: Session,
         frames: LatestSlot[ReceivedFrame],
-        cameras: dict[str, CameraSource],
+        cameras: dict[str, Camera],
         fps: int = 30,
         video: VideoOptions | None = None,
     ) -> None:

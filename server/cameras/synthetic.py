@@ -1,49 +1,30 @@
-"""What the recorder needs from a camera, and a synthetic test-pattern camera.
-
-Any camera (sim renderer, OpenCV device, the WebRTC tracks' source) plugs in by offering
-`name`, `height`, `width` and `latest()`: the newest RGB frame with its capture time. The
-recorder takes whatever is newest at each tick; it never waits for a camera.
-"""
+"""A synthetic test-pattern camera (`--synthetic-cameras`): tests and benchmarks, no GL needed."""
 
 from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
 
+from server.cameras.base import CameraFrame, CameraStats
 from server.slots import LatestSlot
 from server.worker import Worker
 
 
-@dataclass(frozen=True)
-class CameraFrame:
-    rgb: npt.NDArray[np.uint8]  # (height, width, 3), not written to after it is published
-    t_capture_ns: int  # time.monotonic_ns() when captured
-
-
-class CameraSource(Protocol):
-    name: str
-    height: int
-    width: int
-
-    def latest(self) -> CameraFrame | None:
-        """The newest frame, or None before the first one."""
-        ...
-
-
 class SyntheticCamera:
-    """Thread `camera-<name>`: a moving colour pattern at `fps` (tests and benchmarks)."""
+    """Thread `camera-<name>`: a moving colour pattern at `fps` (a `Camera`, always wanted)."""
+
+    kind = "synthetic"
 
     def __init__(self, name: str, *, width: int = 320, height: int = 240, fps: float = 30.0):
         self.name = name
         self.width = width
         self.height = height
         self.fps = fps
-        self._slot: LatestSlot[CameraFrame] = LatestSlot()
+        self.slot: LatestSlot[CameraFrame] = LatestSlot()
+        self.stats = CameraStats()
         self._worker = Worker(f"camera-{name}", self._run, join_timeout_s=2.0)
         y, x = np.mgrid[0:height, 0:width]
         self._base = np.stack(
@@ -58,7 +39,10 @@ class SyntheticCamera:
         return rgb
 
     def latest(self) -> CameraFrame | None:
-        return self._slot.get()[0]
+        return self.slot.get()[0]
+
+    def wanted(self, now: float) -> bool:
+        return True
 
     def start(self) -> None:
         self._worker.start()
@@ -71,7 +55,8 @@ class SyntheticCamera:
         next_t = time.monotonic()
         while not stop.is_set():
             t = time.monotonic_ns()
-            self._slot.put(CameraFrame(self.render(self.frames), t))
+            self.slot.put(CameraFrame(self.render(self.frames), t))
+            self.stats.frame(t)
             self.frames += 1
             next_t += period
             delay = next_t - time.monotonic()
