@@ -1,12 +1,17 @@
-"""REST routes (PROTOCOL.md): status and session control. Errors are {"error": {code, message}}."""
+"""REST routes (docs/rest.md): status and session control. Errors are {"error": {code, message}}."""
 
 from __future__ import annotations
 
-from typing import Any
-
 from fastapi import APIRouter, Request
 
-from server.messages import ConfirmBody, EstopBody, ScaleBody, StateReply, Status
+from server.messages import (
+    ConfirmBody,
+    EstopBody,
+    ScaleBody,
+    StateReply,
+    Status,
+    TelemetryReply,
+)
 from server.runtime import Runtime
 from server.session import SessionError
 
@@ -33,9 +38,13 @@ def status(request: Request) -> Status:
     return _runtime(request).status_model()
 
 
-@router.get("/telemetry", summary="Percentiles of every pipeline stage and of the control loop")
-def telemetry(request: Request) -> dict[str, Any]:
-    return _runtime(request).telemetry.detail()
+@router.get(
+    "/telemetry",
+    summary="Percentiles of every pipeline stage and of the control loop",
+    response_model=TelemetryReply,
+)
+def telemetry(request: Request) -> TelemetryReply:
+    return TelemetryReply.model_validate(_runtime(request).telemetry.detail())
 
 
 @router.post("/teleop/engage", summary="Start following the operator's hands (re-anchors)")

@@ -39,20 +39,30 @@ __all__ = [
     "Ack",
     "ClientMessage",
     "ConfirmBody",
+    "ControlTelemetry",
+    "EpisodeDetail",
+    "EpisodeInfo",
+    "EpisodeList",
     "ErrorMessage",
     "EstopBody",
     "Hello",
     "MessageError",
+    "Percentiles",
     "Pong",
+    "RecordingDetail",
+    "RecordingStatus",
+    "RecordingStopped",
     "Role",
     "ScaleBody",
     "ServerMessage",
+    "StagesTelemetry",
     "StartBody",
     "StateReply",
     "Status",
     "StatusMessage",
     "StopBody",
     "TaskStatus",
+    "TelemetryReply",
     "TeleopStateName",
     "VideoClosed",
     "VideoNone",
@@ -594,6 +604,68 @@ class StopBody(Model):
     keep: bool = Field(True, description="false discards the episode (nothing is written)")
 
 
+class Percentiles(Model):
+    """One measured quantity over the last samples (up to 4096) [ms]."""
+
+    n: int
+    p50: float
+    p90: float
+    p99: float
+    max: float
+
+
+class StagesTelemetry(Model):
+    decode: Percentiles
+    retarget: Percentiles
+    ik: Percentiles
+    command: Percentiles
+
+
+class ControlTelemetry(Model):
+    ticks: int
+    deadline_misses: int
+    ik_failures: int
+    frames_commanded: int
+    period_ms: Percentiles  # control period
+    work_ms: Percentiles  # work per tick
+
+
+class TelemetryReply(Model):
+    """GET /api/telemetry: percentiles of the pipeline, of each stage and of the control loop."""
+
+    pipeline_ms: Percentiles
+    stages_ms: StagesTelemetry
+    control: ControlTelemetry
+
+
+class RecordingDetail(RecordingStatus):
+    """GET /api/recording: the status's `recording` plus the dataset."""
+
+    dataset: str  # its folder
+    fps: int
+    cameras: list[str]  # recorded with every episode
+    episodes: int
+    total_frames: int
+    dataset_error: str | None  # the dataset cannot take episodes of this setup: why
+
+
+class EpisodeList(Model):
+    """GET /api/episodes."""
+
+    dataset: str
+    fps: int
+    episodes: list[EpisodeInfo]
+    dataset_error: str | None
+
+
+class EpisodeDetail(EpisodeInfo):
+    """GET /api/episodes/{index}: the episode, its rows of the dataset and its files."""
+
+    dataset_from_index: int
+    dataset_to_index: int  # exclusive
+    files: dict[str, str]  # "data" and each video key → path inside the dataset folder
+
+
 # ---- JSON Schema --------------------------------------------------------------------------------
 class _Schema(GenerateJsonSchema):
     """No per-field titles: the TypeScript generator would make a named type of each."""
@@ -615,6 +687,10 @@ class _All(BaseModel):
     start_body: StartBody
     stop_body: StopBody
     recording_stopped: RecordingStopped
+    telemetry_reply: TelemetryReply
+    recording_detail: RecordingDetail
+    episode_list: EpisodeList
+    episode_detail: EpisodeDetail
 
 
 def json_schema() -> dict[str, Any]:

@@ -15,6 +15,7 @@ from typing import Any
 
 import pytest
 
+from server import messages
 from server.messages import (
     CLIENT_TYPES,
     SERVER_MESSAGE,
@@ -84,6 +85,40 @@ def test_invalid_client_vectors_get_their_error_code(vector: dict[str, Any]) -> 
 def test_lenient_fields_are_cleaned_not_refused(vector: dict[str, Any]) -> None:
     message = decode_client(dict(vector["json"]))
     assert json.loads(dump_json(message)) == vector["decoded"]
+
+
+# Every model a REST route answers with (its `response_model`) has a vector.
+REST_REPLIES = {
+    "EpisodeDetail",
+    "EpisodeList",
+    "RecordingDetail",
+    "RecordingStatus",
+    "RecordingStopped",
+    "StateReply",
+    "TelemetryReply",
+}
+
+
+def test_every_rest_reply_model_has_a_vector_and_is_what_its_route_declares() -> None:
+    from fastapi.routing import APIRoute
+
+    from server.api import router as api_router
+    from server.recording.routes import router as recording_router
+
+    assert {v["model"] for v in VECTORS["rest"]} == REST_REPLIES
+    routes = [r for r in (*api_router.routes, *recording_router.routes) if isinstance(r, APIRoute)]
+    untyped = [r.path for r in routes if r.response_model is None]
+    assert untyped == [], f"these routes answer untyped dicts: {untyped}"
+    assert {r.response_model.__name__ for r in routes} - {"Status"} == REST_REPLIES
+
+
+@pytest.mark.parametrize("vector", VECTORS["rest"], ids=lambda v: v["model"])
+def test_rest_vectors_decode_and_encode_unchanged(vector: dict[str, Any]) -> None:
+    model = getattr(messages, vector["model"])
+    reply = model.model_validate(vector["json"])
+    assert json.loads(reply.model_dump_json(exclude_unset=True)) == vector["json"]
+    with pytest.raises(ValueError, match="surprise"):
+        model.model_validate({**vector["json"], "surprise": 1})
 
 
 def test_a_status_with_an_unknown_or_missing_field_is_refused() -> None:

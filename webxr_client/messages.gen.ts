@@ -237,6 +237,31 @@ export interface ControlStatus {
 }
 /**
  * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "ControlTelemetry".
+ */
+export interface ControlTelemetry {
+  ticks: number;
+  deadline_misses: number;
+  ik_failures: number;
+  frames_commanded: number;
+  period_ms: Percentiles;
+  work_ms: Percentiles;
+}
+/**
+ * One measured quantity over the last samples (up to 4096) [ms].
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "Percentiles".
+ */
+export interface Percentiles {
+  n: number;
+  p50: number;
+  p90: number;
+  p99: number;
+  max: number;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
  * via the `definition` "DashboardInfo".
  */
 export interface DashboardInfo {
@@ -246,6 +271,37 @@ export interface DashboardInfo {
   updates: number;
   update_ms_p50: number;
   update_ms_p99: number;
+}
+/**
+ * GET /api/episodes/{index}: the episode, its rows of the dataset and its files.
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "EpisodeDetail".
+ */
+export interface EpisodeDetail {
+  index: number;
+  task: string;
+  length: number;
+  duration_s: number;
+  cameras: string[];
+  success: boolean | null;
+  dataset_from_index: number;
+  dataset_to_index: number;
+  files: {
+    [k: string]: string | undefined;
+  };
+}
+/**
+ * GET /api/episodes.
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "EpisodeList".
+ */
+export interface EpisodeList {
+  dataset: string;
+  fps: number;
+  episodes: EpisodeInfo[];
+  dataset_error: string | null;
 }
 /**
  * A rejected frame (at most one per code per second) or request.
@@ -343,6 +399,27 @@ export interface Pong {
 export interface Pose {
   position: number[];
   wxyz: number[];
+}
+/**
+ * GET /api/recording: the status's `recording` plus the dataset.
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "RecordingDetail".
+ */
+export interface RecordingDetail {
+  active: boolean;
+  episode_index: number | null;
+  frames: number;
+  task: string | null;
+  duration_s: number;
+  dropped: number;
+  error: string | null;
+  dataset: string;
+  fps: number;
+  cameras: string[];
+  episodes: number;
+  total_frames: number;
+  dataset_error: string | null;
 }
 /**
  * This interface was referenced by `Messages`'s JSON-Schema
@@ -538,6 +615,16 @@ export interface VideoClosed {
 }
 /**
  * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "StagesTelemetry".
+ */
+export interface StagesTelemetry {
+  decode: Percentiles;
+  retarget: Percentiles;
+  ik: Percentiles;
+  command: Percentiles;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
  * via the `definition` "StartBody".
  */
 export interface StartBody {
@@ -582,6 +669,17 @@ export interface StopBody {
    * false discards the episode (nothing is written)
    */
   keep?: boolean;
+}
+/**
+ * GET /api/telemetry: percentiles of the pipeline, of each stage and of the control loop.
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "TelemetryReply".
+ */
+export interface TelemetryReply {
+  pipeline_ms: Percentiles;
+  stages_ms: StagesTelemetry;
+  control: ControlTelemetry;
 }
 
 /** Every `type` a client may send (server/messages.py ClientMessage). */

@@ -3,9 +3,10 @@
 Run from the repository root: `.venv/bin/python tests/data/make_messages.py` (MENAGERIE_ROOT set on
 an offline machine). The status vectors are real: a Panda simulation's `Runtime.status()`, plus a
 copy with the optional fields (LIBERO's `task`, IK `targets`, dexterous `fingertips`, a camera's
-viewer reports) filled in. tests/test_messages.py decodes every vector with the pydantic models and
-webxr_client/tests/messages.test.ts with the generated types and the schema; `invalid` vectors
-give the error code the socket answers with.
+viewer reports) filled in. The `rest` vectors are REST answers, each with the name of its model
+(GET /api/telemetry and /api/recording from the same simulation). tests/test_messages.py decodes
+every vector with the pydantic models and webxr_client/tests/messages.test.ts with the generated
+types and the schema; `invalid` vectors give the error code the socket answers with.
 """
 
 from __future__ import annotations
@@ -20,6 +21,15 @@ from server.config import Settings
 from server.runtime import Runtime
 
 OUT = Path(__file__).with_name("messages.json")
+RECORDING_STATUS_KEYS = (
+    "active",
+    "episode_index",
+    "frames",
+    "task",
+    "duration_s",
+    "dropped",
+    "error",
+)
 
 
 def no_negative_zero(value: Any) -> Any:
@@ -33,23 +43,28 @@ def no_negative_zero(value: Any) -> Any:
     return value
 
 
-def real_status() -> dict[str, Any]:
+def real_replies() -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """A Panda simulation's status, GET /api/telemetry and GET /api/recording answers."""
     runtime = Runtime(Settings(robot="panda", cameras="scene"))
     runtime.start()
     try:
         time.sleep(0.5)
         status = runtime.status()
+        telemetry = runtime.telemetry.detail()
+        recording = runtime.recorder.detail()
     finally:
         runtime.stop()
+    recording["dataset"] = "data/panda"  # not this machine's path
     status["server"]["uptime_s"] = 1.5  # stable numbers, so regenerating changes little
     status["robot"]["sim_time"] = 0.5
     status["robot"]["robot_time_s"] = 0.5
     status["control"]["deadline_misses"] = 0  # start-up misses: not what a vector should show
-    return no_negative_zero(status)
+    telemetry["control"]["deadline_misses"] = 0
+    return no_negative_zero(status), no_negative_zero(telemetry), recording
 
 
 def main() -> None:
-    status = real_status()
+    status, telemetry, recording = real_replies()
     full = copy.deepcopy(status)
     robot = full["robot"]
     robot["task"] = {
@@ -144,11 +159,61 @@ def main() -> None:
         [{"type": "record_start", "task": 7}, "bad_task"],
         [{"type": "record_stop", "keep": "yes"}, "bad_value"],
     ]
+    episode = {
+        "index": 0,
+        "task": "put the cube in the bowl",
+        "length": 90,
+        "duration_s": 3.0,
+        "cameras": ["scene"],
+        "success": True,
+    }
+    rest = [
+        {"model": "TelemetryReply", "json": telemetry},
+        {"model": "RecordingStatus", "json": {k: recording[k] for k in RECORDING_STATUS_KEYS}},
+        {"model": "RecordingDetail", "json": recording},
+        {
+            "model": "RecordingStopped",
+            "json": {
+                "kept": True,
+                "episode": episode,
+                "frames": 90,
+                "dropped": 0,
+                "commit_s": 0.14,
+            },
+        },
+        {
+            "model": "RecordingStopped",
+            "json": {"kept": False, "episode": None, "frames": 12, "dropped": 0},
+        },
+        {
+            "model": "EpisodeList",
+            "json": {
+                "dataset": "data/panda",
+                "fps": 30,
+                "episodes": [episode],
+                "dataset_error": None,
+            },
+        },
+        {
+            "model": "EpisodeDetail",
+            "json": {
+                **episode,
+                "dataset_from_index": 0,
+                "dataset_to_index": 90,
+                "files": {
+                    "data": "data/chunk-000/file-000.parquet",
+                    "observation.images.scene": "videos/observation.images.scene/chunk-000/file-000.mp4",
+                },
+            },
+        },
+        {"model": "StateReply", "json": {"state": "engaged", "scale": 1.0, "reason": "engaged"}},
+    ]
     doc = {
         "comment": "made by tests/data/make_messages.py; the models are server/messages.py",
         "client": client,
         "server": server,
         "invalid_client": [{"json": m, "error": code} for m, code in invalid],
+        "rest": rest,
         # The socket is lenient here by design: a bad t_ms is echoed as null, bad camera entries
         # of a heartbeat are dropped. Each: what the client sent, what the model holds.
         "lenient_client": [

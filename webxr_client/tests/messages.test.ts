@@ -106,6 +106,14 @@ test("every client vector fits the schema; what the server refuses, the schema r
   }
 });
 
+test("every REST answer vector fits the schema of its model", () => {
+  assert.ok(VECTORS.rest.length >= 7);
+  for (const { model, json } of VECTORS.rest) {
+    assert.ok(model in SCHEMA.$defs, `${model} is not in messages.schema.json`);
+    assert.equal(mismatch(json, { $ref: `#/$defs/${model}` }), null, model);
+  }
+});
+
 test("the checker catches a status that lost or gained a field", () => {
   const lost = statusVector() as unknown as { teleop: Record<string, unknown> };
   delete lost.teleop.scale;

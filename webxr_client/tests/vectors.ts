@@ -9,6 +9,7 @@ export interface MessageVectors {
   client: ClientMessage[];
   server: ServerMessage[];
   invalid_client: { json: { type: string }; error: string }[];
+  rest: { model: string; json: Record<string, unknown> }[]; // REST answers and their model's name
 }
 
 export const VECTORS = JSON.parse(
