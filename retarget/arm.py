@@ -1,6 +1,6 @@
 """Clutched relative arm mapping: operator hand motion since engage → end-effector target.
 
-The convention (PROTOCOL.md): at engage the head's yaw defines the operator's forward; hand motion
+The convention (docs/protocol.md, "Mapping convention"): at engage the head's yaw defines the operator's forward; hand motion
 since engage maps forward → robot +X, left → +Y, up → +Z, times the motion scale; wrist rotation
 since engage is applied to the end-effector orientation at engage in the same aligned frame.
 """

@@ -1,7 +1,7 @@
 """The reference system's Allegro mapping, reimplemented from its description (benchmark baseline).
 
-Only the maths described in `research/openteach.md` §3 is reproduced, so both retargeters can be
-measured on the same input; nothing here is used for teleoperation.
+Only the maths described in docs/robots.md ("How this differs from the reference") is
+reproduced, so both retargeters can be measured on the same input; nothing here is used for teleoperation.
 
 - Hand basis: wrist at the origin; i, p = index and pinky knuckles; Y = n(i+p), Z = n(i×p),
   X = n(Y×Z) (not orthonormalised, exactly as described).

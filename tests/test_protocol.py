@@ -1,4 +1,4 @@
-"""Frame decoding and validation (PROTOCOL.md), against the shared test vectors."""
+"""Frame decoding and validation (docs/protocol.md), against the shared test vectors."""
 
 from __future__ import annotations
 

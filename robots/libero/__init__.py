@@ -13,6 +13,8 @@ import mujoco
 
 from robots.spec import ArmSpec, RobotSpec
 
+__all__ = ["HOME_Q", "JOINTS", "SPEC", "make_robot"]
+
 JOINTS = tuple(f"robot0_joint{i}" for i in range(1, 8))
 # robosuite's Panda init_qpos (LIBERO's init states start near it); homing is `reset`.
 HOME_Q = (0.0, -0.161, 0.0, -2.443, 0.0, 2.227, 0.785)
