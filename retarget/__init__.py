@@ -6,8 +6,9 @@ module (the hand model, the filters) does not load mink.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from robots.lazy import lazy_exports
 
 if TYPE_CHECKING:
     from retarget.arm import ClutchedArmMapper
@@ -35,23 +36,24 @@ __all__ = [
     "SynergyHands",
 ]
 
-_FROM = {
-    "ArmIK": "retarget.ik",
-    "ClutchedArmMapper": "retarget.arm",
-    "ControllerInput": "retarget.controller",
-    "DexterousRetargeter": "retarget.dexterous",
-    "GripClutch": "retarget.controller",
-    "IKFailed": "retarget.ik",
-    "Joint": "retarget.hand",
-    "JumpGuard": "retarget.safety",
-    "OneEuroFilter": "retarget.filters",
-    "PinchGripper": "retarget.gripper",
-    "StretchMapper": "retarget.stretch",
-    "SynergyHands": "retarget.controller",
-}
-
-
-def __getattr__(name: str) -> Any:
-    if name in _FROM:
-        return getattr(importlib.import_module(_FROM[name]), name)
-    raise AttributeError(f"module 'retarget' has no attribute {name!r}")
+__getattr__ = lazy_exports(
+    __name__,
+    {
+        "retarget.arm": ("ClutchedArmMapper",),
+        "retarget.controller": (
+            "ControllerInput",
+            "GripClutch",
+            "SynergyHands",
+        ),
+        "retarget.dexterous": ("DexterousRetargeter",),
+        "retarget.filters": ("OneEuroFilter",),
+        "retarget.gripper": ("PinchGripper",),
+        "retarget.hand": ("Joint",),
+        "retarget.ik": (
+            "ArmIK",
+            "IKFailed",
+        ),
+        "retarget.safety": ("JumpGuard",),
+        "retarget.stretch": ("StretchMapper",),
+    },
+)

@@ -6,8 +6,9 @@ one submodule (the LIBERO worker's siblings, a driver) does not load MuJoCo scen
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from robots.lazy import lazy_exports
 
 if TYPE_CHECKING:
     from robots.base import (
@@ -40,21 +41,30 @@ __all__ = [
     "setup_names",
 ]
 
-_FROM = {
-    **dict.fromkeys(
-        ("DriverRequest", "RecoverFailed", "Robot", "RobotHealth", "RobotUnavailable", "SimAccess"),
-        "robots.base",
-    ),
-    **dict.fromkeys(
-        ("Setup", "UnknownBackend", "UnknownSetup", "get_setup", "setup_names"), "robots.registry"
-    ),
-    **dict.fromkeys(
-        ("ArmSpec", "HandSpec", "RobotCommand", "RobotSpec", "RobotState"), "robots.spec"
-    ),
-}
-
-
-def __getattr__(name: str) -> Any:
-    if name in _FROM:
-        return getattr(importlib.import_module(_FROM[name]), name)
-    raise AttributeError(f"module 'robots' has no attribute {name!r}")
+__getattr__ = lazy_exports(
+    __name__,
+    {
+        "robots.base": (
+            "DriverRequest",
+            "RecoverFailed",
+            "Robot",
+            "RobotHealth",
+            "RobotUnavailable",
+            "SimAccess",
+        ),
+        "robots.registry": (
+            "Setup",
+            "UnknownBackend",
+            "UnknownSetup",
+            "get_setup",
+            "setup_names",
+        ),
+        "robots.spec": (
+            "ArmSpec",
+            "HandSpec",
+            "RobotCommand",
+            "RobotSpec",
+            "RobotState",
+        ),
+    },
+)

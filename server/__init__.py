@@ -6,8 +6,9 @@ one submodule does not load them all. docs/ describes each part (README.md lists
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from robots.lazy import lazy_exports
 
 if TYPE_CHECKING:
     from server.app import create_app
@@ -31,20 +32,19 @@ __all__ = [
     "create_app",
 ]
 
-_FROM = {
-    "Camera": "server.cameras.base",
-    "CameraFrame": "server.cameras.base",
-    "LatestSlot": "server.slots",
-    "Runtime": "server.runtime",
-    "Settings": "server.config",
-    "Status": "server.messages",
-    "Telemetry": "server.telemetry",
-    "Worker": "server.worker",
-    "create_app": "server.app",
-}
-
-
-def __getattr__(name: str) -> Any:
-    if name in _FROM:
-        return getattr(importlib.import_module(_FROM[name]), name)
-    raise AttributeError(f"module 'server' has no attribute {name!r}")
+__getattr__ = lazy_exports(
+    __name__,
+    {
+        "server.app": ("create_app",),
+        "server.cameras.base": (
+            "Camera",
+            "CameraFrame",
+        ),
+        "server.config": ("Settings",),
+        "server.messages": ("Status",),
+        "server.runtime": ("Runtime",),
+        "server.slots": ("LatestSlot",),
+        "server.telemetry": ("Telemetry",),
+        "server.worker": ("Worker",),
+    },
+)

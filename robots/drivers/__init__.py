@@ -5,8 +5,9 @@ The drivers are imported on first use (`from robots.drivers import FrankaDriver`
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from robots.lazy import lazy_exports
 
 if TYPE_CHECKING:
     from robots.drivers.franka import FrankaDriver, FrankaOptions
@@ -14,15 +15,16 @@ if TYPE_CHECKING:
 
 __all__ = ["FrankaDriver", "FrankaOptions", "XArmDriver", "XArmSettings"]
 
-_FROM = {
-    "FrankaDriver": "robots.drivers.franka",
-    "FrankaOptions": "robots.drivers.franka",
-    "XArmDriver": "robots.drivers.xarm",
-    "XArmSettings": "robots.drivers.xarm",
-}
-
-
-def __getattr__(name: str) -> Any:
-    if name in _FROM:
-        return getattr(importlib.import_module(_FROM[name]), name)
-    raise AttributeError(f"module 'robots.drivers' has no attribute {name!r}")
+__getattr__ = lazy_exports(
+    __name__,
+    {
+        "robots.drivers.franka": (
+            "FrankaDriver",
+            "FrankaOptions",
+        ),
+        "robots.drivers.xarm": (
+            "XArmDriver",
+            "XArmSettings",
+        ),
+    },
+)
