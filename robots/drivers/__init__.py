@@ -11,9 +11,17 @@ from robots.lazy import lazy_exports
 
 if TYPE_CHECKING:
     from robots.drivers.franka import FrankaDriver, FrankaOptions
+    from robots.drivers.targets import JointTarget, check_joint_target
     from robots.drivers.xarm import XArmDriver, XArmSettings
 
-__all__ = ["FrankaDriver", "FrankaOptions", "XArmDriver", "XArmSettings"]
+__all__ = [
+    "FrankaDriver",
+    "FrankaOptions",
+    "JointTarget",
+    "XArmDriver",
+    "XArmSettings",
+    "check_joint_target",
+]
 
 __getattr__ = lazy_exports(
     __name__,
@@ -22,6 +30,7 @@ __getattr__ = lazy_exports(
             "FrankaDriver",
             "FrankaOptions",
         ),
+        "robots.drivers.targets": ("JointTarget", "check_joint_target"),
         "robots.drivers.xarm": (
             "XArmDriver",
             "XArmSettings",

@@ -29,6 +29,7 @@ import mujoco
 import numpy as np
 
 from robots.base import RecoverFailed, RobotHealth, RobotUnavailable, SimAccess
+from robots.drivers.targets import check_joint_target
 from robots.spec import EndEffectorPose, RobotCommand, RobotSpec, RobotState
 
 log = logging.getLogger(__name__)
@@ -226,16 +227,17 @@ class FrankaDriver:
             if self._fault is not None:
                 return
             if q is not None:
-                q = np.asarray(q, dtype=float)
-                if q.shape != self._ff.shape or not np.isfinite(q).all():
+                target = check_joint_target(q, self._limits.q_min, self._limits.q_max)
+                if target is None:
                     self._set_fault_locked(
                         "bad_command",
-                        f"a joint target was not {self._ff.size} finite numbers ({q!r}); nothing "
-                        "was sent to the robot. Recover, then engage again",
+                        f"a joint target was not {self._ff.size} finite numbers "
+                        f"({np.asarray(q, dtype=float)!r}); nothing was sent to the robot. "
+                        "Recover, then engage again",
                     )
                     return
-                clipped = np.clip(q, self._limits.q_min, self._limits.q_max)
-                if not np.array_equal(clipped, q):
+                clipped = target.q
+                if target.clipped:
                     self.clipped_targets += 1
                     self._last_error = (
                         "a joint target beyond the FR3 limits (minus "

@@ -32,6 +32,7 @@ import mujoco
 import numpy as np
 
 from robots.base import DriverRequest, RecoverFailed, RobotHealth, RobotUnavailable, SimAccess
+from robots.drivers.targets import check_joint_target
 from robots.spec import ArmSpec, EndEffectorPose, RobotCommand, RobotSpec, RobotState
 
 log = logging.getLogger(__name__)
@@ -368,23 +369,24 @@ class XArmDriver:
             for arm in self._arms:
                 q = command.arm_q.get(arm.name)
                 if q is not None:
-                    q = np.asarray(q, dtype=float)
-                    if q.shape != arm.lo.shape or not np.isfinite(q).all():
+                    target = check_joint_target(q, arm.lo, arm.hi)
+                    if target is None:
                         self._fault_locked(
                             "xarm_bad_target",
-                            f"the joint target for the {arm.name} arm was invalid ({q.tolist()}); "
+                            f"the joint target for the {arm.name} arm was invalid "
+                            f"({np.asarray(q, dtype=float).tolist()}); "
                             f"nothing was sent and the arms stopped: {CLEAR_HINT}",
                         )
                         return
-                    clipped = np.clip(q, arm.lo, arm.hi)
-                    if not np.array_equal(clipped, q):
+                    if target.clipped:
                         self.clipped_commands += 1
-                        k = int(np.argmax(np.abs(clipped - q)))
+                        k = target.worst
                         self._last_error = (
-                            f"{arm.name} {arm.spec.joint_names[k]} target {q[k]:.3f} rad clipped "
-                            f"to the joint limit {clipped[k]:.3f} rad"
+                            f"{arm.name} {arm.spec.joint_names[k]} target "
+                            f"{target.requested[k]:.3f} rad clipped "
+                            f"to the joint limit {target.q[k]:.3f} rad"
                         )
-                    arm.target = clipped
+                    arm.target = target.q
                     arm.target_t_ns = command.t_ns or time.monotonic_ns()
                 if arm.has_gripper and arm.spec.gripper in command.grippers:
                     closure = float(command.grippers[arm.spec.gripper])

@@ -7,6 +7,8 @@ import { createServer } from "node:net";
 import { tmpdir } from "node:os";
 import { join, resolve } from "node:path";
 
+import { after, before } from "node:test";
+
 import { chromium } from "playwright-core";
 
 export const ROOT = resolve(import.meta.dirname, "../..");
@@ -168,6 +170,30 @@ export async function waitFor(what, fn, timeoutMs = 10000, everyMs = 100) {
     await sleep(everyMs);
   }
   throw new Error(`timed out after ${timeoutMs} ms waiting for ${what} (last: ${JSON.stringify(last)})`);
+}
+
+/**
+ * The before/after hooks every page test shares: a server, a Chromium and one page whose console
+ * lines are kept (print them on failure). Returns the live session: tests use `session.server`,
+ * `session.page`, and may replace them (a restarted server, a new page); `after` closes whatever
+ * is there then. `env`: XRTEACH_* settings for the server; `browser`: launchBrowser's options.
+ */
+export function browserSession({ skip = null, env = {}, browser = {} } = {}) {
+  const session = { server: null, browser: null, page: null, consoleLines: [] };
+  before(async () => {
+    if (skip) return;
+    Object.assign(process.env, env);
+    session.server = await startServer();
+    session.browser = await launchBrowser(browser);
+    session.page = await session.browser.context.newPage();
+    session.page.on("console", (m) => session.consoleLines.push(`${m.type()}: ${m.text()}`));
+    session.page.on("pageerror", (e) => session.consoleLines.push(`pageerror: ${e.message}`));
+  });
+  after(async () => {
+    await session.browser?.close();
+    await session.server?.stop();
+  });
+  return session;
 }
 
 export function artifactPath(name) {

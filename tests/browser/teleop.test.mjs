@@ -1,12 +1,12 @@
 // End to end: the headset page under the emulated Quest 3 (IWER) drives the real server's sim robot.
-import { after, before, test } from "node:test";
+import { test } from "node:test";
 import assert from "node:assert/strict";
 
 import {
   TOKEN,
   artifactPath,
+  browserSession,
   getStatus,
-  launchBrowser,
   missingPrerequisite,
   post,
   sleep,
@@ -15,34 +15,17 @@ import {
 } from "./harness.mjs";
 
 const skip = missingPrerequisite();
-let server;
-let browser;
-let page;
-const consoleLines = [];
-
-before(async () => {
-  if (skip) return;
-  server = await startServer();
-  browser = await launchBrowser();
-  page = await browser.context.newPage();
-  page.on("console", (m) => consoleLines.push(`${m.type()}: ${m.text()}`));
-  page.on("pageerror", (e) => consoleLines.push(`pageerror: ${e.message}`));
-});
-
-after(async () => {
-  await browser?.close();
-  await server?.stop();
-});
+const session = browserSession({ skip });
 
 function rightHand(position) {
-  return page.evaluate(([x, y, z]) => {
+  return session.page.evaluate(([x, y, z]) => {
     window.xrteachEmulator.device.hands.right.position.set(x, y, z);
   }, position);
 }
 
 /** Move the emulated left hand so its index fingertip pokes a HUD button, then take it back. */
 async function pokeHudButton(id) {
-  await page.evaluate(async (id) => {
+  await session.page.evaluate(async (id) => {
     const api = window.xrteach.debug;
     const hand = window.xrteachEmulator.device.hands.left;
     const b = api.buttons.find((x) => x.id === id);
@@ -67,23 +50,23 @@ async function pokeHudButton(id) {
 
 test("emulated hands stream, engage, move the end effector 10 cm and pinch the gripper", { skip: skip ?? false, timeout: 90000 }, async (t) => {
   try {
-    await page.goto(`${server.base}/?emulate=1&devui=0&twin=0&token=${TOKEN}`);
-    await waitFor("the socket to open", () => page.evaluate(() => window.xrteach?.hud.connected));
-    await waitFor("Enter XR to be enabled", () => page.locator("#enter-xr").isEnabled());
-    await page.click("#enter-xr");
-    await waitFor("the XR session", () => page.evaluate(() => window.xrteach.state.xr.active));
-    const space = await page.evaluate(() => window.xrteach.state.xr);
+    await session.page.goto(`${session.server.base}/?emulate=1&devui=0&twin=0&token=${TOKEN}`);
+    await waitFor("the socket to open", () => session.page.evaluate(() => window.xrteach?.hud.connected));
+    await waitFor("Enter XR to be enabled", () => session.page.locator("#enter-xr").isEnabled());
+    await session.page.click("#enter-xr");
+    await waitFor("the XR session", () => session.page.evaluate(() => window.xrteach.state.xr.active));
+    const space = await session.page.evaluate(() => window.xrteach.state.xr);
     assert.equal(space.referenceSpace, "local-floor");
     assert.equal(space.handTracking, true);
 
     // Put the right hand somewhere comfortable, then let frames flow.
     const start = [0.2, 1.3, -0.35];
     await rightHand(start);
-    const s0 = await getStatus(server.base);
+    const s0 = await getStatus(session.server.base);
     const s1 = await waitFor(
       "frames to be accepted",
       async () => {
-        const s = await getStatus(server.base);
+        const s = await getStatus(session.server.base);
         return s.input.frames_accepted >= s0.input.frames_accepted + 20 ? s : null;
       },
       15000,
@@ -93,16 +76,16 @@ test("emulated hands stream, engage, move the end effector 10 cm and pinch the g
     // Engage by poking the in-XR HUD's Engage button with the left index finger: the whole client
     // path (HUD hit-testing, JSON on the socket, server session) is under test, not REST.
     await pokeHudButton("engage");
-    assert.deepEqual(await page.evaluate(() => window.xrteach.hud.lastPress), { id: "engage", by: "poke-left" });
-    await waitFor("engaged", async () => (await getStatus(server.base)).teleop.state === "engaged", 5000);
-    await waitFor("#hud-state = engaged", async () => (await page.textContent("#hud-state")) === "engaged", 3000);
-    assert.equal(await page.evaluate(() => window.xrteach.hud.state), "engaged");
-    assert.equal(await page.evaluate(() => window.xrteach.hud.handLook), "engaged");
+    assert.deepEqual(await session.page.evaluate(() => window.xrteach.hud.lastPress), { id: "engage", by: "poke-left" });
+    await waitFor("engaged", async () => (await getStatus(session.server.base)).teleop.state === "engaged", 5000);
+    await waitFor("#hud-state = engaged", async () => (await session.page.textContent("#hud-state")) === "engaged", 3000);
+    assert.equal(await session.page.evaluate(() => window.xrteach.hud.state), "engaged");
+    assert.equal(await session.page.evaluate(() => window.xrteach.hud.handLook), "engaged");
     await sleep(300);
-    const before = (await getStatus(server.base)).robot.end_effectors.right.position;
+    const before = (await getStatus(session.server.base)).robot.end_effectors.right.position;
 
     // 10 cm forward (−Z in local-floor), smoothly over about 1 s.
-    await page.evaluate(async ([x, y, z]) => {
+    await session.page.evaluate(async ([x, y, z]) => {
       const hand = window.xrteachEmulator.device.hands.right;
       const t0 = performance.now();
       for (;;) {
@@ -116,9 +99,9 @@ test("emulated hands stream, engage, move the end effector 10 cm and pinch the g
     const moved = await waitFor(
       "the end effector to settle",
       async () => {
-        const a = (await getStatus(server.base)).robot.end_effectors.right.position;
+        const a = (await getStatus(session.server.base)).robot.end_effectors.right.position;
         await sleep(250);
-        const b = (await getStatus(server.base)).robot.end_effectors.right.position;
+        const b = (await getStatus(session.server.base)).robot.end_effectors.right.position;
         return Math.hypot(b[0] - a[0], b[1] - a[1], b[2] - a[2]) < 0.002 && b[0] - before[0] > 0.05 ? b : null;
       },
       8000,
@@ -131,37 +114,37 @@ test("emulated hands stream, engage, move the end effector 10 cm and pinch the g
     assert.ok(Math.abs(dy) < 0.015 && Math.abs(dz) < 0.015, `EE y/z drifted ${dy.toFixed(4)}/${dz.toFixed(4)} m`);
 
     // Pinch closes the gripper, release opens it.
-    await page.evaluate(() => window.xrteachEmulator.device.hands.right.updatePinchValue(1));
+    await session.page.evaluate(() => window.xrteachEmulator.device.hands.right.updatePinchValue(1));
     const tPinch = Date.now();
-    await waitFor("gripper > 0.8", async () => (await getStatus(server.base)).robot.grippers.right > 0.8, 2500);
+    await waitFor("gripper > 0.8", async () => (await getStatus(session.server.base)).robot.grippers.right > 0.8, 2500);
     t.diagnostic(`gripper closed in ${Date.now() - tPinch} ms`);
-    await page.evaluate(() => window.xrteachEmulator.device.hands.right.updatePinchValue(0));
+    await session.page.evaluate(() => window.xrteachEmulator.device.hands.right.updatePinchValue(0));
     const tRelease = Date.now();
-    await waitFor("gripper < 0.2", async () => (await getStatus(server.base)).robot.grippers.right < 0.2, 2500);
+    await waitFor("gripper < 0.2", async () => (await getStatus(session.server.base)).robot.grippers.right < 0.2, 2500);
     t.diagnostic(`gripper opened in ${Date.now() - tRelease} ms`);
 
-    const final = await getStatus(server.base);
-    const hud = await page.evaluate(() => window.xrteach.hud);
+    const final = await getStatus(session.server.base);
+    const hud = await session.page.evaluate(() => window.xrteach.hud);
     t.diagnostic(
       `server input ${final.input.rate_hz.toFixed(1)} Hz, page sent ${hud.sendHz.toFixed(1)} Hz, ` +
         `pipeline p50 ${final.latency_ms.pipeline_p50} ms p99 ${final.latency_ms.pipeline_p99} ms, ` +
         `accepted ${final.input.frames_accepted} rejected ${final.input.frames_rejected}, ` +
         `longest XR frame gap / frame work in the last second ` +
-        `${await page.evaluate(() => window.xrteach.state.frameGapMaxMs.toFixed(0) + " / " + window.xrteach.state.frameWorkMaxMs.toFixed(0))} ms`,
+        `${await session.page.evaluate(() => window.xrteach.state.frameGapMaxMs.toFixed(0) + " / " + window.xrteach.state.frameWorkMaxMs.toFixed(0))} ms`,
     );
     assert.equal(final.input.frames_rejected, 0);
     assert.ok(hud.placed, "the in-XR HUD was placed");
     assert.equal(hud.state, "engaged");
     // panda's task from status robot.task, not solved by this motion: on the HUD as in progress.
     assert.ok(hud.lines.some((l) => /^task: in progress, step \d+ \(put the cube in the bowl\)$/.test(l)), hud.lines.join(" | "));
-    await page.screenshot({ path: artifactPath("teleop.png") });
+    await session.page.screenshot({ path: artifactPath("teleop.png") });
   } catch (err) {
-    console.log(consoleLines.slice(-30).join("\n"));
-    if (page) console.log("page state:", JSON.stringify(await page.evaluate(() => window.xrteach?.state).catch(() => null)));
-    if (page) console.log("presses:", JSON.stringify(await page.evaluate(() => window.xrteach?.hud.presses).catch(() => null)));
-    if (server) console.log("status:", JSON.stringify((await getStatus(server.base).catch(() => null))?.teleop));
-    if (server) console.log("server log:", server.log().slice(-3000));
-    if (page) await page.screenshot({ path: artifactPath("teleop-failure.png") }).catch(() => {});
+    console.log(session.consoleLines.slice(-30).join("\n"));
+    if (session.page) console.log("page state:", JSON.stringify(await session.page.evaluate(() => window.xrteach?.state).catch(() => null)));
+    if (session.page) console.log("presses:", JSON.stringify(await session.page.evaluate(() => window.xrteach?.hud.presses).catch(() => null)));
+    if (session.server) console.log("status:", JSON.stringify((await getStatus(session.server.base).catch(() => null))?.teleop));
+    if (session.server) console.log("server log:", session.server.log().slice(-3000));
+    if (session.page) await session.page.screenshot({ path: artifactPath("teleop-failure.png") }).catch(() => {});
     throw err;
   }
 });
@@ -171,7 +154,7 @@ test("emulated hands stream, engage, move the end effector 10 cm and pinch the g
  * copy of the relaxed one) with that fingertip moved onto the thumb tip; the index stays away.
  */
 async function holdLeftPinch(finger, ms) {
-  await page.evaluate(
+  await session.page.evaluate(
     async ([finger, ms]) => {
       const { device, P_HAND_INPUT } = window.xrteachEmulator;
       const hand = device.hands.left;
@@ -199,18 +182,18 @@ async function holdLeftPinch(finger, ms) {
   );
 }
 
-const teleop = async () => (await getStatus(server.base)).teleop;
+const teleop = async () => (await getStatus(session.server.base)).teleop;
 
 test("left-hand gestures pause, re-engage and toggle precision; the HUD E-stop holds the robot", { skip: skip ?? false, timeout: 60000 }, async () => {
   // Start engaged. The previous test leaves it so, but on a loaded machine a long gap between
   // emulated XR frames can trip the stale-input pause in between; engaging is not what this tests.
   if ((await teleop()).state !== "engaged") {
-    await waitFor("engaged before the gestures", async () => (await post(server.base, "/api/teleop/engage")).status === 200, 5000);
+    await waitFor("engaged before the gestures", async () => (await post(session.server.base, "/api/teleop/engage")).status === 200, 5000);
   }
   assert.equal((await teleop()).state, "engaged");
   await holdLeftPinch("middle", 900);
   await waitFor("paused by the thumb–middle gesture", async () => (await teleop()).state === "paused", 3000);
-  assert.equal(await page.evaluate(() => window.xrteach.hud.handLook), "idle");
+  assert.equal(await session.page.evaluate(() => window.xrteach.hud.handLook), "idle");
   await holdLeftPinch("middle", 900);
   await waitFor("engaged again", async () => (await teleop()).state === "engaged", 3000);
   // A short touch (under the 0.5 s hold) must not toggle anything.
@@ -225,8 +208,8 @@ test("left-hand gestures pause, re-engage and toggle precision; the HUD E-stop h
 
   await pokeHudButton("estop");
   await waitFor("estopped", async () => (await teleop()).state === "estopped", 3000);
-  await waitFor("#hud-state = estopped", async () => (await page.textContent("#hud-state")) === "estopped", 3000);
-  assert.equal(await page.evaluate(() => window.xrteach.hud.handLook), "estopped");
+  await waitFor("#hud-state = estopped", async () => (await session.page.textContent("#hud-state")) === "estopped", 3000);
+  assert.equal(await session.page.evaluate(() => window.xrteach.hud.handLook), "estopped");
   await sleep(1100); // the clear lockout
   await pokeHudButton("estop");
   await waitFor("idle after clearing the e-stop", async () => (await teleop()).state === "idle", 3000);
@@ -234,7 +217,7 @@ test("left-hand gestures pause, re-engage and toggle precision; the HUD E-stop h
 
 /** Turn the emulated left hand so its target ray points at HUD point (u, v). */
 async function aimLeftRayAt(u, v) {
-  await page.evaluate(
+  await session.page.evaluate(
     async ([u, v]) => {
       const api = window.xrteach.debug;
       const hand = window.xrteachEmulator.device.hands.left;
@@ -266,7 +249,7 @@ async function aimLeftRayAt(u, v) {
 }
 
 async function leftPinch(value) {
-  await page.evaluate((v) => window.xrteachEmulator.device.hands.left.updatePinchValue(v), value);
+  await session.page.evaluate((v) => window.xrteachEmulator.device.hands.left.updatePinchValue(v), value);
   await sleep(400);
 }
 
@@ -276,17 +259,17 @@ test("pinch-ray presses HUD buttons and pinch-dragging the top bar moves the pan
   await leftPinch(1);
   await leftPinch(0);
   await waitFor("precision toggled by the ray", async () => Math.abs((await teleop()).scale - scale0) > 0.5, 3000);
-  const presses = await page.evaluate(() => window.xrteach.hud.presses);
+  const presses = await session.page.evaluate(() => window.xrteach.hud.presses);
   assert.deepEqual(presses.at(-1), { id: "precision", by: "ray-left" });
   await aimLeftRayAt(0.315, 0.845);
   await leftPinch(1);
   await leftPinch(0);
   await waitFor("precision back", async () => Math.abs((await teleop()).scale - scale0) < 1e-6, 3000);
 
-  const centre0 = await page.evaluate(() => window.xrteach.debug.hudPoint(0.5, 0.5, 0));
+  const centre0 = await session.page.evaluate(() => window.xrteach.debug.hudPoint(0.5, 0.5, 0));
   await aimLeftRayAt(0.5, 0.07); // the drag bar
   await leftPinch(1);
-  await page.evaluate(async () => {
+  await session.page.evaluate(async () => {
     const hand = window.xrteachEmulator.device.hands.left;
     const x0 = hand.position.x;
     const t0 = performance.now();
@@ -299,10 +282,10 @@ test("pinch-ray presses HUD buttons and pinch-dragging the top bar moves the pan
   });
   await sleep(300);
   await leftPinch(0);
-  const centre1 = await page.evaluate(() => window.xrteach.debug.hudPoint(0.5, 0.5, 0));
+  const centre1 = await session.page.evaluate(() => window.xrteach.debug.hudPoint(0.5, 0.5, 0));
   const dx = centre1[0] - centre0[0];
   assert.ok(Math.abs(dx - 0.1) < 0.03, `the panel moved ${dx.toFixed(3)} m in x, want 0.10 ± 0.03`);
-  assert.equal((await page.evaluate(() => window.xrteach.hud.presses)).length, presses.length + 1, "dragging pressed no button");
+  assert.equal((await session.page.evaluate(() => window.xrteach.hud.presses)).length, presses.length + 1, "dragging pressed no button");
 });
 
 test("HUD Record starts an episode and Discard drops it (or the server says recording is not there yet)", { skip: skip ?? false, timeout: 30000 }, async (t) => {
@@ -310,61 +293,61 @@ test("HUD Record starts an episode and Discard drops it (or the server says reco
   const outcome = await waitFor(
     "recording to start or an unknown_type error",
     async () => {
-      const s = await getStatus(server.base);
+      const s = await getStatus(session.server.base);
       if (s.recording.active) return "recording";
-      const err = await page.evaluate(() => window.xrteach.state.lastError);
+      const err = await session.page.evaluate(() => window.xrteach.state.lastError);
       return err?.code === "unknown_type" ? "unknown_type" : null;
     },
     5000,
   );
   t.diagnostic(`record: ${outcome}`);
   if (outcome === "recording") {
-    await waitFor("the HUD to show recording", () => page.evaluate(() => window.xrteach.hud.recording), 3000);
+    await waitFor("the HUD to show recording", () => session.page.evaluate(() => window.xrteach.hud.recording), 3000);
     await pokeHudButton("discard");
-    await waitFor("recording to stop", async () => !(await getStatus(server.base)).recording.active, 5000);
+    await waitFor("recording to stop", async () => !(await getStatus(session.server.base)).recording.active, 5000);
   } else {
-    assert.match(await page.textContent("#hud-error"), /unknown_type/);
+    assert.match(await session.page.textContent("#hud-error"), /unknown_type/);
   }
 });
 
 test("the page reconnects by itself when the server restarts (no reload)", { skip: skip ?? false, timeout: 60000 }, async () => {
-  await page.evaluate(() => {
+  await session.page.evaluate(() => {
     window.__sameDocument = true;
   });
-  const port = server.port;
-  await server.stop();
+  const port = session.server.port;
+  await session.server.stop();
   await waitFor(
     "the page to notice",
-    async () => /unreachable/.test((await page.textContent("#hud-connection")) ?? ""),
+    async () => /unreachable/.test((await session.page.textContent("#hud-connection")) ?? ""),
     5000,
   );
-  assert.equal(await page.evaluate(() => window.xrteach.hud.connected), false);
-  server = await startServer(port);
-  await waitFor("reconnected", () => page.evaluate(() => window.xrteach.hud.connected), 10000);
+  assert.equal(await session.page.evaluate(() => window.xrteach.hud.connected), false);
+  session.server = await startServer(port);
+  await waitFor("reconnected", () => session.page.evaluate(() => window.xrteach.hud.connected), 10000);
   const s = await waitFor(
     "frames on the new server",
     async () => {
-      const st = await getStatus(server.base);
+      const st = await getStatus(session.server.base);
       return st.input.frames_accepted > 10 ? st : null;
     },
     10000,
   );
   assert.equal(s.input.frames_rejected, 0);
-  assert.equal(await page.evaluate(() => window.__sameDocument === true && window.xrteach.state.xr.active), true);
-  await page.screenshot({ path: artifactPath("reconnected.png") });
+  assert.equal(await session.page.evaluate(() => window.__sameDocument === true && window.xrteach.state.xr.active), true);
+  await session.page.screenshot({ path: artifactPath("reconnected.png") });
 });
 
 test("with controllers instead of hands, frames carry the controller sections", { skip: skip ?? false, timeout: 30000 }, async () => {
-  await page.close();
-  page = await browser.context.newPage();
-  await page.goto(`${server.base}/?emulate=1&devui=0&twin=0&input=controller&token=${TOKEN}`);
-  await waitFor("the socket to open", () => page.evaluate(() => window.xrteach?.hud.connected), 10000);
-  await page.evaluate(() => window.xrteach.enter());
-  await waitFor("controller frames", () => page.evaluate(() => window.xrteach.state.framesSent > 10), 10000);
-  const flags = await page.evaluate(() => window.xrteach.state.lastFlags);
+  await session.page.close();
+  session.page = await session.browser.context.newPage();
+  await session.page.goto(`${session.server.base}/?emulate=1&devui=0&twin=0&input=controller&token=${TOKEN}`);
+  await waitFor("the socket to open", () => session.page.evaluate(() => window.xrteach?.hud.connected), 10000);
+  await session.page.evaluate(() => window.xrteach.enter());
+  await waitFor("controller frames", () => session.page.evaluate(() => window.xrteach.state.framesSent > 10), 10000);
+  const flags = await session.page.evaluate(() => window.xrteach.state.lastFlags);
   assert.equal(flags, 0b11100, `flags ${flags.toString(2)}: head + both controllers, no hands`);
-  await waitFor("the controller notice", () => page.evaluate(() => /controllers in use/.test(window.xrteach.state.message ?? "")), 3000);
-  const s0 = (await getStatus(server.base)).input.frames_accepted;
+  await waitFor("the controller notice", () => session.page.evaluate(() => /controllers in use/.test(window.xrteach.state.message ?? "")), 3000);
+  const s0 = (await getStatus(session.server.base)).input.frames_accepted;
   await sleep(500);
-  assert.ok((await getStatus(server.base)).input.frames_accepted > s0, "the server accepts controller frames");
+  assert.ok((await getStatus(session.server.base)).input.frames_accepted > s0, "the server accepts controller frames");
 });

@@ -6,11 +6,11 @@
 // up), so no packet can leave 127.0.0.1: this file re-runs itself there.
 import { spawn, spawnSync } from "node:child_process";
 import { join } from "node:path";
-import { after, before, test } from "node:test";
+import { test } from "node:test";
 import assert from "node:assert/strict";
 import { fileURLToPath } from "node:url";
 
-import { artifactPath, getStatus, launchBrowser, missingPrerequisite, ROOT, startServer, TOKEN, waitFor } from "./harness.mjs";
+import { artifactPath, browserSession, getStatus, missingPrerequisite, ROOT, TOKEN, waitFor } from "./harness.mjs";
 
 const IN_CI = process.env.CI === "true";
 const INSIDE = process.env.XRTEACH_IN_NETNS === "1";
@@ -59,37 +59,25 @@ if (!INSIDE) {
     assert.match(out, /ℹ pass 1\b/, "the test inside the namespace did not run");
   });
 } else {
-  let server;
-  let browser;
-  let page;
-  const consoleLines = [];
-
-  before(async () => {
-    process.env.XRTEACH_CAMERAS = "all";
-    process.env.XRTEACH_CAMERA_SIZE = "256x192";
-    process.env.XRTEACH_CAMERA_FPS = "20";
-    process.env.XRTEACH_WEBRTC_LOOPBACK = "true";
-    server = await startServer();
-    browser = await launchBrowser({
+  const session = browserSession({
+    env: {
+      XRTEACH_CAMERAS: "all",
+      XRTEACH_CAMERA_SIZE: "256x192",
+      XRTEACH_CAMERA_FPS: "20",
+      XRTEACH_WEBRTC_LOOPBACK: "true",
+    },
+    browser: {
       extraArgs: [
         "--allow-loopback-in-peer-connection",
         "--disable-features=WebRtcHideLocalIpsWithMdns",
         "--autoplay-policy=no-user-gesture-required",
       ],
-    });
-    page = await browser.context.newPage();
-    page.on("console", (m) => consoleLines.push(`${m.type()}: ${m.text()}`));
-    page.on("pageerror", (e) => consoleLines.push(`pageerror: ${e.message}`));
-  });
-
-  after(async () => {
-    await browser?.close();
-    await server?.stop();
+    },
   });
 
   /** Decoded frames per panel over `ms`, counted by requestVideoFrameCallback in the page. */
   function countFrames(ms) {
-    return page.evaluate(async (ms) => {
+    return session.page.evaluate(async (ms) => {
       // presentedFrames counts every frame handed to the compositor, also those between two
       // callbacks (a busy page runs fewer callbacks than the video has frames).
       const videos = [...document.querySelectorAll("video.xrteach-video")];
@@ -123,33 +111,33 @@ if (!INSIDE) {
 
   test("every camera panel decodes >= 10 fps in the XR session; drag, hide, latency in status", { timeout: 120000 }, async () => {
     try {
-      await page.goto(`${server.base}/?emulate=1&devui=0&token=${TOKEN}`);
-      await waitFor("the socket to open", () => page.evaluate(() => window.xrteach?.hud.connected));
-      await waitFor("Enter XR to be enabled", () => page.locator("#enter-xr").isEnabled());
-      await page.click("#enter-xr");
-      await waitFor("the XR session", () => page.evaluate(() => window.xrteach.state.xr.active));
+      await session.page.goto(`${session.server.base}/?emulate=1&devui=0&token=${TOKEN}`);
+      await waitFor("the socket to open", () => session.page.evaluate(() => window.xrteach?.hud.connected));
+      await waitFor("Enter XR to be enabled", () => session.page.locator("#enter-xr").isEnabled());
+      await session.page.click("#enter-xr");
+      await waitFor("the XR session", () => session.page.evaluate(() => window.xrteach.state.xr.active));
       const names = await waitFor(
         "two video panels with frames",
         async () => {
-          const panels = await page.evaluate(() => window.xrteachVideo?.panels() ?? []);
+          const panels = await session.page.evaluate(() => window.xrteachVideo?.panels() ?? []);
           return panels.length === 2 && panels.every((p) => p.frames > 5 && p.visible) ? panels.map((p) => p.name) : null;
         },
         30000,
         250,
       );
       assert.deepEqual([...names].sort(), ["scene", "wrist"]);
-      assert.equal(await page.locator("video.xrteach-video").count(), 2);
+      assert.equal(await session.page.locator("video.xrteach-video").count(), 2);
 
       // Inside the XR session: count decoded frames of every panel for 3 s.
       const { fps, callbacks } = await countFrames(3000);
       console.log(`decoded fps per panel: ${JSON.stringify(fps)}, callbacks in 3 s: ${JSON.stringify(callbacks)}`);
-      console.log(`receiver stats: ${JSON.stringify(await page.evaluate(() => window.xrteachVideo.receiverStats()))}`);
-      console.log(`latency debug: ${JSON.stringify(await page.evaluate(() => window.xrteachVideo.debug()))}`);
-      console.log(`server video status: ${JSON.stringify((await getStatus(server.base)).video)}`);
-      console.log(`xr: ${JSON.stringify({ sendHz: await page.evaluate(() => window.xrteach.hud.sendHz) })}`);
+      console.log(`receiver stats: ${JSON.stringify(await session.page.evaluate(() => window.xrteachVideo.receiverStats()))}`);
+      console.log(`latency debug: ${JSON.stringify(await session.page.evaluate(() => window.xrteachVideo.debug()))}`);
+      console.log(`server video status: ${JSON.stringify((await getStatus(session.server.base)).video)}`);
+      console.log(`xr: ${JSON.stringify({ sendHz: await session.page.evaluate(() => window.xrteach.hud.sendHz) })}`);
       for (const name of names) assert.ok(fps[name] >= 10, `${name}: ${fps[name]} fps < 10 (${JSON.stringify(fps)})`);
-      const panels = await page.evaluate(() => window.xrteachVideo.panels());
-      const { latencies } = await page.evaluate(() => window.xrteachVideo.debug());
+      const panels = await session.page.evaluate(() => window.xrteachVideo.panels());
+      const { latencies } = await session.page.evaluate(() => window.xrteachVideo.debug());
       for (const p of panels) {
         assert.equal(p.noSignal, false, `${p.name} shows no signal`);
         // Measured from stamped frames. The clock offset is known to ± half the best ping round
@@ -157,15 +145,15 @@ if (!INSIDE) {
         assert.ok((latencies[p.name] ?? []).length > 0, `${p.name}: no latency measured`);
         assert.ok(Number.isFinite(p.latencyP95) && p.latencyP95 >= 0 && p.latencyP95 < 1000, `${p.name} latency ${p.latencyP95}`);
       }
-      assert.match(await page.evaluate(() => window.xrteachVideo.hudLine()), /scene \d+ fps \d+\/\d+ ms/);
+      assert.match(await session.page.evaluate(() => window.xrteachVideo.hudLine()), /scene \d+ fps \d+\/\d+ ms/);
       // The in-XR HUD shows the same line (its last line, while no error is shown).
-      await waitFor("the HUD's video line", () => page.evaluate(() => window.xrteach.hud.lines.some((l) => /^video: .*scene \d+ fps/.test(l))), 3000);
+      await waitFor("the HUD's video line", () => session.page.evaluate(() => window.xrteach.hud.lines.some((l) => /^video: .*scene \d+ fps/.test(l))), 3000);
 
       // The page's report reaches /api/status.
       const video = await waitFor(
         "page-reported latency in /api/status",
         async () => {
-          const v = (await getStatus(server.base)).video;
+          const v = (await getStatus(session.server.base)).video;
           const ok = v?.viewers === 1 && names.every((n) => v.cameras[n].latency_ms?.p95 > 0 && v.cameras[n].viewers === 1);
           return ok ? v : null;
         },
@@ -175,7 +163,7 @@ if (!INSIDE) {
       assert.deepEqual(video.viewer_codecs, [process.env.XRTEACH_STREAM_CODEC === "h264" ? "H264" : "VP8"]);
 
       // Pinch-drag the scene panel's bar with the right hand's ray: it follows the hand.
-      const moved = await page.evaluate(async () => {
+      const moved = await session.page.evaluate(async () => {
         const api = window.xrteachVideo;
         const dev = window.xrteachEmulator.device;
         const hand = dev.hands.right;
@@ -210,7 +198,7 @@ if (!INSIDE) {
       assert.ok(moved.after[1] - moved.before[1] > 0.05, `the panel did not follow the drag: ${JSON.stringify(moved)}`);
 
       // Pinch-drag the resize handle: the width follows the hand.
-      const resized = await page.evaluate(async () => {
+      const resized = await session.page.evaluate(async () => {
         const api = window.xrteachVideo;
         const hand = window.xrteachEmulator.device.hands.right;
         const wait = (ms) => new Promise((r) => setTimeout(r, ms));
@@ -238,14 +226,14 @@ if (!INSIDE) {
       assert.ok(resized.after - resized.before > 0.05, `the panel did not resize: ${JSON.stringify(resized)}`);
 
       // Hide and show again.
-      await page.evaluate(() => window.xrteachVideo.setShown("wrist", false));
-      assert.equal((await page.evaluate(() => window.xrteachVideo.panels())).find((p) => p.name === "wrist").visible, false);
-      await page.evaluate(() => window.xrteachVideo.setShown("wrist", true));
-      await page.screenshot({ path: artifactPath("video-panels.png") });
+      await session.page.evaluate(() => window.xrteachVideo.setShown("wrist", false));
+      assert.equal((await session.page.evaluate(() => window.xrteachVideo.panels())).find((p) => p.name === "wrist").visible, false);
+      await session.page.evaluate(() => window.xrteachVideo.setShown("wrist", true));
+      await session.page.screenshot({ path: artifactPath("video-panels.png") });
     } catch (err) {
-      await page.screenshot({ path: artifactPath("video-failure.png") }).catch(() => {});
-      console.log(consoleLines.slice(-40).join("\n"));
-      console.log(server.log().slice(-4000));
+      await session.page.screenshot({ path: artifactPath("video-failure.png") }).catch(() => {});
+      console.log(session.consoleLines.slice(-40).join("\n"));
+      console.log(session.server.log().slice(-4000));
       throw err;
     }
   });
