@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 
 from robots.base import Robot
-from server.cameras.base import Camera, CameraFrame, CameraStats
+from server.cameras.base import Camera, CameraFrame, CameraStats, ThreadCamera
 from server.cameras.opencv import OpenCVCamera
 from server.cameras.sim import SimCamera, SimRenderThread, build_sim_cameras
 from server.cameras.synthetic import SyntheticCamera
@@ -27,6 +27,7 @@ __all__ = [
     "SimCamera",
     "SimRenderThread",
     "SyntheticCamera",
+    "ThreadCamera",
     "build_cameras",
     "parse_size",
 ]

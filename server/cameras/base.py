@@ -16,8 +16,9 @@ import numpy as np
 import numpy.typing as npt
 
 from server.slots import LatestSlot
+from server.worker import Worker
 
-__all__ = ["STALE_AFTER_NS", "Camera", "CameraFrame", "CameraStats"]
+__all__ = ["STALE_AFTER_NS", "Camera", "CameraFrame", "CameraStats", "ThreadCamera"]
 
 STALE_AFTER_NS = 1_000_000_000  # no frame for this long while wanted: "no signal"
 
@@ -101,3 +102,36 @@ class Camera(Protocol):
     def stop(self) -> None:
         """Stop producing frames and join its thread."""
         ...
+
+
+class ThreadCamera:
+    """A `Camera` with its own thread `camera-<name>` running `_run(stop)`; always wanted."""
+
+    kind = "thread"
+
+    def __init__(
+        self, name: str, *, width: int, height: int, fps: float, join_timeout_s: float = 3.0
+    ) -> None:
+        self.name = name
+        self.width = width
+        self.height = height
+        self.fps = fps  # [Hz]
+        self.slot: LatestSlot[CameraFrame] = LatestSlot()
+        self.stats = CameraStats()
+        self._worker = Worker(f"camera-{name}", self._run, join_timeout_s=join_timeout_s)
+
+    def latest(self) -> CameraFrame | None:
+        return self.slot.get()[0]
+
+    def wanted(self, now: float) -> bool:
+        return True
+
+    def start(self) -> None:
+        self._worker.start()
+
+    def stop(self) -> None:
+        self._worker.stop()
+
+    def _run(self, stop: threading.Event) -> None:
+        """Publish frames into `slot` (and `stats`) until `stop` is set."""
+        raise NotImplementedError

@@ -17,42 +17,22 @@ from typing import Any
 
 import numpy as np
 
-from server.cameras.base import CameraFrame, CameraStats
+from server.cameras.base import CameraFrame, ThreadCamera
 from server.cameras.sim import lower_priority
-from server.slots import LatestSlot
-from server.worker import Worker
 
 log = logging.getLogger(__name__)
 
 REOPEN_AFTER_S = 3.0
 
 
-class OpenCVCamera:
+class OpenCVCamera(ThreadCamera):
     kind = "opencv"
 
     def __init__(
         self, name: str, device: int | str, *, width: int, height: int, fps: float
     ) -> None:
-        self.name = name
+        super().__init__(name, width=width, height=height, fps=fps)
         self.device = device
-        self.width = width
-        self.height = height
-        self.fps = fps
-        self.slot: LatestSlot[CameraFrame] = LatestSlot()
-        self.stats = CameraStats()
-        self._worker = Worker(f"camera-{name}", self._run)
-
-    def latest(self) -> CameraFrame | None:
-        return self.slot.get()[0]
-
-    def wanted(self, now: float) -> bool:
-        return True
-
-    def start(self) -> None:
-        self._worker.start()
-
-    def stop(self) -> None:
-        self._worker.stop()
 
     def _open(self) -> Any:
         import cv2  # optional dependency, imported only when a real camera is configured

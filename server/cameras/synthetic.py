@@ -8,24 +8,16 @@ import time
 import numpy as np
 import numpy.typing as npt
 
-from server.cameras.base import CameraFrame, CameraStats
-from server.slots import LatestSlot
-from server.worker import Worker
+from server.cameras.base import CameraFrame, ThreadCamera
 
 
-class SyntheticCamera:
-    """Thread `camera-<name>`: a moving colour pattern at `fps` (a `Camera`, always wanted)."""
+class SyntheticCamera(ThreadCamera):
+    """Thread `camera-<name>`: a moving colour pattern at `fps`."""
 
     kind = "synthetic"
 
     def __init__(self, name: str, *, width: int = 320, height: int = 240, fps: float = 30.0):
-        self.name = name
-        self.width = width
-        self.height = height
-        self.fps = fps
-        self.slot: LatestSlot[CameraFrame] = LatestSlot()
-        self.stats = CameraStats()
-        self._worker = Worker(f"camera-{name}", self._run, join_timeout_s=2.0)
+        super().__init__(name, width=width, height=height, fps=fps, join_timeout_s=2.0)
         y, x = np.mgrid[0:height, 0:width]
         self._base = np.stack(
             [x * 255 // max(1, width - 1), y * 255 // max(1, height - 1), (x + y) % 256], axis=-1
@@ -37,18 +29,6 @@ class SyntheticCamera:
         bar = (2 * k) % self.height
         rgb[bar : bar + 8] = 255
         return rgb
-
-    def latest(self) -> CameraFrame | None:
-        return self.slot.get()[0]
-
-    def wanted(self, now: float) -> bool:
-        return True
-
-    def start(self) -> None:
-        self._worker.start()
-
-    def stop(self) -> None:
-        self._worker.stop()
 
     def _run(self, stop: threading.Event) -> None:
         period = 1.0 / self.fps
