@@ -73,6 +73,19 @@ class SimAccess(Protocol):
         """Teleport robot and objects home at once (a simulation only: on hardware, `home`)."""
 
 
+class RobotInfo(Protocol):
+    """What observers may know of a robot: spec, backend and sim access; no way to move it."""
+
+    @property
+    def spec(self) -> RobotSpec: ...
+
+    @property
+    def backend(self) -> str: ...
+
+    @property
+    def sim(self) -> SimAccess | None: ...
+
+
 class Robot(Protocol):
     """A robot the control loop can drive. Every method is thread-safe; none blocks for long.
 

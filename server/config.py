@@ -63,6 +63,10 @@ class Settings(BaseSettings):
     xarm_max_joint_speed: float = Field(
         2.0, gt=0, le=3.1416, description="xArm: streamed joint targets move at most this [rad/s]"
     )
+    core: Literal["process", "thread"] = Field(
+        "process",
+        description="run control loop, session and robot in their own process (or a thread)",
+    )
     home_speed: float = Field(
         0.3, gt=0.0, le=1.0, description="joint speed of the Home motion [rad/s]"
     )

@@ -5,8 +5,9 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import mujoco
 import numpy as np
@@ -50,6 +51,16 @@ class ReceivedFrame:
     t_decoded_ns: int
 
 
+class FrameSource(Protocol):
+    """Where the loop takes the newest frame: a `LatestSlot` or the core's shared slot."""
+
+    def get(self) -> tuple[ReceivedFrame | None, int]: ...
+
+    def wait_newer(self, version: int, timeout: float) -> tuple[ReceivedFrame | None, int]: ...
+
+    def wake(self) -> None: ...
+
+
 @dataclass(frozen=True)
 class ControlSnapshot:
     """What the control loop publishes once per tick; every observer reads only this.
@@ -71,6 +82,12 @@ class ControlSnapshot:
     input_summary: Mapping[str, Mapping[str, object]] = field(default_factory=dict)
 
 
+class SnapshotSource(Protocol):
+    """Anything that hands out the newest `ControlSnapshot` (the loop, or the core process)."""
+
+    def snapshot(self) -> ControlSnapshot: ...
+
+
 def _wxyz(R: Array) -> Array:
     q = np.empty(4)
     mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).reshape(9))
@@ -89,7 +106,7 @@ class ControlLoop:
         self,
         robot: Robot,
         session: Session,
-        frames: LatestSlot[ReceivedFrame],
+        frames: FrameSource,
         telemetry: Telemetry,
         settings: Settings,
     ) -> None:
@@ -167,6 +184,9 @@ class ControlLoop:
         self._health = robot.health()
         self._faults_seen = self._health.faults
         self.published: LatestSlot[ControlSnapshot] = LatestSlot()
+        # Called with every published snapshot in the control thread (the core process copies
+        # it into shared memory there); must be quick and must not raise.
+        self.on_publish: Callable[[ControlSnapshot], None] | None = None
 
     # -- what observers read ----------------------------------------------------------------------
     def publish(self, now_ns: int) -> ControlSnapshot:
@@ -183,6 +203,8 @@ class ControlLoop:
             input_summary=self.inputs.summary(),
         )
         self.published.put(snapshot)
+        if self.on_publish is not None:
+            self.on_publish(snapshot)
         return snapshot
 
     def snapshot(self) -> ControlSnapshot:

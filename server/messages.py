@@ -396,11 +396,20 @@ class RecordingStatus(Model):
     error: str | None
 
 
+class CoreInfo(Model):
+    """Where the control core runs (docs/architecture.md)."""
+
+    mode: Literal["process", "thread"]
+    alive: bool
+    pid: int | None = None
+
+
 class ControlStatus(Model):
     rate_hz: float
     ik_failures: int
     deadline_misses: int
     last_error: str | None
+    core: CoreInfo | None = None
 
 
 class ServerInfo(Model):

@@ -10,50 +10,51 @@ import logging
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from typing import Any
 
-from robots.base import DriverRequest, RecoverFailed, Robot
-from robots.registry import UnknownBackend, get_setup
+from robots.base import Robot, SimAccess
+from robots.spec import RobotSpec
 from server.cameras import LiveCamera, build_cameras
 from server.cameras.webrtc import VideoService
 from server.config import Settings
-from server.control import ControlLoop, ReceivedFrame
-from server.inputs import has_driving_input
+from server.control import ReceivedFrame, SnapshotSource
+from server.core import make_core
+from server.core.local import SWITCH_INTERVAL_S, LocalCore
 from server.messages import Role, Status, StatusMessage, dump_json
 from server.protocol import PROTOCOL_VERSION
 from server.recording import CameraSource, Recorder, SyntheticCamera, VideoOptions
-from server.session import Session, SessionError, TeleopState
 from server.slots import LatestSlot
-from server.telemetry import Telemetry
 
 log = logging.getLogger(__name__)
 
-SWITCH_INTERVAL_S = 0.0005
 
+@dataclass(frozen=True)
+class RobotView:
+    """What the server's observers may know of the robot behind a core: no way to move it."""
 
-def make_robot(settings: Settings) -> Robot:
-    """The robot `--robot` and `--backend` name (not started; drivers connect in `start()`)."""
-    setup = get_setup(settings.robot)
-    backend = setup.backend_for(settings.backend)  # libero: "sim" is its worker
-    if backend is None:
-        raise UnknownBackend(settings.robot, settings.backend, setup.backends)
-    if backend == "sim" and setup.make_sim is not None:
-        return setup.make_sim()
-    factory = setup.drivers[backend]
-    return factory(DriverRequest(host=settings.robot_host, options=settings.model_dump()))
+    spec: RobotSpec
+    backend: str
+    sim: SimAccess | None
 
 
 class Runtime:
     def __init__(self, settings: Settings, robot: Robot | None = None) -> None:
         self.settings = settings
-        self.robot: Robot = robot if robot is not None else make_robot(settings)
-        self.spec = self.robot.spec
-        self.session = Session(scale=settings.scale, stale_after_ms=settings.stale_after_ms)
-        self.session.engage_blocker = self._robot_blocks_engage
-        self.session.on_estop.append(self.robot.halt)
-        self.telemetry = Telemetry()
-        self.frames: LatestSlot[ReceivedFrame] = LatestSlot()
-        self.control = ControlLoop(self.robot, self.session, self.frames, self.telemetry, settings)
+        # The robot, the session and the control loop: in a process of their own unless
+        # `--core thread` or a robot object is handed in (tests, benchmarks).
+        self.core = make_core(settings, robot)
+        self.robot = RobotView(self.core.spec, self.core.backend, self.core.sim)
+        self.spec = self.core.spec
+        self.session = self.core.session
+        self.telemetry = self.core.telemetry
+        # Observers' view of the newest frame (the recorder's raw hand stream, the dashboard).
+        self.frames: LatestSlot[ReceivedFrame] = (
+            self.core.frames if isinstance(self.core, LocalCore) else LatestSlot()  # type: ignore[assignment]
+        )
+        self.control: SnapshotSource = (
+            self.core.control if isinstance(self.core, LocalCore) else self.core
+        )
         # Cameras the recorder records (and, later, video streams to the headset); register
         # them before start(): the dataset's features are fixed when it opens.
         self.cameras: dict[str, CameraSource] = {}
@@ -74,40 +75,41 @@ class Runtime:
             fps=settings.fps,
             video=VideoOptions(codec=settings.video_codec),
         )
-        self.driving_hands = tuple(sorted({arm.hand for arm in self.spec.arms}))
         self.started_ns = time.monotonic_ns()
         self._operator_lock = threading.Lock()
         self._operator: int | None = None
         self._operator_seen_ns = 0  # the lease holder's newest valid frame
         self._running = False
-        self._connected = False
         self.dashboard: Any = None  # server.dashboard.Dashboard while it runs (app lifespan)
 
     # -- lifecycle ------------------------------------------------------------------------------
     def start(self) -> None:
         if self._running:
             return
-        # The control thread must get the GIL soon after a frame wakes it; CPython's default
-        # 5 ms switch interval alone would put up to 5 ms on the pipeline latency.
-        sys.setswitchinterval(SWITCH_INTERVAL_S)
-        self.connect()
-        self.control.start()
+        sys.setswitchinterval(
+            SWITCH_INTERVAL_S
+        )  # this process's threads too (docs/architecture.md)
+        self.core.start()
         for camera in self.cameras.values():
             start = getattr(camera, "start", None)
             if start is not None:
                 start()
         self.recorder.open()
         self._running = True
-        log.info("robot %s (%s) and control loop started", self.spec.setup, self.robot.backend)
+        log.info(
+            "robot %s (%s) and control loop started (core: %s)",
+            self.spec.setup,
+            self.robot.backend,
+            self.core.mode,
+        )
 
     def connect(self) -> None:
         """Start the robot backend (a driver connects): raises `RobotUnavailable` with the fix."""
-        if not self._connected:
-            self.robot.start()
-            self._connected = True
+        self.core.connect()
 
     def stop(self) -> None:
         if not self._running:
+            self.core.stop()  # a core process started at construction exits with the server
             return
         self.session.pause("server shutting down")
         self.recorder.close()  # an episode being recorded is kept
@@ -115,9 +117,7 @@ class Runtime:
             stop = getattr(camera, "stop", None)
             if stop is not None:
                 stop()
-        self.control.stop()
-        self.robot.stop()
-        self._connected = False
+        self.core.stop()
         self._running = False
         log.info("control loop and robot stopped")
 
@@ -161,57 +161,17 @@ class Runtime:
             self.session.operator_changed(False)
 
     # -- the robot: home, recover, sim reset (REST, HUD and dashboard alike) ----------------------
-    def _robot_blocks_engage(self) -> SessionError | None:
-        health = self.robot.health()
-        if health.ok:
-            return None
-        what = health.fault_text or health.last_error or "the robot is not connected"
-        return SessionError(
-            "robot_fault",
-            f"robot fault: {what}; confirm it is safe, then POST /api/robot/recover (HUD / "
-            "dashboard: Recover) and engage again",
-        )
-
     def home(self) -> None:
         """Pause teleop and move to the home configuration at `--home-speed` (a planned motion)."""
-        if self.session.state is TeleopState.ESTOPPED:
-            raise SessionError("estopped", "the e-stop is active: clear it first, then home")
-        blocked = self._robot_blocks_engage()
-        if blocked is not None:
-            raise blocked
-        self.session.pause("moving home")
-        self.control.request_home()
-        log.info("home motion requested (%.2f rad/s)", self.settings.home_speed)
+        self.core.home()
 
     def recover(self) -> str:
         """Clear a robot fault after the operator confirmed; teleop stays paused until engage."""
-        self.session.pause("robot recovered: engage to move")
-        try:
-            self.robot.recover()
-        except RecoverFailed as exc:
-            raise SessionError("recover_failed", str(exc), 409) from exc
-        health = self.robot.health()
-        if not health.ok:
-            raise SessionError(
-                "recover_failed",
-                f"the robot is still in a fault after recover: {health.fault_text or health.last_error}",
-                409,
-            )
-        log.info("robot fault cleared by the operator")
-        return "recovered: engage to move"
+        return self.core.recover()
 
     def reset_sim(self) -> None:
         """Pause, put robot and objects home; the old command is forgotten (REST and dashboard)."""
-        sim = self.robot.sim
-        if sim is None:
-            raise SessionError(
-                "not_a_simulation",
-                f"--backend {self.robot.backend} drives a real robot: a reset cannot teleport it; "
-                "use Home (POST /api/robot/home) for a planned motion to the home configuration",
-            )
-        self.session.pause("simulation reset")
-        sim.reset()
-        self.control.forget_command()  # the robot holds home now, not the old command
+        self.core.reset_sim()
 
     def take_over(self, conn_id: int) -> None:
         """Hand the lease to `conn_id`; an engaged session pauses so nothing jumps."""
@@ -232,10 +192,9 @@ class Runtime:
     def submit_frame(self, received: ReceivedFrame) -> None:
         """A validated operator frame (called on the event loop; only cheap work here)."""
         self.telemetry.frame_accepted(received.t_recv_ns)
-        frame = received.frame
-        if has_driving_input(frame, self.driving_hands):  # a hand or a controller
-            self.session.input_seen(received.t_recv_ns)
-        self.frames.put(received)
+        self.core.submit_frame(received)
+        if not isinstance(self.core, LocalCore):
+            self.frames.put(received)
 
     # -- status ---------------------------------------------------------------------------------
     def status(self) -> dict[str, Any]:
@@ -331,6 +290,7 @@ class Runtime:
                 "ik_failures": self.telemetry.ik_failures,
                 "deadline_misses": self.telemetry.deadline_misses,
                 "last_error": snap.last_error,
+                "core": self.core.info(),
             },
             "server": {
                 "uptime_s": round((time.monotonic_ns() - self.started_ns) / 1e9, 2),

@@ -9,6 +9,7 @@ import threading
 import time
 from collections.abc import Callable, Collection
 from enum import Enum
+from typing import Protocol
 
 
 class TeleopState(str, Enum):
@@ -28,6 +29,36 @@ class SessionError(Exception):
         self.status = status
 
 
+class SessionControls(Protocol):
+    """The session as the server's doors use it: `Session` here, or the core process's copy
+    (server/core/process.py `RemoteSession`)."""
+
+    stale_after_ns: int
+
+    @property
+    def state(self) -> TeleopState: ...
+
+    @property
+    def scale(self) -> float: ...
+
+    @property
+    def reason(self) -> str: ...
+
+    def snapshot(self) -> dict[str, object]: ...
+
+    def engage(self, now_ns: int | None = None) -> TeleopState: ...
+
+    def pause(self, reason: str = "paused by request") -> TeleopState: ...
+
+    def estop(self, reason: str = "e-stop") -> TeleopState: ...
+
+    def clear_estop(self) -> TeleopState: ...
+
+    def set_scale(self, scale: float) -> float: ...
+
+    def operator_changed(self, connected: bool) -> None: ...
+
+
 MIN_SCALE = 0.05
 MAX_SCALE = 2.0
 
@@ -38,6 +69,7 @@ class Session:
         self._state = TeleopState.IDLE
         self._scale = scale
         self.stale_after_ns = int(stale_after_ms * 1e6)
+        self._version = 0  # bumped at every change of what `snapshot()` shows
         self._anchor_epoch = 0  # bumped at every (re-)engage and scale change: re-anchor
         self.reason = "waiting for the operator to engage"
         self.operator_connected = False
@@ -46,6 +78,8 @@ class Session:
         self.engage_blocker: Callable[[], SessionError | None] = lambda: None
         # Called (outside the lock) at every e-stop: stop the motion on the robot itself.
         self.on_estop: list[Callable[[], None]] = []
+        # Told each e-stop's latency [ms]: request → every `on_estop` returned (telemetry).
+        self.on_estopped: Callable[[float], None] | None = None
         # Held while a command goes to the robot and while the e-stop halts it: a command the
         # control loop computed before an e-stop can never reach the robot after the halt.
         self._motion = threading.Lock()
@@ -64,8 +98,12 @@ class Session:
         return self._anchor_epoch
 
     def snapshot(self) -> dict[str, object]:
+        return self.versioned()[1]
+
+    def versioned(self) -> tuple[int, dict[str, object]]:
+        """(a counter bumped at every change, the snapshot): the newer of two copies wins."""
         with self._lock:
-            return {
+            return self._version, {
                 "state": self._state.value,
                 "scale": self._scale,
                 "operator_connected": self.operator_connected,
@@ -76,6 +114,7 @@ class Session:
     def _set(self, state: TeleopState, reason: str) -> None:
         self._state = state
         self.reason = reason
+        self._version += 1
 
     def engage(self, now_ns: int | None = None) -> TeleopState:
         now = time.monotonic_ns() if now_ns is None else now_ns
@@ -106,12 +145,16 @@ class Session:
                 self._set(TeleopState.PAUSED, reason)
             return self._state
 
-    def estop(self, reason: str = "e-stop") -> TeleopState:
+    def estop(self, reason: str = "e-stop", t_request_ns: int | None = None) -> TeleopState:
+        """E-stop now; `t_request_ns` (monotonic) is when it was asked, for the latency."""
+        t0 = time.monotonic_ns() if t_request_ns is None else t_request_ns
         with self._lock:
             self._set(TeleopState.ESTOPPED, reason)
         with self._motion:  # waits for a command in flight, then halts after it
             for stop_motion in self.on_estop:
                 stop_motion()
+        if self.on_estopped is not None:
+            self.on_estopped((time.monotonic_ns() - t0) / 1e6)
         return TeleopState.ESTOPPED
 
     def send_if(self, states: Collection[TeleopState], send: Callable[[], None]) -> bool:
@@ -140,6 +183,7 @@ class Session:
         with self._lock:
             if scale != self._scale:
                 self._scale = scale
+                self._version += 1
                 self._anchor_epoch += 1  # re-anchor so the target does not jump
             return self._scale
 
@@ -147,6 +191,7 @@ class Session:
     def operator_changed(self, connected: bool) -> None:
         with self._lock:
             self.operator_connected = connected
+            self._version += 1
             if not connected and self._state is TeleopState.ENGAGED:
                 self._set(TeleopState.PAUSED, "operator disconnected")
 

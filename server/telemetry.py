@@ -1,4 +1,10 @@
-"""Measured latency and rates: per-stage monotonic timestamps in fixed-size rings."""
+"""Measured latency and rates: per-stage monotonic timestamps in fixed-size rings.
+
+The rings and the control counters can live in a shared buffer (`Telemetry(buffer=...)`,
+`Telemetry.shared_bytes()`): the control core's process writes them, the server reads them
+(docs/architecture.md). Each field has one writer; a reader may see a ring mid-update, which
+moves a percentile by one sample at most.
+"""
 
 from __future__ import annotations
 
@@ -11,17 +17,30 @@ STAGES = ("decode", "retarget", "ik", "command")
 
 
 class Ring:
-    """The last `size` float samples; percentiles over what is there."""
+    """The last `size` float samples; percentiles over what is there.
 
-    def __init__(self, size: int = 4096) -> None:
-        self._buf = np.zeros(size)
-        self._n = 0
-        self._i = 0
+    `buf` (size float64) and `pos` (2 int64: count, next index) may be views of shared memory.
+    """
+
+    def __init__(
+        self, size: int = 4096, buf: np.ndarray | None = None, pos: np.ndarray | None = None
+    ) -> None:
+        self._buf = np.zeros(size) if buf is None else buf
+        self._pos = np.zeros(2, dtype=np.int64) if pos is None else pos
+
+    @property
+    def _n(self) -> int:
+        return int(self._pos[0])
+
+    @property
+    def _i(self) -> int:
+        return int(self._pos[1])
 
     def add(self, value: float) -> None:
-        self._buf[self._i] = value
-        self._i = (self._i + 1) % len(self._buf)
-        self._n = min(self._n + 1, len(self._buf))
+        i = self._i
+        self._buf[i] = value
+        self._pos[1] = (i + 1) % len(self._buf)
+        self._pos[0] = min(self._n + 1, len(self._buf))
 
     def values(self) -> np.ndarray:
         return self._buf[: self._n].copy()
@@ -61,25 +80,61 @@ def _pct(values: np.ndarray, q: float) -> float:
     return float(np.percentile(values, q)) if len(values) else 0.0
 
 
-class Telemetry:
-    """Thread-safe store of what every stage measured; read by status and the benchmarks."""
+_RINGS = ("pipeline", *STAGES, "ik_solve", "tick_period", "tick_work", "estop")
+_COUNTERS = ("control_ticks", "deadline_misses", "ik_failures", "frames_commanded")
 
-    def __init__(self, size: int = 4096) -> None:
+
+def _counter(index: int) -> property:
+    def get(self: Telemetry) -> int:
+        return int(self._counters[index])
+
+    def set_(self: Telemetry, value: int) -> None:
+        self._counters[index] = value
+
+    return property(get, set_)
+
+
+class Telemetry:
+    """Thread-safe store of what every stage measured; read by status and the benchmarks.
+
+    The input counters (frames accepted, rejected, skipped; the input rate) are the server's
+    own; the rings and control counters sit in `buffer` when one is given (shared with the core).
+    """
+
+    control_ticks = _counter(0)
+    deadline_misses = _counter(1)
+    ik_failures = _counter(2)
+    frames_commanded = _counter(3)
+
+    @staticmethod
+    def shared_bytes(size: int = 4096) -> int:
+        """The size of the buffer `Telemetry(size, buffer=...)` needs."""
+        return 8 * (len(_COUNTERS) + len(_RINGS) * (2 + size))
+
+    def __init__(self, size: int = 4096, buffer: memoryview | None = None) -> None:
         self._lock = threading.Lock()
-        self.pipeline_ms = Ring(size)
-        self.stage_ms = {s: Ring(size) for s in STAGES}
-        self.ik_solve_ms = Ring(size)
-        self.tick_period_ms = Ring(size)
-        self.tick_work_ms = Ring(size)
+        if buffer is None:
+            buffer = memoryview(bytearray(self.shared_bytes(size)))
+        self.buffer = buffer
+        self._counters = np.ndarray((len(_COUNTERS),), np.int64, buffer, 0)
+        rings = {}
+        offset = 8 * len(_COUNTERS)
+        for name in _RINGS:
+            pos = np.ndarray((2,), np.int64, buffer, offset)
+            buf = np.ndarray((size,), np.float64, buffer, offset + 16)
+            rings[name] = Ring(size, buf, pos)
+            offset += 8 * (2 + size)
+        self.pipeline_ms = rings["pipeline"]
+        self.stage_ms = {s: rings[s] for s in STAGES}
+        self.ik_solve_ms = rings["ik_solve"]
+        self.tick_period_ms = rings["tick_period"]
+        self.tick_work_ms = rings["tick_work"]
+        self.estop_ms = rings["estop"]  # e-stop request → the robot's halt returned
         self.input_rate = RateMeter()
         self.frames_accepted = 0
         self.frames_rejected = 0
         self.frames_skipped = 0  # arrived < 1 ms after an accepted frame: not decoded
         self.rejected_by_code: dict[str, int] = {}
-        self.control_ticks = 0
-        self.deadline_misses = 0
-        self.ik_failures = 0
-        self.frames_commanded = 0
 
     def frame_accepted(self, t_ns: int) -> None:
         with self._lock:
@@ -119,6 +174,10 @@ class Telemetry:
     def ik_failed(self) -> None:
         with self._lock:
             self.ik_failures += 1
+
+    def estopped(self, latency_ms: float) -> None:
+        with self._lock:
+            self.estop_ms.add(latency_ms)
 
     def recent(self, k: int) -> dict[str, np.ndarray]:
         """The last `k` commanded frames' pipeline and IK times [ms] (the dashboard's plots)."""
@@ -170,5 +229,6 @@ class Telemetry:
                     "frames_commanded": self.frames_commanded,
                     "period_ms": summary(self.tick_period_ms),
                     "work_ms": summary(self.tick_work_ms),
+                    "estop_ms": summary(self.estop_ms),
                 },
             }

@@ -291,7 +291,9 @@ def _recorder(tmp_path: Path):  # type: ignore[no-untyped-def]
     from server.config import Settings
     from server.runtime import Runtime
 
-    return Runtime(Settings(dataset=tmp_path / "rt", cameras="none", no_dashboard=True)).recorder
+    return Runtime(
+        Settings(dataset=tmp_path / "rt", cameras="none", no_dashboard=True, core="thread")
+    ).recorder
 
 
 def test_control_characters_in_tasks_get_422_over_rest_and_an_error_on_the_socket(

@@ -153,7 +153,7 @@ def test_screenshot_shows_robot_and_hands_after_teleop(app: _App) -> None:
             time.sleep(0.1)
         streamer.move_right((0.05, 0.05, -0.05), 1.0)
         time.sleep(0.5)
-        assert app.runtime.control.targets, "the control loop never set a target"
+        assert app.runtime.control.snapshot().targets, "the control loop never set a target"
         with HeadlessTab(f"{dash.url}?token={app.token}", width=VIEW_W, height=VIEW_H) as tab:
             # "ready" is the canvas; viser's socket opens just after it.
             deadline = time.monotonic() + 10
@@ -179,12 +179,17 @@ def test_gui_callbacks_drive_the_session_and_recording(app: _App) -> None:
     dash = rt.dashboard
     assert dash is not None
     cb = dash.callbacks
+    from tests.tools.client import HandStreamer
+
     rt.session.pause("test")
-    # Engage needs a live operator: fake one straight into the session (the socket's job).
-    rt.session.operator_changed(True)
-    rt.session.input_seen(time.monotonic_ns() + 10**9)  # counts as fresh for a second
-    cb["engage"]()
-    assert rt.session.state is TeleopState.ENGAGED, dash.message
+    # Engage needs a live operator: one streaming over the socket while the session engages.
+    with HandStreamer(f"ws://127.0.0.1:{app.port}/ws?token={app.token}", rate_hz=60.0):
+        deadline = time.monotonic() + 10
+        while not rt.session.snapshot()["operator_connected"] and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.1)
+        cb["engage"]()
+        assert rt.session.state is TeleopState.ENGAGED, dash.message
     cb["pause"]()
     assert rt.session.state is TeleopState.PAUSED
     dash._gui["scale"].value = 0.5
@@ -197,7 +202,6 @@ def test_gui_callbacks_drive_the_session_and_recording(app: _App) -> None:
     cb["clear_estop"]()
     assert rt.session.state is TeleopState.IDLE
     cb["reset_sim"]()
-    rt.session.operator_changed(False)
 
     if getattr(rt, "recorder", None) is None:
         cb["record"]()

@@ -281,12 +281,15 @@ def test_scripted_operator_closes_the_drawer(server: RunningServer, workdir: Pat
 
 def _worker_pids(server: RunningServer) -> list[int]:
     """The LIBERO worker(s) this test's server started (its child processes running worker.py)."""
-    pid = server.process.pid
-    children: list[int] = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        text = (task / "children").read_text().split()
-        children += [int(c) for c in text]
-    return [c for c in children if b"worker.py" in Path(f"/proc/{c}/cmdline").read_bytes()]
+    found: list[int] = []
+    todo = [server.process.pid]
+    while todo:  # the server's descendants: the worker is a child of the control core
+        pid = todo.pop()
+        for task in Path(f"/proc/{pid}/task").iterdir():
+            children = [int(c) for c in (task / "children").read_text().split()]
+            todo += children
+            found += children
+    return [c for c in found if b"worker.py" in Path(f"/proc/{c}/cmdline").read_bytes()]
 
 
 def test_a_killed_worker_is_a_fault_not_a_crash(server: RunningServer) -> None:

@@ -234,6 +234,18 @@ export interface ControlStatus {
   ik_failures: number;
   deadline_misses: number;
   last_error: string | null;
+  core?: CoreInfo | null;
+}
+/**
+ * Where the control core runs (docs/architecture.md).
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "CoreInfo".
+ */
+export interface CoreInfo {
+  mode: "process" | "thread";
+  alive: boolean;
+  pid?: number | null;
 }
 /**
  * This interface was referenced by `Messages`'s JSON-Schema

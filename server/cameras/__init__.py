@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 from typing import Protocol
 
-from robots.base import Robot
+from robots.base import RobotInfo
 from server.cameras.base import CameraStats
 from server.cameras.opencv import OpenCVCamera
 from server.cameras.sim import SimCamera, SimRenderThread, build_sim_cameras
@@ -80,7 +80,7 @@ def parse_devices(text: str) -> list[tuple[str, int | str]]:
     return out
 
 
-def build_cameras(settings: Settings, robot: Robot) -> dict[str, LiveCamera]:
+def build_cameras(settings: Settings, robot: RobotInfo) -> dict[str, LiveCamera]:
     """The cameras the settings ask for (not started)."""
     width, height = parse_size(settings.camera_size)
     cameras: dict[str, LiveCamera] = {}

@@ -18,10 +18,10 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from robots.base import Robot
+from robots.base import RobotInfo
 from robots.libero.dataset import libero_sample
 from robots.spec import RobotSpec
-from server.control import ControlLoop, ReceivedFrame
+from server.control import ReceivedFrame, SnapshotSource
 from server.inputs import SOURCES, controller_section
 from server.recording.cameras import CameraSource
 from server.recording.dataset import CommittedEpisode, Dataset, DatasetMismatch
@@ -33,7 +33,7 @@ from server.recording.features import (
     build_features,
     camera_key,
 )
-from server.session import Session, SessionError
+from server.session import SessionControls, SessionError
 from server.slots import LatestSlot
 from server.text import control_character, printable
 
@@ -60,9 +60,9 @@ class Recorder:
         self,
         *,
         root: Path,
-        robot: Robot,
-        control: ControlLoop,
-        session: Session,
+        robot: RobotInfo,
+        control: SnapshotSource,
+        session: SessionControls,
         frames: LatestSlot[ReceivedFrame],
         cameras: dict[str, CameraSource],
         fps: int = 30,

@@ -1,0 +1,177 @@
+"""The control core process: `LocalCore` behind the shared slots and the two command pipes.
+
+Started by `ProcessCore` (server/core/process.py) with multiprocessing's spawn. It exits when
+told to stop or when the server goes away (its pipes close): either way the robot is halted
+and stopped first.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import logging
+import os
+import threading
+import time
+from collections.abc import Callable
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+import mujoco
+
+from server.auth import redact
+from server.config import Settings
+from server.control import ControlSnapshot
+from server.core import wire
+from server.core.local import LocalCore
+from server.core.process import SNAPSHOT_BYTES, Layout, error_reply
+from server.core.shm import FRAME_SLOT_BYTES, SeqSlot, SharedBlock, SharedFrames
+from server.session import SessionError
+from server.telemetry import Telemetry
+
+log = logging.getLogger("server.core")
+
+Op = Callable[..., Any]
+
+# The core's scheduling priority (nice; lower runs first). It needs little CPU but must get it
+# on time: raised where the system allows it (root or CAP_SYS_NICE), else left as it is.
+CORE_NICE = -10
+
+
+def _engage(core: LocalCore) -> str:
+    core.frames.get()  # the newest frame's freshness first: it may not have been read yet
+    return core.session.engage().value
+
+
+FAST_OPS: dict[str, Op] = {
+    "engage": _engage,
+    "pause": lambda core, reason: core.session.pause(reason).value,
+    "estop": lambda core, reason, t_ns: core.session.estop(reason, t_request_ns=t_ns).value,
+    "clear_estop": lambda core: core.session.clear_estop().value,
+    "set_scale": lambda core, scale: core.session.set_scale(float(scale)),
+    "operator_changed": lambda core, connected: core.session.operator_changed(bool(connected)),
+    "ping": lambda core: time.monotonic_ns(),
+}
+SLOW_OPS: dict[str, Op] = {
+    "connect": lambda core: core.connect(),
+    "start": lambda core: core.start(),
+    "stop": lambda core: None,  # the serve loop ends; the core stops on the way out
+    "home": lambda core: core.home(),
+    "recover": lambda core: core.recover(),
+    "reset_sim": lambda core: core.reset_sim(),
+}
+
+
+def _serve(conn: Connection, ops: dict[str, Op], core: LocalCore) -> str:
+    """Answer requests until `stop` or the server is gone; returns why it ended."""
+    while True:
+        try:
+            data = conn.recv_bytes()
+        except (EOFError, OSError):
+            return "the server went away"
+        rid: object = None
+        try:
+            request = json.loads(data)
+            rid = request.get("id")
+            op = ops[request["op"]]
+            reply: dict[str, Any] = {"id": rid, "ok": True, "value": op(core, **request["args"])}
+        except Exception as exc:  # every failure is a reply; the core stays up
+            reply = {"id": rid, "ok": False, "error": error_reply(exc)}
+            if not isinstance(exc, SessionError):
+                log.warning("core request failed: %s", exc, exc_info=True)
+        reply["session"] = list(core.session.versioned())
+        try:
+            conn.send_bytes(json.dumps(reply).encode())
+        except (EOFError, OSError):
+            return "the server went away"
+        if reply["ok"] and ops is SLOW_OPS and request.get("op") == "stop":
+            return "stopped"
+
+
+def _lite(snap: ControlSnapshot) -> ControlSnapshot:
+    """What crosses to the server: the inputs' source and clutch, not their poses."""
+    inputs = {
+        side: dataclasses.replace(s, position=None, rotation=None, joints=None, controller=None)
+        for side, s in snap.inputs.items()
+    }
+    return dataclasses.replace(snap, inputs=inputs)
+
+
+class _RedactFilter(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        record.msg = redact(record.getMessage())
+        record.args = ()
+        return True
+
+
+def core_main(
+    settings_json: str,
+    block_path: str,
+    layout_fields: dict[str, int],
+    model_path: str,
+    fast: Connection,
+    slow: Connection,
+    wake: Connection,
+) -> None:
+    settings = Settings.model_validate_json(settings_json)
+    logging.basicConfig(
+        level=settings.log_level.upper(),
+        format="%(asctime)s %(levelname)s %(name)s [core]: %(message)s",
+    )
+    for handler in logging.getLogger().handlers:
+        handler.addFilter(_RedactFilter())
+    logging.getLogger("OpenGL").setLevel(logging.WARNING)
+    try:  # before any thread starts: every thread of the core inherits it
+        os.setpriority(os.PRIO_PROCESS, 0, CORE_NICE)
+    except OSError as exc:
+        log.info("the control core keeps its priority (nice %d not allowed: %s)", CORE_NICE, exc)
+    layout = Layout(**layout_fields)
+    block = SharedBlock(Path(block_path), layout.size, create=False)
+    telemetry = Telemetry(buffer=block.buf[layout.telemetry : layout.size])
+    holder: list[LocalCore] = []
+
+    def input_seen(t_ns: int) -> None:
+        if holder:
+            holder[0].session.input_seen(t_ns)
+
+    frames = SharedFrames(
+        SeqSlot(block.buf, layout.frames, FRAME_SLOT_BYTES), wake.fileno(), input_seen
+    )
+    try:
+        core = LocalCore(settings, frames=frames, telemetry=telemetry)
+    except Exception as exc:  # RobotUnavailable, UnknownBackend, a bad model: say so, exit
+        slow.send_bytes(json.dumps({"ok": False, "error": error_reply(exc)}).encode())
+        return
+    holder.append(core)
+    sim = core.sim
+    if sim is not None:
+        mujoco.mj_saveModel(sim.model, model_path)
+    snapshots = SeqSlot(block.buf, layout.snapshot, SNAPSHOT_BYTES)
+
+    def publish(snap: ControlSnapshot) -> None:
+        payload = {
+            "snap": _lite(snap),
+            "session": core.session.versioned(),
+            "qpos": sim.qpos_snapshot() if sim is not None else None,
+        }
+        data = wire.dumps(payload)
+        if len(data) <= SNAPSHOT_BYTES:
+            snapshots.write(data)
+
+    core.control.on_publish = publish
+    # A first snapshot before start (sims); a driver has no state before it connects, so its
+    # first tick publishes the first one.
+    with contextlib.suppress(Exception):
+        core.control.publish(time.monotonic_ns())
+    ready = {"ok": True, "backend": core.backend, "sim_model": sim is not None}
+    slow.send_bytes(json.dumps(ready).encode())
+    threading.Thread(
+        target=_serve, args=(fast, FAST_OPS, core), name="core-fast", daemon=True
+    ).start()
+    why = _serve(slow, SLOW_OPS, core)
+    log.info("control core stopping: %s", why)
+    if why != "stopped":
+        core.session.estop("the server went away")  # halt the robot before stopping it
+    core.stop()

@@ -1,0 +1,406 @@
+"""`--core process`: the control core in its own process, so nothing that watches it delays it.
+
+The server keeps the sockets, REST, video, dashboard and recording; the core process
+(server/core/child.py) owns the robot, the session and the control loop, with its own GIL.
+Between them (docs/architecture.md):
+- frames in: one latest-value slot in shared memory plus a wake-up pipe (`FramePoster`);
+- snapshots out: one latest-value slot the core fills once per tick (`ProcessCore.snapshot()`);
+- telemetry: the core's latency rings, in shared memory (`Telemetry(buffer=...)`);
+- commands: two pipes with replies, one for the immediate ones (engage, pause, e-stop, scale,
+  lease) and one for those that may take seconds (start, home, recover, sim reset), so an e-stop
+  never waits behind a recover.
+If the core process dies, the server stays up and reports it: the robot's health is a fault
+(`core_exited`), teleop shows paused, engage is refused; a real robot stops itself when its
+driver's connection drops (docs/real-robots.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import logging
+import multiprocessing as mp
+import threading
+import time
+from multiprocessing.connection import Connection, wait
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from robots.base import RecoverFailed, RobotHealth, RobotUnavailable
+from robots.registry import UnknownBackend, get_setup
+from robots.spec import RobotSpec
+from server.config import Settings
+from server.control import ControlSnapshot, ReceivedFrame
+from server.core import wire
+from server.core.shm import FRAME_SLOT_BYTES, FramePoster, SeqSlot, SharedBlock
+from server.inputs import has_driving_input
+from server.session import SessionError, TeleopState
+from server.telemetry import Telemetry
+
+log = logging.getLogger(__name__)
+
+SNAPSHOT_BYTES = 4 << 20  # JSON of one snapshot (a LIBERO scene's qpos included): ~10-40 kB
+FAST_TIMEOUT_S = 3.0  # an engage/pause/e-stop reply; longer means the core is hung
+SLOW_TIMEOUT_S = 120.0  # start (a driver connects, LIBERO's worker boots), recover, home
+
+
+@dataclasses.dataclass(frozen=True)
+class Layout:
+    """Offsets of the slots in the one shared block."""
+
+    frames: int
+    snapshot: int
+    telemetry: int
+    size: int
+
+    @classmethod
+    def make(cls) -> Layout:
+        frames = 0
+        snapshot = frames + SeqSlot.bytes_needed(FRAME_SLOT_BYTES)
+        telemetry = snapshot + SeqSlot.bytes_needed(SNAPSHOT_BYTES)
+        telemetry = (telemetry + 63) // 64 * 64
+        return cls(frames, snapshot, telemetry, telemetry + Telemetry.shared_bytes())
+
+
+# -- errors across the pipe -------------------------------------------------------------------
+_ERRORS: dict[str, type[Exception]] = {
+    "RobotUnavailable": RobotUnavailable,
+    "RecoverFailed": RecoverFailed,
+    "ValueError": ValueError,
+}
+
+
+def error_reply(exc: BaseException) -> dict[str, Any]:
+    if isinstance(exc, SessionError):
+        return {
+            "kind": "SessionError",
+            "code": exc.code,
+            "message": exc.message,
+            "status": exc.status,
+        }
+    kind = type(exc).__name__ if type(exc).__name__ in _ERRORS else "RuntimeError"
+    if isinstance(exc, UnknownBackend | ValueError) and kind == "RuntimeError":
+        kind = "ValueError"
+    return {"kind": kind, "message": str(exc)}
+
+
+def raise_reply(error: dict[str, Any]) -> None:
+    if error.get("kind") == "SessionError":
+        raise SessionError(str(error["code"]), str(error["message"]), int(error["status"]))
+    raise _ERRORS.get(str(error.get("kind")), RuntimeError)(str(error.get("message")))
+
+
+class _Channel:
+    """Request → reply over one pipe; one request at a time; late replies are dropped."""
+
+    def __init__(self, conn: Connection, timeout_s: float, name: str) -> None:
+        self.conn = conn
+        self.timeout_s = timeout_s
+        self.name = name
+        self._lock = threading.Lock()
+        self._ids = itertools.count(1)
+
+    def call(self, op: str, timeout_s: float | None = None, **args: Any) -> dict[str, Any]:
+        timeout = self.timeout_s if timeout_s is None else timeout_s
+        with self._lock:
+            rid = next(self._ids)
+            try:
+                self.conn.send_bytes(json.dumps({"id": rid, "op": op, "args": args}).encode())
+                deadline = time.monotonic() + timeout
+                while True:
+                    left = deadline - time.monotonic()
+                    if left <= 0 or not self.conn.poll(left):
+                        raise SessionError(
+                            "core_unresponsive",
+                            f"the control core did not answer {op!r} within {timeout:.0f} s; "
+                            "see the server log, restart the server if it persists",
+                            503,
+                        )
+                    reply = json.loads(self.conn.recv_bytes())
+                    if reply.get("id") == rid:
+                        break
+            except (EOFError, OSError) as exc:
+                raise SessionError(
+                    "core_exited", "the control core has exited: restart the server", 503
+                ) from exc
+        if not reply.get("ok"):
+            raise_reply(reply.get("error") or {})
+        return reply
+
+
+class RemoteSession:
+    """The server's view of the core's session: reads the newest copy, sends every change."""
+
+    def __init__(self, core: ProcessCore, stale_after_ms: float) -> None:
+        self._core = core
+        self.stale_after_ns = int(stale_after_ms * 1e6)
+        self._reply: tuple[int, dict[str, object]] = (-1, {})
+        self._lock = threading.Lock()
+
+    def _note(self, reply: dict[str, Any]) -> None:
+        version, snap = reply.get("session") or (-1, {})
+        with self._lock:
+            if version > self._reply[0]:
+                self._reply = (int(version), dict(snap))
+
+    def _call(self, op: str, **args: Any) -> Any:
+        reply = self._core.fast.call(op, **args)
+        self._note(reply)
+        return reply.get("value")
+
+    def snapshot(self) -> dict[str, object]:
+        if self._core.exit_code is not None:
+            return {
+                "state": TeleopState.PAUSED.value,
+                "scale": self._reply[1].get("scale", 1.0),
+                "operator_connected": False,
+                "reason": self._core.exit_reason(),
+            }
+        version, snap = self._core.session_copy()
+        with self._lock:
+            if self._reply[0] > version:
+                return dict(self._reply[1])
+        return dict(snap)
+
+    @property
+    def state(self) -> TeleopState:
+        return TeleopState(str(self.snapshot().get("state", "idle")))
+
+    @property
+    def scale(self) -> float:
+        return float(self.snapshot().get("scale", 1.0))  # type: ignore[arg-type]
+
+    @property
+    def reason(self) -> str:
+        return str(self.snapshot().get("reason", ""))
+
+    def engage(self, now_ns: int | None = None) -> TeleopState:
+        return TeleopState(self._call("engage"))
+
+    def pause(self, reason: str = "paused by request") -> TeleopState:
+        return TeleopState(self._call("pause", reason=reason))
+
+    def estop(self, reason: str = "e-stop") -> TeleopState:
+        return TeleopState(self._call("estop", reason=reason, t_ns=time.monotonic_ns()))
+
+    def clear_estop(self) -> TeleopState:
+        return TeleopState(self._call("clear_estop"))
+
+    def set_scale(self, scale: float) -> float:
+        return float(self._call("set_scale", scale=scale))
+
+    def operator_changed(self, connected: bool) -> None:
+        self._call("operator_changed", connected=connected)
+
+
+class RemoteSim:
+    """The `SimAccess` of a sim behind the core: its model here, the core's newest qpos."""
+
+    def __init__(self, model: mujoco.MjModel, core: ProcessCore) -> None:
+        self.model = model
+        self._core = core
+
+    def qpos_snapshot(self) -> np.ndarray:
+        qpos = self._core.qpos()
+        return qpos if qpos is not None else self.model.qpos0.copy()
+
+    def reset(self) -> None:
+        self._core.reset_sim()
+
+
+class ProcessCore:
+    """The server's handle on the core process (started at construction, driven by `start`)."""
+
+    mode = "process"
+
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+        self.spec: RobotSpec = get_setup(settings.robot).spec
+        self.driving_hands = tuple(sorted({arm.hand for arm in self.spec.arms}))
+        self.exit_code: int | None = None
+        self._stopping = False
+        layout = Layout.make()
+        block = SharedBlock.create("core", layout.size)
+        self._block = block
+        ctx = mp.get_context("spawn")  # a fresh interpreter: no locks or threads inherited
+        fast_parent, fast_child = ctx.Pipe()
+        slow_parent, slow_child = ctx.Pipe()
+        wake_r, wake_w = ctx.Pipe(duplex=False)
+        model_path = block.path.with_name(block.path.name + ".mjb")
+        from server.core.child import core_main
+
+        self.process = ctx.Process(
+            target=core_main,
+            name="xrteach-core",
+            args=(
+                settings.model_dump_json(),
+                str(block.path),
+                dataclasses.asdict(layout),
+                str(model_path),
+                fast_child,
+                slow_child,
+                wake_r,
+            ),
+            daemon=True,
+        )
+        t0 = time.monotonic()
+        self.process.start()
+        for conn in (fast_child, slow_child, wake_r):
+            conn.close()
+        self.fast = _Channel(fast_parent, FAST_TIMEOUT_S, "fast")
+        self.slow = _Channel(slow_parent, SLOW_TIMEOUT_S, "slow")
+        self._wake = wake_w
+        try:
+            ready = self._wait_ready(slow_parent)
+        finally:
+            block.unlink()  # mapped by both now (or the core is gone): no name left behind
+        self.backend = str(ready["backend"])
+        self.sim: RemoteSim | None = None
+        if ready.get("sim_model"):
+            try:
+                self.sim = RemoteSim(mujoco.MjModel.from_binary_path(str(model_path)), self)
+            finally:
+                model_path.unlink(missing_ok=True)
+        self.telemetry = Telemetry(buffer=block.buf[layout.telemetry : layout.size])
+        self.session = RemoteSession(self, settings.stale_after_ms)
+        self._frames = FramePoster(
+            SeqSlot(block.buf, layout.frames, FRAME_SLOT_BYTES), self._wake.fileno()
+        )
+        self._snapshots = SeqSlot(block.buf, layout.snapshot, SNAPSHOT_BYTES)
+        self._snap_lock = threading.Lock()
+        self._snap_version = -1
+        self._snap: ControlSnapshot | None = None
+        self._snap_session: tuple[int, dict[str, object]] = (-1, {})
+        self._qpos: np.ndarray | None = None
+        self._monitor = threading.Thread(target=self._watch, name="core-monitor", daemon=True)
+        self._monitor.start()
+        log.info(
+            "control core process %d up in %.1f s (%s, %s)",
+            self.process.pid,
+            time.monotonic() - t0,
+            self.spec.setup,
+            self.backend,
+        )
+
+    def _wait_ready(self, conn: Connection) -> dict[str, Any]:
+        deadline = time.monotonic() + SLOW_TIMEOUT_S
+        while time.monotonic() < deadline:
+            if conn.poll(0.1):
+                try:
+                    ready: dict[str, Any] = json.loads(conn.recv_bytes())
+                except EOFError:
+                    break
+                if not ready.get("ok"):
+                    self.process.join(5.0)
+                    raise_reply(ready.get("error") or {})
+                return ready
+            if not self.process.is_alive():
+                break
+        self.process.kill()
+        raise RuntimeError(
+            f"the control core process did not start (exit code {self.process.exitcode}); "
+            "see the lines above in the server log"
+        )
+
+    def _watch(self) -> None:
+        wait([self.process.sentinel])
+        self.exit_code = self.process.exitcode if self.process.exitcode is not None else -1
+        if not self._stopping:
+            log.error("%s: the server stays up; restart it to drive the robot", self.exit_reason())
+
+    def exit_reason(self) -> str:
+        return (
+            f"the control core process exited (code {self.exit_code}); the robot is not "
+            "driven: see the server log, then restart the server"
+        )
+
+    # -- lifecycle ------------------------------------------------------------------------------
+    def connect(self) -> None:
+        self.slow.call("connect")
+
+    def start(self) -> None:
+        self.slow.call("start")
+
+    def stop(self) -> None:
+        self._stopping = True
+        if self.process.is_alive():
+            try:
+                self.slow.call("stop", timeout_s=15.0)
+            except SessionError as exc:
+                log.warning("control core stop: %s", exc.message)
+            self.process.join(5.0)
+        if self.process.is_alive():
+            log.warning("the control core did not exit; killing it")
+            self.process.kill()
+            self.process.join(2.0)
+        self._wake.close()
+
+    def info(self) -> dict[str, object]:
+        return {"mode": self.mode, "pid": self.process.pid, "alive": self.exit_code is None}
+
+    # -- what observers read ----------------------------------------------------------------------
+    def _read(self) -> None:
+        with self._snap_lock:
+            data, version = self._snapshots.read(self._snap_version)
+            if data is None:
+                return
+            payload = wire.loads(data)
+            self._snap = payload["snap"]
+            version_s, session = payload["session"]
+            self._snap_session = (int(version_s), session)
+            self._qpos = payload.get("qpos")
+            self._snap_version = version
+
+    def snapshot(self) -> ControlSnapshot:
+        self._read()
+        deadline = time.monotonic() + 2.0
+        while self._snap is None and time.monotonic() < deadline:  # before the first tick
+            time.sleep(0.005)
+            self._read()
+        if self._snap is None:
+            raise RuntimeError("the control core has not published a snapshot yet")
+        snap = self._snap
+        if self.exit_code is not None:
+            h = snap.health
+            snap = dataclasses.replace(
+                snap,
+                health=RobotHealth(
+                    connected=False,
+                    fault=True,
+                    fault_code="core_exited",
+                    fault_text=self.exit_reason(),
+                    faults=h.faults + 1,
+                    last_error=self.exit_reason(),
+                ),
+            )
+        return snap
+
+    def session_copy(self) -> tuple[int, dict[str, object]]:
+        self._read()
+        return self._snap_session
+
+    def qpos(self) -> np.ndarray | None:
+        self._read()
+        return None if self._qpos is None else np.array(self._qpos, dtype=np.float64)
+
+    def submit_frame(self, received: ReceivedFrame) -> None:
+        if self.exit_code is None:
+            self._frames.post(received, has_driving_input(received.frame, self.driving_hands))
+
+    # -- the robot ---------------------------------------------------------------------------------
+    def _slow(self, op: str) -> Any:
+        reply = self.slow.call(op)
+        self.session._note(reply)
+        return reply.get("value")
+
+    def home(self) -> None:
+        self._slow("home")
+
+    def recover(self) -> str:
+        return str(self._slow("recover"))
+
+    def reset_sim(self) -> None:
+        self._slow("reset_sim")

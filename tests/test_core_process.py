@@ -1,0 +1,175 @@
+"""`--core process`: the control core in its own process (server/core/, docs/architecture.md).
+
+Unit level: the shared slot never hands out a torn value, the snapshot codec round-trips a real
+sim's snapshot and refuses unknown types. Server level (a real server, the default core): the
+core ticks on while the whole server process is frozen (what a hung observer does at worst),
+the watchdog pauses during the freeze, the e-stop latency is measured, a killed core is a fault
+the server reports without dying, and a killed server takes its core with it.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from server.config import Settings
+from server.core import wire
+from server.core.local import LocalCore
+from server.core.shm import SeqSlot, SharedBlock
+from tests.conftest import RunningServer, start_server
+from tests.tools.launch import engaged_operator
+
+
+def test_shared_slot_never_hands_out_a_torn_value(tmp_path: Path) -> None:
+    block = SharedBlock.create("test", SeqSlot.bytes_needed(1 << 16))
+    try:
+        slot = SeqSlot(block.buf, 0, 1 << 16)
+        reader_view = SharedBlock(block.path, block.size, create=False)  # a second mapping
+        reader = SeqSlot(reader_view.buf, 0, 1 << 16)
+        stop = threading.Event()
+
+        def write() -> None:
+            k = 0
+            while not stop.is_set():
+                k += 1
+                slot.write(bytes([k % 251]) * (1000 + k % 60000))  # one byte value, varying size
+
+        writer = threading.Thread(target=write)
+        writer.start()
+        seen, version = 0, -1
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            data, v = reader.read(version)
+            if data is None:
+                continue
+            assert v > version
+            assert len(set(data)) == 1, "a read mixed two writes"
+            seen, version = seen + 1, v
+        stop.set()
+        writer.join()
+        assert seen > 10
+        assert reader.read(version)[0] is None or reader.version() > version
+    finally:
+        block.unlink()
+
+
+def test_snapshot_codec_round_trips_a_sim_snapshot_and_refuses_unknown_types() -> None:
+    core = LocalCore(Settings(robot="panda", core="thread"))
+    snap = core.control.publish(time.monotonic_ns())
+    back = wire.loads(wire.dumps(snap))
+    assert type(back) is type(snap) and back.tick == snap.tick
+    np.testing.assert_array_equal(back.state.q, snap.state.q)
+    assert back.state.q.dtype == snap.state.q.dtype
+    ee, ee_back = snap.state.end_effectors["right"], back.state.end_effectors["right"]
+    np.testing.assert_array_equal(ee_back.position, ee.position)
+    assert back.health == snap.health
+    with pytest.raises(wire.WireError):
+        wire.from_wire({"@t": "Popen", "args": ["sh"]})
+    with pytest.raises(wire.WireError):
+        wire.to_wire(object())
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RunningServer]:
+    srv = start_server(Path(tmp_path_factory.mktemp("server")))
+    try:
+        yield srv
+    finally:
+        srv.stop()
+
+
+def core_pid(server: RunningServer) -> int:
+    core = server.status()["control"]["core"]
+    assert core["mode"] == "process" and core["alive"]
+    return int(core["pid"])
+
+
+def ticks(server: RunningServer) -> int:
+    return int(server.get("/api/telemetry").json()["control"]["ticks"])
+
+
+def test_the_core_is_its_own_process(server: RunningServer) -> None:
+    pid = core_pid(server)
+    assert pid != server.process.pid
+    stat = Path(f"/proc/{pid}/stat").read_text()
+    ppid = int(stat.rsplit(")", 1)[1].split()[1])
+    assert ppid == server.process.pid  # the server's child
+
+
+def test_the_core_ticks_and_its_watchdog_pauses_while_the_server_is_frozen(
+    server: RunningServer,
+) -> None:
+    server.post("/api/estop/clear")
+    operator = engaged_operator(server)
+    try:
+        time.sleep(0.3)
+        t0, n0 = time.monotonic(), ticks(server)
+        os.kill(server.process.pid, signal.SIGSTOP)  # every observer, the sockets, REST: frozen
+        time.sleep(0.6)
+        os.kill(server.process.pid, signal.SIGCONT)
+        n1, t1 = ticks(server), time.monotonic()
+        rate = server.status()["control"]["rate_hz"]
+        # A thread core would have ticked for (t1 - t0 - 0.6) s only.
+        assert n1 - n0 >= 0.8 * rate * (t1 - t0), (n1 - n0, t1 - t0)
+        teleop = server.status()["teleop"]
+        assert teleop["state"] == "paused" and "stale" in teleop["reason"]
+    finally:
+        operator.stop()
+
+
+def test_estop_latency_is_measured(server: RunningServer) -> None:
+    operator = engaged_operator(server)
+    try:
+        for _ in range(5):
+            assert server.post("/api/estop").status_code == 200
+            assert server.status()["teleop"]["state"] == "estopped"  # at once, no tick awaited
+            server.post("/api/estop/clear")
+            while server.post("/api/teleop/engage").status_code != 200:
+                time.sleep(0.02)
+    finally:
+        operator.stop()
+    estop = server.get("/api/telemetry").json()["control"]["estop_ms"]
+    assert estop["n"] >= 5 and 0 < estop["p50"] < 50, estop
+
+
+def test_a_killed_core_is_a_fault_the_server_reports(tmp_path: Path) -> None:
+    srv = start_server(tmp_path)
+    try:
+        pid = core_pid(srv)
+        os.kill(pid, signal.SIGKILL)
+        deadline = time.monotonic() + 5
+        while srv.status()["control"]["core"]["alive"] and time.monotonic() < deadline:
+            time.sleep(0.05)
+        st = srv.status()
+        assert not st["control"]["core"]["alive"]
+        health = st["robot"]["health"]
+        assert health["fault"] and health["fault_code"] == "core_exited"
+        assert "restart" in health["fault_text"]
+        assert st["teleop"]["state"] == "paused"
+        r = srv.post("/api/teleop/engage")
+        assert r.status_code in (409, 503) and "core" in r.text
+        assert "control core process exited" in srv.log()
+    finally:
+        srv.stop()
+
+
+def test_a_killed_server_takes_its_core_with_it(tmp_path: Path) -> None:
+    srv = start_server(tmp_path)
+    pid = core_pid(srv)
+    srv.process.kill()
+    srv.process.wait(5)
+    deadline = time.monotonic() + 10
+    while Path(f"/proc/{pid}").exists() and time.monotonic() < deadline:
+        status = Path(f"/proc/{pid}/status")
+        if status.exists() and "zombie" in status.read_text(errors="replace"):
+            break
+        time.sleep(0.05)
+    gone = not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text()
+    assert gone, "the core process outlived its server"
