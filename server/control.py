@@ -13,14 +13,13 @@ import mujoco
 import numpy as np
 
 from retarget.arm import ClutchedArmMapper
-from retarget.controller import SynergyHands, stick_value
+from retarget.controller import SynergyHands
 from retarget.dexterous import DexterousRetargeter, FingerTargets, HandGeometry
 from retarget.filters import OneEuroFilter
 from retarget.gripper import PinchGripper
 from retarget.hand import pinch_distance
-from retarget.ik import ArmIK, IKFailed
+from retarget.ik import IKFailed
 from retarget.safety import JumpGuard, limit_pose_step
-from retarget.stretch import StretchMapper
 from retarget.transforms import quat_to_mat, yaw_about_y
 from robots.base import Robot, RobotHealth
 from robots.spec import Array, EndEffectorPose, RobotCommand, RobotState
@@ -32,6 +31,7 @@ from server.inputs import (
     SideInput,
     controller_closure,
 )
+from server.mapping import Retargeter, make_retargeter
 from server.protocol import HandFrame
 from server.session import Session, TeleopState
 from server.slots import LatestSlot
@@ -118,20 +118,8 @@ class ControlLoop:
         self.period_s = 1.0 / spec.control_rate_hz
         # "cartesian" (LIBERO): no kinematic model, no IK; the backend takes the EE targets.
         kinematic = spec.kinematic_model() if spec.mapping != "cartesian" else None
-        self.stretch: StretchMapper | None = None
-        self.ik: ArmIK | None = None
-        if spec.mapping == "stretch":
-            assert kinematic is not None
-            self.stretch = StretchMapper(spec, kinematic, dt=self.period_s)
-        elif kinematic is not None:
-            self.ik = ArmIK(
-                kinematic,
-                spec.arms,
-                dt=self.period_s,
-                hands=spec.hands,
-                collision_pairs=spec.collision_pairs,
-                collision_min_distance=spec.collision_min_distance,
-            )
+        # Targets → joint targets: arm IK, the Stretch's own mapping, or none (server/mapping.py).
+        self.retargeter: Retargeter = make_retargeter(spec, kinematic, self.period_s)
         self.dexterous = {
             hand.name: DexterousRetargeter(hand, HandGeometry.measure(kinematic, hand))
             for hand in spec.hands
@@ -252,10 +240,7 @@ class ControlLoop:
             n = len(hand.joint_names)
             hand_q[hand.name] = state.q[offset : offset + n]
             offset += n
-        if self.ik is not None:
-            self.ik.sync(arm_q, hand_q)
-        if self.stretch is not None:
-            self.stretch.sync(state.q)
+        self.retargeter.sync(state, arm_q, hand_q)
         frame = received.frame
         head_yaw = yaw_about_y(quat_to_mat(frame.head[3:7])) if frame.head_valid else 0.0
         for arm in spec.arms:
@@ -263,16 +248,11 @@ class ControlLoop:
             assert side.position is not None and side.rotation is not None
             p_hand, R_hand = side.position, side.rotation
             self._side_epochs[arm.name] = side.epoch
-            if self.ik is not None:
-                p_ee, R_ee = self.ik.ee_pose(arm.name)
-            else:
-                ee = state.end_effectors[arm.name]
-                p_ee, R_ee = ee.position, quat_to_mat(ee.wxyz)
+            p_ee, R_ee = self.retargeter.ee_pose(arm.name, state)
             mapper = self.mappers[arm.name]
             mapper.scale = self.session.scale
             mapper.set_anchor(p_hand, R_hand, p_ee, R_ee, head_yaw)
-            if self.stretch is not None:
-                self.stretch.set_anchor(p_hand, R_hand, mapper.rotation_base_from_xr(head_yaw))
+            self.retargeter.anchor(p_hand, R_hand, mapper.rotation_base_from_xr(head_yaw))
             if self.filters is not None:
                 self.filters[arm.name].reset()
             self.targets[arm.name] = (p_ee, R_ee)
@@ -285,8 +265,7 @@ class ControlLoop:
         assert side.position is not None and side.rotation is not None
         p_ee, R_ee = self.targets[arm_name]
         self.mappers[arm_name].reanchor(side.position, side.rotation, p_ee, R_ee)
-        if self.stretch is not None:
-            self.stretch.reanchor(side.position, side.rotation)
+        self.retargeter.reanchor(side.position, side.rotation)
         if self.filters is not None:
             self.filters[arm_name].reset()
         self._side_epochs[arm_name] = side.epoch
@@ -370,24 +349,9 @@ class ControlLoop:
             elif side.joints is not None:
                 hand_targets[hand.name] = self.dexterous[hand.name].targets(side.joints)
         t_retargeted = time.monotonic_ns()
-        hand_q = {}
         try:
-            if self.stretch is not None:
-                arm = spec.arms[0]
-                side = sides[arm.hand]
-                if not side.clutched:
-                    arm_q = {arm.name: self.stretch.q.copy()}
-                else:
-                    assert side.position is not None and side.rotation is not None
-                    if side.controller is not None:  # thumbstick x → base left/right
-                        self.stretch.drive_base(-stick_value(side.controller.stick[0]))
-                    scale = self.mappers[arm.name].scale
-                    arm_q = self.stretch.solve_pose(side.position, side.rotation, scale)
-            elif self.ik is not None:
-                arm_q = self.ik.solve(targets, hand_targets)
-                hand_q = self.ik.hand_q()
-            else:  # "cartesian": the backend servos to `ee_targets` itself
-                arm_q = {}
+            scale = self.mappers[spec.arms[0].name].scale
+            arm_q, hand_q = self.retargeter.solve(targets, hand_targets, sides, scale)
         except IKFailed as exc:
             self.telemetry.ik_failed()
             self.last_error = str(exc)

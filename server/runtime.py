@@ -24,6 +24,7 @@ from server.core.local import SWITCH_INTERVAL_S, LocalCore
 from server.messages import Role, Status, StatusMessage, dump_json
 from server.protocol import PROTOCOL_VERSION
 from server.recording import CameraSource, Recorder, SyntheticCamera, VideoOptions
+from server.session import SessionControls
 from server.slots import LatestSlot
 
 log = logging.getLogger(__name__)
@@ -46,7 +47,7 @@ class Runtime:
         self.core = make_core(settings, robot)
         self.robot = RobotView(self.core.spec, self.core.backend, self.core.sim)
         self.spec = self.core.spec
-        self.session = self.core.session
+        self.session: SessionControls = self.core.session
         self.telemetry = self.core.telemetry
         # Observers' view of the newest frame (the recorder's raw hand stream, the dashboard).
         self.frames: LatestSlot[ReceivedFrame] = (

@@ -6,12 +6,12 @@ import sys
 import threading
 from typing import TextIO
 
-from server.session import Session
+from server.session import SessionControls
 
 HELP = "Terminal: press Enter for an E-STOP; type 'clear' and Enter to clear it."
 
 
-def handle_line(line: str, session: Session) -> str:
+def handle_line(line: str, session: SessionControls) -> str:
     """Act on one typed line; returns what to print."""
     word = line.strip().lower()
     if word in ("clear", "c"):
@@ -21,7 +21,7 @@ def handle_line(line: str, session: Session) -> str:
     return "E-STOP: the robot holds. Type 'clear' and Enter to clear it."
 
 
-def watch_terminal(session: Session, stream: TextIO | None = None) -> threading.Thread | None:
+def watch_terminal(session: SessionControls, stream: TextIO | None = None) -> threading.Thread | None:
     """Start thread `terminal-estop` when the server runs in an interactive terminal."""
     stream = stream or sys.stdin
     if not stream.isatty():

@@ -31,21 +31,26 @@ _TYPES: dict[str, type] = {
 }
 
 
+_FIELDS: dict[type, tuple[str, ...]] = {
+    cls: tuple(f.name for f in dataclasses.fields(cls)) for cls in _TYPES.values()
+}
+
+
 class WireError(ValueError):
     pass
 
 
 def to_wire(value: Any) -> Any:
     """JSON-ready form of `value` (dataclasses of `_TYPES`, arrays, dicts, tuples, scalars)."""
+    if value is None or isinstance(value, bool | int | float | str):
+        return value
     if isinstance(value, np.ndarray):
         return {"@a": value.tolist(), "@d": value.dtype.str, "@s": list(value.shape)}
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        name = type(value).__name__
-        if _TYPES.get(name) is not type(value):
-            raise WireError(f"{name} is not a core wire type")
-        out = {"@t": name}
-        for f in dataclasses.fields(value):
-            out[f.name] = to_wire(getattr(value, f.name))
+    names = _FIELDS.get(type(value))
+    if names is not None:
+        out = {"@t": type(value).__name__}
+        for name in names:
+            out[name] = to_wire(getattr(value, name))
         return out
     if isinstance(value, dict):
         if not all(isinstance(k, str) for k in value):
@@ -57,8 +62,6 @@ def to_wire(value: Any) -> Any:
         return [to_wire(v) for v in value]
     if isinstance(value, np.generic):
         return value.item()
-    if value is None or isinstance(value, bool | int | float | str):
-        return value
     raise WireError(f"{type(value).__name__} cannot cross to the core")
 
 
