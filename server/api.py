@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Query, Request
 
 from server.messages import ConfirmBody, EstopBody, ScaleBody, StateReply, Status
 from server.runtime import Runtime
@@ -34,8 +34,14 @@ def status(request: Request) -> Status:
 
 
 @router.get("/telemetry", summary="Percentiles of every pipeline stage and of the control loop")
-def telemetry(request: Request) -> dict[str, Any]:
-    return _runtime(request).telemetry.detail()
+def telemetry(
+    request: Request,
+    since_tick: Annotated[int | None, Query(ge=0)] = None,
+    since_frame: Annotated[int | None, Query(ge=0)] = None,
+) -> dict[str, Any]:
+    """`since_tick` / `since_frame`: only the samples after an earlier reply's
+    `control.ticks` / `control.frames_commanded` (a benchmark's window)."""
+    return _runtime(request).telemetry.detail(since_tick, since_frame)
 
 
 @router.post("/teleop/engage", summary="Start following the operator's hands (re-anchors)")

@@ -146,11 +146,18 @@ class Telemetry:
             "ik_p99": round(_pct(ik, 99), 4),
         }
 
-    def detail(self) -> dict[str, object]:
-        """Percentiles of every stage over the last samples (GET /api/telemetry)."""
+    def detail(
+        self, since_tick: int | None = None, since_frame: int | None = None
+    ) -> dict[str, object]:
+        """Percentiles of every stage over the last samples (GET /api/telemetry).
 
-        def summary(ring: Ring) -> dict[str, float | int]:
-            v = ring.values()
+        `since_tick` / `since_frame` (an earlier reply's `control.ticks` /
+        `control.frames_commanded`) narrow the control-period and work rings / the pipeline and
+        stage rings to the samples after it, at most a ring's size (`n` says how many).
+        """
+
+        def summary(ring: Ring, newest: int | None = None) -> dict[str, float | int]:
+            v = ring.values() if newest is None else ring.last(max(0, newest))
             return {
                 "n": len(v),
                 "p50": round(_pct(v, 50), 4),
@@ -160,15 +167,17 @@ class Telemetry:
             }
 
         with self._lock:
+            ticks = None if since_tick is None else self.control_ticks - since_tick
+            frames = None if since_frame is None else self.frames_commanded - since_frame
             return {
-                "pipeline_ms": summary(self.pipeline_ms),
-                "stages_ms": {s: summary(r) for s, r in self.stage_ms.items()},
+                "pipeline_ms": summary(self.pipeline_ms, frames),
+                "stages_ms": {s: summary(r, frames) for s, r in self.stage_ms.items()},
                 "control": {
                     "ticks": self.control_ticks,
                     "deadline_misses": self.deadline_misses,
                     "ik_failures": self.ik_failures,
                     "frames_commanded": self.frames_commanded,
-                    "period_ms": summary(self.tick_period_ms),
-                    "work_ms": summary(self.tick_work_ms),
+                    "period_ms": summary(self.tick_period_ms, ticks),
+                    "work_ms": summary(self.tick_work_ms, ticks),
                 },
             }
