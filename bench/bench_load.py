@@ -370,9 +370,9 @@ async def _webrtc(ws_url: str) -> int:
         }
     if viewer.pc is not None:
         await viewer.pc.close()
-    task.cancel()
-    with contextlib.suppress(BaseException):
-        await task
+    while not task.done():  # asyncio.wait_for in Python 3.11 can swallow a cancellation
+        task.cancel()
+        await asyncio.wait([task], timeout=0.5)
     offered_names = [c["name"] for c in viewer.offer["cameras"]] if viewer.offer else []
     _say(json.dumps({"offered": offered_names, "cameras": cameras, "errors": viewer.errors}))
     return 0
@@ -587,10 +587,10 @@ def _row(setup: str, loads: set[str], duration_s: float, workdir: Path, estop: i
         load_end = os.getloadavg()[0]
         for child in children:
             child.stop()  # all at once: a starved viewer may take a while to answer
-        results = {child.role + str(i): child.result() for i, child in enumerate(children)}
         recording = None
         if "record" in loads:
             recording = server.post("/api/recording/stop", json={"keep": True}).json()
+        results = {child.role + str(i): child.result() for i, child in enumerate(children)}
     finally:
         for child in children:
             child.kill()

@@ -32,6 +32,7 @@ SUITES = [
     "bench.bench_twin",
     "bench.bench_franka",
     "bench.bench_libero",
+    "bench.bench_load",
 ]
 RESULTS = REPO / "bench" / "results.json"
 DOC = REPO / "docs" / "benchmarks.md"
@@ -119,9 +120,9 @@ def _pipeline_rows(r: dict[str, Any]) -> list[str]:
 
 
 def _pp(d: dict[str, Any] | None, a: str = "p50", b: str = "p99", unit: str = "ms") -> str:
-    if not d:
+    if not d or d.get(a) is None or d.get(b) is None:
         return "—"
-    return f"{a} {d.get(a, 0):.2f} / {b} {d.get(b, 0):.2f} {unit}"
+    return f"{a} {d[a]:.2f} / {b} {d[b]:.2f} {unit}"
 
 
 def _setups_rows(r: dict[str, Any]) -> list[str]:
@@ -321,6 +322,81 @@ def _libero_rows(r: dict[str, Any]) -> list[str]:
     return rows
 
 
+def _load_notes(row: dict[str, Any]) -> str:
+    """What each load client received: proof the load was there (and how it fared)."""
+    notes = []
+    for name, c in row.get("clients", {}).items():
+        if "error" in c:
+            notes.append(f"{name.rstrip('0123456789')}: failed")
+        elif "cameras" in c:
+            fps = "/".join(f"{v['fps']:.0f}" for v in c["cameras"].values())
+            notes.append(f"viewer {fps} fps")
+        else:
+            notes.append(
+                f"{c['what']} {c['messages_per_s']:.0f} msg/s, {c['kbytes_per_s']:.0f} kB/s"
+            )
+    rec = row.get("recording")
+    if rec:
+        notes.append(f"recorded {rec['frames']} samples, {rec['dropped']} dropped")
+    return "; ".join(notes) or "—"
+
+
+def _load_rows(r: dict[str, Any]) -> list[str]:
+    """Issue 16's full-load rows (bench/bench_load.py): each load alone, then all together."""
+    g = r.get("goals", {})
+    rows = [
+        f"{r.get('duration_s')} s per row at the setup's rate, an engaged operator (another "
+        "process) streaming hand frames on a slow circle; every load client in its own process at "
+        f"`nice 10`{'; inside a loopback-only network namespace' if r.get('in_netns') else ''}. "
+        f"Machine: {r.get('machine')}; {r.get('date')}, commit {r.get('commit')}; load average "
+        f"(1/5/15 min) {r.get('loadavg_start')} at the start, {r.get('loadavg_end')} at the end "
+        "(a shared machine: other work runs beside it).",
+        "",
+        f"| setup | load | pipeline p50 / p99 (goal p99 ≤ {g.get('pipeline_p99_ms')} ms) | "
+        f"control period p50 / p99 (≤ {g.get('control_period_p99_ms')} ms) | missed deadlines "
+        "(0) | stale-input pauses (0) | frames commanded / sent | load avg | goals | "
+        "what the loads got |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for setup, s in r.get("setups", {}).items():
+        for name, row in s.get("rows", {}).items():
+            if "error" in row:
+                last = row["error"].strip().splitlines()[-1]
+                rows.append(f"| `{setup}` | {name} | failed: {last} | | | | | | | |")
+                continue
+            missed = [k.split("<=")[0].removeprefix("0_") for k, ok in row["goals_met"].items()]
+            missed = [m for m, ok in zip(missed, row["goals_met"].values(), strict=True) if not ok]
+            rows.append(
+                f"| `{setup}` | {name} | {_pp(row['pipeline_ms'])} | "
+                f"{_pp(row['control_period_ms'])} | {row['deadline_misses']} | "
+                f"{row['stale_pauses']} | {row['frames_commanded']} / {row['frames_sent']} | "
+                f"{row['loadavg_1min'][1]} | {'✓' if not missed else '✗ ' + ', '.join(missed)} | "
+                f"{_load_notes(row)} |"
+            )
+    estops = {k: s["estop"] for k, s in r.get("setups", {}).items() if "estop" in s}
+    if estops:
+        rows += [
+            "",
+            "E-stop (POST /api/estop, then clear and engage; a random phase against the 10 Hz "
+            "status), under the loads named:",
+            "",
+            "| setup | loads | cycles | REST round trip | first GET /api/status showing it | "
+            "first status on the operator's socket | request → robot halted (server) |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for setup, e in estops.items():
+            if "error" in e:
+                last = e["error"].strip().splitlines()[-1]
+                rows.append(f"| `{setup}` | failed: {last} | | | | | |")
+                continue
+            rows.append(
+                f"| `{setup}` | {', '.join(e['loads']) or 'none'} | {e['cycles']} | "
+                f"{_pp(e['rest_round_trip_ms'])} | {_pp(e['status_shows_ms'])} | "
+                f"{_pp(e['operator_socket_shows_ms'])} | {_pp(e.get('robot_halt_ms'))} |"
+            )
+    return rows
+
+
 SECTIONS = {
     "setups": ("Robot setups and dexterous retargeting", _setups_rows),
     "recording": ("Recording (LeRobot v3)", _recording_rows),
@@ -329,6 +405,7 @@ SECTIONS = {
     "twin": ("Robot twin in the headset", _twin_rows),
     "franka": ("Franka FR3 through franky, against franky-sim", _franka_rows),
     "libero": ("LIBERO worker (the paper's three tasks, 20 Hz)", _libero_rows),
+    "load": ("Full load: control deadlines while the server is watched (issue 16)", _load_rows),
 }
 
 
