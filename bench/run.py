@@ -335,6 +335,11 @@ def _load_notes(row: dict[str, Any]) -> str:
             notes.append(
                 f"{c['what']} {c['messages_per_s']:.0f} msg/s, {c['kbytes_per_s']:.0f} kB/s"
             )
+    cams = row.get("video_cameras")
+    if cams:
+        notes.append(
+            "server cameras " + "/".join(f"{c['fps']:.0f}" for c in cams.values()) + " fps"
+        )
     rec = row.get("recording")
     if rec:
         notes.append(f"recorded {rec['frames']} samples, {rec['dropped']} dropped")
