@@ -19,8 +19,11 @@ Measured over the window (`--duration` s, after the loads are up and `SETTLE_S` 
 server's telemetry (GET /api/telemetry?since_tick=&since_frame=, so the window only): pipeline
 latency (frame read from the socket → robot commanded), control period and missed deadlines (a
 tick more than 1.5 periods after the last). From the operator's socket: pauses for stale input
-while its frames kept coming (teleop state → `paused`, reason "input stale"; the operator
-re-engages), the longest gap between its own sends and between the status messages it received.
+(teleop state → `paused` with "input stale" from the watchdog, or "operator disconnected" from
+the lease's idle expiry, while the socket stays open; the operator re-engages), counted apart when
+the operator's own sends had stopped for the stale window just before (this machine starved the
+operator, which stands for a headset elsewhere: it runs at nice −5 when allowed), and the longest
+gaps between its own sends and between the status messages it received.
 Then one e-stop row per setup under the same loads: `--estop-cycles` × (POST /api/estop → clear
 → engage), timing the REST round trip, the first GET /api/status showing `estopped`, and the first
 status on the operator's socket showing it (the socket sends status at 10 Hz, so that one is the
@@ -66,12 +69,17 @@ ROWS = ("none", *LOADS, "all")
 DURATION_S = 60.0
 SETTLE_S = 3.0
 ESTOP_CYCLES = 20
-NICE = 10
+NICE = 10  # the load clients
+# The operator stands for a headset on another machine: ahead of this machine's other work, so
+# a stale pause says the server went deaf, not that the operator was starved (root only; else 0).
+OPERATOR_NICE = -5
 WEBRTC_VIEWERS = 2
 CAMERA_ARGS = ["--cameras", "scene,wrist", "--camera-size", "640x480", "--camera-fps", "30"]
 RECORD_ARGS = ["--fps", "30"]
 CIRCLE_RADIUS_M = 0.05
 CIRCLE_PERIOD_S = 6.0
+STALE_AFTER_MS = 150.0  # the server's --stale-after-ms default: its watchdog and lease expiry
+LOOKBACK_NS = 600_000_000
 GOALS = {
     "pipeline_p99_ms": 2.0,
     "control_period_p99_ms": 12.5,
@@ -101,6 +109,17 @@ def _gaps_ms(times_ns: list[int]) -> dict[str, float | None]:
         "p99": _pct(gaps, 99),
         "max": round(float(gaps.max()), 3) if len(gaps) else None,
     }
+
+
+def _max_gap_ms(times_ns: list[int], t0: int, t1: int) -> float | None:
+    """The longest gap between the stamps in [t0, t1] [ms]; None with fewer than two."""
+    inside = [t for t in times_ns if t0 <= t <= t1]
+    return round(float(np.diff(inside).max()) / 1e6, 3) if len(inside) > 1 else None
+
+
+def _stalled(gap_ms: float | None) -> bool:
+    """The operator's own sends stopped for the stale window (this machine starved it)."""
+    return gap_ms is None or gap_ms >= STALE_AFTER_MS
 
 
 def _commands() -> queue.Queue[str]:
@@ -234,6 +253,11 @@ def operator_main(argv: list[str]) -> int:
                 "status_messages": len(status_in),
                 "status_gap_ms": _gaps_ms(status_in),
                 "transitions": transitions,
+                # per transition: the longest gap between this operator's sends in the
+                # `LOOKBACK_NS` before it (≥ the stale window: this process stalled, not the server)
+                "send_gap_before_ms": [
+                    _max_gap_ms(sends, t - LOOKBACK_NS, t) for t, _, _ in transitions
+                ],
                 "re_engaged": [t for t in engages if t_mark <= t <= t_stop],
                 "twin_messages": binary[0],
                 "twin_bytes": binary[1],
@@ -388,15 +412,15 @@ ROLES = {
 
 # -- the parent -----------------------------------------------------------------------------------
 class Child:
-    """`python -m bench.bench_load ROLE ARGS` in its own process (at `nice` when `low`): it says
+    """`python -m bench.bench_load ROLE ARGS` in its own process (at `nice`): it says
     `ready` when set up; `mark` starts its window; `stop` ends it and it prints one JSON line."""
 
-    def __init__(self, role: str, args: list[str], log: Path, *, low: bool) -> None:
+    def __init__(self, role: str, args: list[str], log: Path, *, nice: int) -> None:
         self.role = role
         self.log_path = log
         cmd = [sys.executable, "-m", "bench.bench_load", role, *args]
-        if low:
-            cmd = ["nice", "-n", str(NICE), *cmd]
+        if nice and (nice > 0 or os.geteuid() == 0):
+            cmd = ["nice", "-n", str(nice), *cmd]
         self._log: IO[str] = log.open("w")
         self.proc = subprocess.Popen(
             cmd,
@@ -552,19 +576,19 @@ def _row(setup: str, loads: set[str], duration_s: float, workdir: Path, estop: i
                 str(rate),
             ],
             workdir / "operator.log",
-            low=False,
+            nice=OPERATOR_NICE,
         )
         children.append(operator)
         operator.wait_ready()
         if "dashboard" in loads:
             url = server.base_url.replace("http", "ws", 1) + f"/dashboard?token={server.token}"
-            children.append(Child("dashboard-viewer", [url], workdir / "dashboard.log", low=True))
+            children.append(Child("dashboard-viewer", [url], workdir / "dashboard.log", nice=NICE))
         if "twin" in loads:
-            children.append(Child("twin-viewer", [ws_url], workdir / "twin.log", low=True))
+            children.append(Child("twin-viewer", [ws_url], workdir / "twin.log", nice=NICE))
         if "webrtc" in loads:
             for i in range(WEBRTC_VIEWERS):
                 log = workdir / f"webrtc{i}.log"
-                children.append(Child("webrtc-viewer", [ws_url], log, low=True))
+                children.append(Child("webrtc-viewer", [ws_url], log, nice=NICE))
         for child in children[1:]:
             child.wait_ready()
         if "record" in loads:
@@ -603,7 +627,14 @@ def _row(setup: str, loads: set[str], duration_s: float, workdir: Path, estop: i
         summary["loadavg_1min"] = [round(load_start, 2), round(load_end, 2)]
         return summary
     t0, t1 = op["window"]
-    pauses = [(t, r) for t, s, r in op["transitions"] if s == "paused" and t0 <= t <= t1]
+    pauses = [
+        (t, r, gap)
+        for (t, s, r), gap in zip(op["transitions"], op["send_gap_before_ms"], strict=True)
+        if s == "paused" and t0 <= t <= t1
+    ]
+    # Stale input: the watchdog ("input stale") or the lease's idle expiry ("operator
+    # disconnected": the socket stays open all along), whichever saw the silence first.
+    stale = [(r, gap) for _, r, gap in pauses if "stale" in r or "disconnected" in r]
     control = telemetry["control"]
     row: dict[str, Any] = {
         "loads": sorted(loads),
@@ -617,8 +648,13 @@ def _row(setup: str, loads: set[str], duration_s: float, workdir: Path, estop: i
         "ticks": control["ticks"] - before["ticks"],
         "frames_commanded": control["frames_commanded"] - before["frames_commanded"],
         "frames_sent": op["frames_sent"],
-        "stale_pauses": sum("stale" in r for _, r in pauses),
-        "other_pauses": [r for _, r in pauses if "stale" not in r],
+        # … while this operator's frames kept coming (no gap of the stale window in its sends):
+        "stale_pauses": sum(not _stalled(gap) for _, gap in stale),
+        "stale_pauses_operator_stalled": sum(_stalled(gap) for _, gap in stale),
+        "stale_reasons": [
+            f"{r} (operator's longest send gap before: {gap} ms)" for r, gap in stale
+        ],
+        "other_pauses": [r for _, r, _ in pauses if "stale" not in r and "disconnected" not in r],
         "re_engaged": len(op["re_engaged"]),
         "operator_send_gap_ms": op["send_gap_ms"],
         "operator_status_gap_ms": op["status_gap_ms"],
@@ -656,7 +692,8 @@ def _line(setup: str, name: str, row: dict[str, Any]) -> str:
     return (
         f"load: {setup:15s} {name:9s} pipeline p50 {p['p50']:.2f} p99 {p['p99']:.2f} ms | "
         f"period p50 {c['p50']:.2f} p99 {c['p99']:.2f} ms | {row['deadline_misses']} missed | "
-        f"{row['stale_pauses']} stale | load {row['loadavg_1min'][1]:.1f} | "
+        f"{row['stale_pauses']} stale (+{row['stale_pauses_operator_stalled']} operator stalled) | "
+        f"load {row['loadavg_1min'][1]:.1f} | "
         + ("goals met" if not failed else "missed: " + ", ".join(failed))
     )
 

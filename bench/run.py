@@ -322,6 +322,11 @@ def _libero_rows(r: dict[str, Any]) -> list[str]:
     return rows
 
 
+def _operator_stalled(row: dict[str, Any]) -> str:
+    n = row.get("stale_pauses_operator_stalled", 0)
+    return f" (+{n} the operator stalled)" if n else ""
+
+
 def _load_notes(row: dict[str, Any]) -> str:
     """What each load client received: proof the load was there (and how it fared)."""
     notes = []
@@ -355,7 +360,10 @@ def _load_rows(r: dict[str, Any]) -> list[str]:
         f"`nice 10`{'; inside a loopback-only network namespace' if r.get('in_netns') else ''}. "
         f"Machine: {r.get('machine')}; {r.get('date')}, commit {r.get('commit')}; load average "
         f"(1/5/15 min) {r.get('loadavg_start')} at the start, {r.get('loadavg_end')} at the end "
-        "(a shared machine: other work runs beside it).",
+        "(a shared machine: other work runs beside it). A stale-input pause counts when the "
+        "operator's own sends had no gap of the stale window (150 ms) before it; the others, in "
+        "brackets, are this machine starving the operator. A short run: `python -m "
+        "bench.bench_load --duration 15 --setups panda --loads none,all --write`.",
         "",
         f"| setup | load | pipeline p50 / p99 (goal p99 ≤ {g.get('pipeline_p99_ms')} ms) | "
         f"control period p50 / p99 (≤ {g.get('control_period_p99_ms')} ms) | missed deadlines "
@@ -374,7 +382,8 @@ def _load_rows(r: dict[str, Any]) -> list[str]:
             rows.append(
                 f"| `{setup}` | {name} | {_pp(row['pipeline_ms'])} | "
                 f"{_pp(row['control_period_ms'])} | {row['deadline_misses']} | "
-                f"{row['stale_pauses']} | {row['frames_commanded']} / {row['frames_sent']} | "
+                f"{row['stale_pauses']}{_operator_stalled(row)} | "
+                f"{row['frames_commanded']} / {row['frames_sent']} | "
                 f"{row['loadavg_1min'][1]} | {'✓' if not missed else '✗ ' + ', '.join(missed)} | "
                 f"{_load_notes(row)} |"
             )
