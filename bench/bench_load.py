@@ -786,11 +786,12 @@ def run(
 
 
 def write(result: dict[str, Any]) -> None:
-    """Into bench/results.json (`suites.load`) and docs/benchmarks.md, keeping the other suites."""
+    """Into bench/results.json (`suites.load`) and docs/benchmarks.md, keeping the other suites
+    and the machine and commit they were measured on (this one carries its own)."""
     from bench.run import DOC, RESULTS, machine, write_doc
 
     results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {"suites": {}}
-    results["machine"] = machine()
+    results.setdefault("machine", machine())
     results["suites"]["load"] = result
     RESULTS.write_text(json.dumps(results, indent=1) + "\n")
     write_doc(results)

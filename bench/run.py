@@ -356,14 +356,15 @@ def _load_rows(r: dict[str, Any]) -> list[str]:
     g = r.get("goals", {})
     rows = [
         f"{r.get('duration_s')} s per row at the setup's rate, an engaged operator (another "
-        "process) streaming hand frames on a slow circle; every load client in its own process at "
+        "process, at nice −5: it stands for a headset on another machine) streaming hand frames "
+        "on a slow circle; every load client in its own process at "
         f"`nice 10`{'; inside a loopback-only network namespace' if r.get('in_netns') else ''}. "
         f"Machine: {r.get('machine')}; {r.get('date')}, commit {r.get('commit')}; load average "
         f"(1/5/15 min) {r.get('loadavg_start')} at the start, {r.get('loadavg_end')} at the end "
         "(a shared machine: other work runs beside it). A stale-input pause counts when the "
         "operator's own sends had no gap of the stale window (150 ms) before it; the others, in "
-        "brackets, are this machine starving the operator. A short run: `python -m "
-        "bench.bench_load --duration 15 --setups panda --loads none,all --write`.",
+        "brackets, are this machine starving the operator. `make bench` runs 60 s rows; a short "
+        "run: `python -m bench.bench_load --duration 15 --setups panda --loads none,all --write`.",
         "",
         f"| setup | load | pipeline p50 / p99 (goal p99 ≤ {g.get('pipeline_p99_ms')} ms) | "
         f"control period p50 / p99 (≤ {g.get('control_period_p99_ms')} ms) | missed deadlines "
