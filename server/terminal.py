@@ -21,7 +21,9 @@ def handle_line(line: str, session: SessionControls) -> str:
     return "E-STOP: the robot holds. Type 'clear' and Enter to clear it."
 
 
-def watch_terminal(session: SessionControls, stream: TextIO | None = None) -> threading.Thread | None:
+def watch_terminal(
+    session: SessionControls, stream: TextIO | None = None
+) -> threading.Thread | None:
     """Start thread `terminal-estop` when the server runs in an interactive terminal."""
     stream = stream or sys.stdin
     if not stream.isatty():
