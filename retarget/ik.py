@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
+from retarget import qp
 from retarget.dexterous import FingerTargets, FingertipTasks
 from retarget.transforms import mat_to_quat
 from robots.spec import ArmSpec, HandSpec
@@ -121,10 +122,15 @@ class ArmIK:
         velocities = {j: arm.max_joint_velocity for arm in self.arms for j in arm.joint_names}
         velocities.update({j: h.max_joint_velocity for h in self.hands for j in h.joint_names})
         # Passing limits= replaces mink's default, so the joint range limit is listed explicitly.
-        self.limits: list[mink.Limit] = [
-            mink.ConfigurationLimit(model),
-            mink.VelocityLimit(model, velocities),
-        ]
+        range_limit = mink.ConfigurationLimit(model)
+        velocity_limit = mink.VelocityLimit(model, velocities)
+        self.limits: list[mink.Limit] = [range_limit, velocity_limit]
+        # mink's QP with these two limits as box bounds (retarget/qp.py), where the model allows.
+        self._qp = (
+            qp.FastQP(model, range_limit, velocity_limit)
+            if solver == "daqp" and qp.supported(model)
+            else None
+        )
         if collision_pairs:
             self.limits.append(
                 mink.CollisionAvoidanceLimit(
@@ -232,13 +238,18 @@ class ArmIK:
         guard = self._guard_distance()  # carried from step to step: one evaluation per step
         try:
             for _ in range(self.max_iters):
-                v = mink.solve_ik(
-                    self.configuration,
-                    tasks,
-                    step_dt,
-                    self.solver,
-                    damping=1e-3,
-                    limits=limits,
+                v = (
+                    # limits[:2] (range, velocity) are the fast QP's box bounds.
+                    self._qp.solve(self.configuration, tasks, limits[2:], step_dt, damping=1e-3)
+                    if self._qp is not None
+                    else mink.solve_ik(
+                        self.configuration,
+                        tasks,
+                        step_dt,
+                        self.solver,
+                        damping=1e-3,
+                        limits=limits,
+                    )
                 )
                 if not np.isfinite(v).all():
                     raise IKFailed("the IK returned a non-finite velocity")

@@ -1,0 +1,37 @@
+"""retarget/qp.py solves mink's IK QP: the same velocity as `mink.solve_ik` on real hand setups."""
+
+from __future__ import annotations
+
+import mink
+import numpy as np
+import pytest
+
+from bench import dex_goals
+from retarget.synthetic_hand import synthetic_hand
+from robots.registry import get_setup
+
+
+@pytest.mark.parametrize("setup", ["kinova-allegro", "xarm7-leap"])
+def test_fast_qp_matches_mink(setup: str) -> None:
+    rig = dex_goals.Rig.build(get_setup(setup).spec)
+    ik = rig.ik
+    assert ik._qp is not None
+    ft = ik.finger_tasks[rig.hand.name]
+    rig.tick(synthetic_hand([0, 0, 0]))  # sets the arm's frame target
+    compared = 0
+    # An open hand closing into a thumb–ring pinch: posture, damping, tip, coupling, pinch and
+    # core tasks, the arm frame task, range/velocity box bounds and the collision limits' rows.
+    for k in range(40):
+        pose = synthetic_hand([0, 0, 0], pinch=min(1.0, k / 25), pinch_with="ring", curl=0.3)
+        targets = rig.dex.targets(pose)
+        ft.set_targets(targets)
+        tasks = [*ik.frame_tasks.values(), ik.posture_task, ik.damping_task, *ft.active_tasks()]
+        limits = [*ik.limits, *ft.limits()]
+        dt = ik.dt / ik.max_iters
+        v = ik._qp.solve(ik.configuration, tasks, limits[2:], dt, damping=1e-3)
+        ref = mink.solve_ik(ik.configuration, tasks, dt, "daqp", damping=1e-3, limits=limits)
+        np.testing.assert_allclose(v * dt, ref * dt, atol=1e-9)
+        compared += 1
+        rig.tick(pose)
+    assert compared == 40
+    assert ft.limits(), "the pinch never switched a collision limit on: the rows went untested"
