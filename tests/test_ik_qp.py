@@ -1,4 +1,5 @@
-"""retarget/qp.py solves mink's IK QP: the same velocity as `mink.solve_ik` on real hand setups."""
+"""retarget/qp.py and `HandTask` solve mink's IK QP: on real hand setups, the same velocity as
+`mink.solve_ik` with every fingertip, pinch-vector and core-distance task given separately."""
 
 from __future__ import annotations
 
@@ -25,13 +26,26 @@ def test_fast_qp_matches_mink(setup: str) -> None:
         pose = synthetic_hand([0, 0, 0], pinch=min(1.0, k / 25), pinch_with="ring", curl=0.3)
         targets = rig.dex.targets(pose)
         ft.set_targets(targets)
-        tasks = [*ik.frame_tasks.values(), ik.posture_task, ik.damping_task, *ft.active_tasks()]
+        common = [*ik.frame_tasks.values(), ik.posture_task, ik.damping_task]
+        tasks = [*common, *ft.active_tasks()]
+        separate = [
+            *common,
+            ft.tips_task,
+            *ft.coupling,
+            *(ft.pinch_tasks[f] for f in targets.pinch if targets.pinch[f][1] > 0),
+            *(
+                ft.core_tasks[f]
+                for f in targets.pinch
+                if targets.pinch[f][1] > 0 and f in ft.core_tasks
+            ),
+        ]
         limits = [*ik.limits, *ft.limits()]
         dt = ik.dt / ik.max_iters
         v = ik._qp.solve(ik.configuration, tasks, limits[2:], dt, damping=1e-3)
-        ref = mink.solve_ik(ik.configuration, tasks, dt, "daqp", damping=1e-3, limits=limits)
+        ref = mink.solve_ik(ik.configuration, separate, dt, "daqp", damping=1e-3, limits=limits)
         np.testing.assert_allclose(v * dt, ref * dt, atol=1e-9)
         compared += 1
         rig.tick(pose)
     assert compared == 40
+    assert ft.hand_task.active, "no pinch task was on: the stacked pinch rows went untested"
     assert ft.limits(), "the pinch never switched a collision limit on: the rows went untested"
