@@ -297,12 +297,15 @@ class DexterousRetargeter:
 
     def mapped_tips(self, joints: Array) -> Array:
         """(n_fingers, 3) per-finger scaled fingertips in the robot palm frame [m]."""
-        local = fingertips_in_wrist(joints, self.side)
-        rel = np.einsum("fij,fj->fi", self._align, local[self._tip_rows] - local[self._base_rows])
-        return np.asarray(self._bases + self.finger_scales()[:, None] * rel)
+        return self._mapped(fingertips_in_wrist(joints, self.side))
+
+    def _mapped(self, local: Array) -> Array:
+        rel = np.matmul(self._align, (local[self._tip_rows] - local[self._base_rows])[:, :, None])
+        return np.asarray(self._bases + self.finger_scales()[:, None] * rel[:, :, 0])
 
     def targets(self, joints: Array) -> FingerTargets:
-        tips = self.mapped_tips(joints)
+        local = fingertips_in_wrist(joints, self.side)
+        tips = self._mapped(local)
         if self.low_pass is not None:
             if self._filtered is None:
                 self._filtered = tips
@@ -314,26 +317,31 @@ class DexterousRetargeter:
         costs = dict.fromkeys(self.fingers, 1.0)
         if "thumb" not in by_finger:
             return FingerTargets(tips=by_finger, pinch={}, tip_costs=costs)
-        human = dict(zip(self.fingers, self.human_tips(joints), strict=True))
+        human_rows = local[self._tip_rows]
+        t = self.fingers.index("thumb")
+        human_thumb = human_rows[t]
+        # The operator's thumb–finger tip distances, and from them every pair's ramps at once.
+        d_all = np.linalg.norm(human_rows - human_thumb, axis=1)
+        oppose_all = np.clip(
+            (self.oppose_far - d_all) / (self.oppose_far - self.pinch_far), 0.0, 1.0
+        )
+        close_all = np.clip((self.pinch_far - d_all) / (self.pinch_far - self.pinch_near), 0.0, 1.0)
         thumb = by_finger["thumb"]
-        span = self.pinch_far - self.pinch_near
         thumb_shift, weight, opposition = np.zeros(3), 0.0, 0.0
-        oppose_span = self.oppose_far - self.pinch_far
         out = dict(by_finger)
-        for finger, tip in by_finger.items():
-            if finger == "thumb":
+        for i, finger in enumerate(self.fingers):
+            if i == t:
                 continue
-            d_human = float(np.linalg.norm(human[finger] - human["thumb"]))
-            opposition = max(
-                opposition, float(np.clip((self.oppose_far - d_human) / oppose_span, 0.0, 1.0))
-            )
+            d_human = float(d_all[i])
+            opposition = max(opposition, float(oppose_all[i]))
             if d_human < self.guard_on:
                 self._guarded.add(finger)
             elif d_human > self.guard_off:
                 self._guarded.discard(finger)
-            closeness = float(np.clip((self.pinch_far - d_human) / span, 0.0, 1.0))
+            closeness = float(close_all[i])
             if closeness <= 0.0:
                 continue
+            tip = tips[i]
             # DexPilot-style: the thumb → finger vector shrinks to contact as the operator's
             # tips close, about the midpoint of the two mapped tips; both tip targets move
             # with it, so the position and vector tasks agree instead of pulling apart.
@@ -343,7 +351,7 @@ class DexterousRetargeter:
             unit = gap / max(float(np.linalg.norm(gap)), 1e-9)
             v = gap * (1.0 - closeness) + closeness * self.hand.pad_contact_distance * unit
             # The pair meets where the operator's does, at the hand scale (not each finger's).
-            mid = 0.5 * self.scale * (human[finger] + human["thumb"])
+            mid = 0.5 * self.scale * (human_rows[i] + human_thumb)
             mid = (1.0 - closeness) * 0.5 * (tip + thumb) + closeness * mid
             pinch[finger] = (v, self.pinch_cost * closeness)
             # That the pads meet matters more than where: the meeting point is often beyond
@@ -659,7 +667,7 @@ class FingertipTasks:
         # switched on by `FingerTargets.guarded`; `self_collision_pairs` are always on.
         n = hand.guard_bodies
         thumb = finger_bodies(model, hand, "thumb")[:n] if "thumb" in sites else []
-        self.guard_limits: dict[str, mink.CollisionAvoidanceLimit] = {}
+        self.guard_limits: dict[str, NearCollisionLimit] = {}
         for finger in self.pinch_tasks:
             pair = (
                 _body_geoms(model, thumb),
@@ -679,6 +687,8 @@ class FingertipTasks:
             if hand.self_collision_pairs
             else []
         )
+        self.collisions = HandCollisions(model, self.fixed_limits, self.guard_limits)
+        self.collisions.set_guarded(frozenset())
         self._guarded: frozenset[str] = frozenset()
         self._pinching: set[str] = set()
         couples = [(js[-1], js[-2]) for _, js in hand.flexion_joints if len(js) >= 3]
@@ -690,7 +700,7 @@ class FingertipTasks:
 
     def _limit(
         self, model: mujoco.MjModel, pairs: list[tuple[list[int], list[int]]]
-    ) -> mink.CollisionAvoidanceLimit:
+    ) -> NearCollisionLimit:
         d = self.hand.self_collision_distance
         return NearCollisionLimit(
             model,
@@ -716,7 +726,7 @@ class FingertipTasks:
         return [self.hand_task, *self.coupling]
 
     def limits(self) -> list[mink.Limit]:
-        return [*self.fixed_limits, *(self.guard_limits[f] for f in sorted(self._guarded))]
+        return [self.collisions] if self.collisions.pairs else []
 
     def set_targets(self, targets: FingerTargets) -> None:
         for i, finger in enumerate(self.tip_fingers):
@@ -731,6 +741,7 @@ class FingertipTasks:
             if cost > 0.0:
                 self._pinching.add(finger)
         self._guarded = targets.guarded & set(self.guard_limits)
+        self.collisions.set_guarded(self._guarded)
 
     def hold(self, configuration: mink.Configuration) -> None:
         """Targets = the current fingertips (before the first operator targets arrive)."""
@@ -744,15 +755,8 @@ class FingertipTasks:
 
     def guard_distance(self, configuration: mink.Configuration) -> float:
         """The smallest signed distance [m] between the geoms of the guarded thumb–finger pairs
-        (inf when none is guarded or none is within the limits' detection distance)."""
-        m, d = configuration.model, configuration.data
-        out = np.inf
-        for finger in self._guarded:
-            limit = self.guard_limits[finger]
-            cutoff = limit.collision_detection_distance
-            for a, b in limit.geom_id_pairs:
-                out = min(out, float(mujoco.mj_geomDistance(m, d, a, b, cutoff, None)))
-        return out
+        (the detection distance when none is within it, inf when none is guarded)."""
+        return self.collisions.guarded_distance(configuration)
 
     def tip_positions(self, configuration: mink.Configuration) -> dict[str, Array]:
         """Robot fingertips in the palm-site frame [m]."""
@@ -790,6 +794,101 @@ class NearCollisionLimit(mink.CollisionAvoidanceLimit):
         if not rows:
             return mink.Constraint()
         return mink.Constraint(G=np.array(rows), h=np.array(bounds))
+
+
+class HandCollisions(mink.Limit):
+    """One hand's collision limits as one limit: the always-on pairs and the guarded thumb–finger
+    pairs of this tick, each pair as `NearCollisionLimit` builds its row. The distances are
+    measured once per configuration and shared with the IK's backtracking check
+    (`FingertipTasks.guard_distance`), which measures the configuration the next QP starts from."""
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        fixed: list[NearCollisionLimit],
+        guarded: dict[str, NearCollisionLimit],
+    ) -> None:
+        self.model = model
+        every = [*fixed, *guarded.values()]
+        if (
+            every
+            and len(
+                {
+                    (
+                        x.gain,
+                        x.minimum_distance_from_collisions,
+                        x.collision_detection_distance,
+                        x.bound_relaxation,
+                    )
+                    for x in every
+                }
+            )
+            > 1
+        ):
+            raise ValueError("HandCollisions joins limits of one gain and distances only")
+        first = every[0] if every else None
+        self.gain = first.gain if first else 0.85
+        self.min_dist = first.minimum_distance_from_collisions if first else 0.0
+        self.distmax = first.collision_detection_distance if first else 0.0
+        self.relaxation = first.bound_relaxation if first else 0.0
+        self._fixed = [tuple(p) for x in fixed for p in x.geom_id_pairs]
+        self._groups = {f: [tuple(p) for p in x.geom_id_pairs] for f, x in guarded.items()}
+        self.pairs: list[tuple[int, int]] = []  # this tick's pairs: fixed, then guarded
+        self._n_fixed = len(self._fixed)
+        self._q: Array | None = None
+        self._dist = np.zeros(0)
+        self._fromto = np.zeros((0, 6))
+        self._normal = np.zeros(3)
+        self._jac1, self._jac2 = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+
+    def set_guarded(self, fingers: frozenset[str]) -> None:
+        pairs = [*self._fixed, *(p for f in sorted(fingers) for p in self._groups[f])]
+        if pairs != self.pairs:
+            self.pairs = pairs
+            self._q = None  # the cached distances are of other pairs
+
+    def measure(self, configuration: mink.Configuration) -> tuple[Array, Array]:
+        """(distance, fromto) of every pair this tick, at this configuration (cached)."""
+        d = configuration.data
+        if self._q is not None and np.array_equal(self._q, d.qpos):
+            return self._dist, self._fromto
+        n = len(self.pairs)
+        dist, fromto = np.empty(n), np.zeros((n, 6))
+        m, distmax = self.model, self.distmax
+        for i, (g1, g2) in enumerate(self.pairs):
+            dist[i] = mujoco.mj_geomDistance(m, d, g1, g2, distmax, fromto[i])
+        self._q, self._dist, self._fromto = d.qpos.copy(), dist, fromto
+        return dist, fromto
+
+    def guarded_distance(self, configuration: mink.Configuration) -> float:
+        """The smallest distance [m] over the guarded pairs, at most the detection distance
+        (inf when no pair is guarded)."""
+        if len(self.pairs) == self._n_fixed:
+            return np.inf
+        return float(self.measure(configuration)[0][self._n_fixed :].min())
+
+    def compute_qp_inequalities(
+        self, configuration: mink.Configuration, dt: float
+    ) -> mink.Constraint:
+        if not self.pairs:
+            return mink.Constraint()
+        m, d = self.model, configuration.data
+        dist, fromto = self.measure(configuration)
+        near = np.flatnonzero(np.abs(dist - self.distmax) >= 1e-12)
+        if near.size == 0:
+            return mink.Constraint()
+        rows = np.empty((near.size, m.nv))
+        bounds = np.empty(near.size)
+        for r, i in enumerate(near):
+            g1, g2 = self.pairs[i]
+            row = compute_contact_normal_jacobian(
+                m, d, g1, g2, fromto[i], self._normal, self._jac1, self._jac2
+            )
+            di = float(dist[i])
+            # As NearCollisionLimit: −n·J Δq ≤ gain·(d − d_min)/dt (n·J reversed when inside).
+            rows[r] = -row if di >= 0 else row
+            bounds[r] = self.gain * (di - self.min_dist) / dt if di > self.min_dist else 0.0
+        return mink.Constraint(G=rows, h=bounds + self.relaxation)
 
 
 def _body_geoms(model: mujoco.MjModel, bodies: list[int]) -> list[int]:

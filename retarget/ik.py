@@ -237,7 +237,7 @@ class ArmIK:
         step_dt = self.dt / self.max_iters
         guard = self._guard_distance()  # carried from step to step: one evaluation per step
         try:
-            for _ in range(self.max_iters):
+            for i in range(self.max_iters):
                 v = (
                     # limits[:2] (range, velocity) are the fast QP's box bounds.
                     self._qp.solve(self.configuration, tasks, limits[2:], step_dt, damping=1e-3)
@@ -254,6 +254,8 @@ class ArmIK:
                 if not np.isfinite(v).all():
                     raise IKFailed("the IK returned a non-finite velocity")
                 guard = self._integrate_guarded(v, step_dt, guard)
+                if i == self.max_iters - 1:
+                    break  # the last step: nothing to decide
                 if float(np.abs(v).max()) * step_dt < self.stall_rad:
                     break  # converged as far as the limits allow: more iterations won't move it
                 if all(

@@ -97,9 +97,9 @@ class FastQP:
         for task in tasks:
             if isinstance(task, mink.DampingTask):  # J = I, e = 0
                 diag += task.cost * task.cost
-            elif isinstance(task, mink.PostureTask) and task._v_ids is None:  # J = I
+            elif isinstance(task, mink.PostureTask) and task.target_q is not None:  # J = I
                 w = task.cost * task.cost
-                e = task.compute_error(configuration)
+                e = q - task.target_q  # q ⊖ q* of hinge and slide joints
                 diag += w
                 c += task.gain * w * e
                 if task.lm_damping:

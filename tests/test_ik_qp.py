@@ -40,12 +40,20 @@ def test_fast_qp_matches_mink(setup: str) -> None:
             ),
         ]
         limits = [*ik.limits, *ft.limits()]
+        # The collision limits one per pair group, as mink builds them, for the reference.
+        one_by_one = [
+            *ik.limits,
+            *ft.fixed_limits,
+            *(ft.guard_limits[f] for f in sorted(targets.guarded)),
+        ]
         dt = ik.dt / ik.max_iters
         v = ik._qp.solve(ik.configuration, tasks, limits[2:], dt, damping=1e-3)
-        ref = mink.solve_ik(ik.configuration, separate, dt, "daqp", damping=1e-3, limits=limits)
+        ref = mink.solve_ik(ik.configuration, separate, dt, "daqp", damping=1e-3, limits=one_by_one)
         np.testing.assert_allclose(v * dt, ref * dt, atol=1e-9)
         compared += 1
         rig.tick(pose)
     assert compared == 40
     assert ft.hand_task.active, "no pinch task was on: the stacked pinch rows went untested"
-    assert ft.limits(), "the pinch never switched a collision limit on: the rows went untested"
+    assert ft.collisions.compute_qp_inequalities(ik.configuration, 0.01).G is not None, (
+        "no thumb–finger pair came within detection distance: the collision rows went untested"
+    )
