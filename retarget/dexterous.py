@@ -53,6 +53,12 @@ CHAIN = {
     "middle": (0, 10, 11, 12, 13, 14),
     "ring": (0, 15, 16, 17, 18, 19),
 }
+# [m] beyond `self_collision_distance`, how near a thumb–finger geom pair must be to get a QP row.
+# mink bounds a pair's approach in one step by gain·(d − d_min)/dt with the step Δq the unknown,
+# so a row binds only within ~0.8 mm of d_min (8 rad/s on 8 joints, 0.2 m levers, 180 steps/s,
+# gain 0.5); the 20 mm used before gave rows that never bound (the dex_goals metrics and joint
+# trajectories are the same at 20, 6, 3 and 0.5 mm), and their Jacobians cost the IK time.
+DETECTION_MARGIN = 0.003
 DEFAULT_HAND_LENGTH = 0.19  # [m] wrist → middle tip of an average adult hand, until measured
 # Base → tip lengths [m] of an average adult's fingers, until measured.
 DEFAULT_FINGER_LENGTH = {
@@ -707,7 +713,7 @@ class FingertipTasks:
             pairs,
             gain=self.collision_gain,
             minimum_distance_from_collisions=d,
-            collision_detection_distance=d + 0.02,
+            collision_detection_distance=d + DETECTION_MARGIN,
         )
 
     @property
@@ -834,6 +840,8 @@ class HandCollisions(mink.Limit):
         self._fixed = [tuple(p) for x in fixed for p in x.geom_id_pairs]
         self._groups = {f: [tuple(p) for p in x.geom_id_pairs] for f, x in guarded.items()}
         self.pairs: list[tuple[int, int]] = []  # this tick's pairs: fixed, then guarded
+        self._g = np.zeros((0, 2), dtype=int)
+        self._rsum = np.zeros(0)
         self._n_fixed = len(self._fixed)
         self._q: Array | None = None
         self._dist = np.zeros(0)
@@ -845,6 +853,10 @@ class HandCollisions(mink.Limit):
         pairs = [*self._fixed, *(p for f in sorted(fingers) for p in self._groups[f])]
         if pairs != self.pairs:
             self.pairs = pairs
+            self._g = np.array(pairs, dtype=int).reshape(-1, 2)
+            self._rsum = (
+                self.model.geom_rbound[self._g[:, 0]] + self.model.geom_rbound[self._g[:, 1]]
+            )
             self._q = None  # the cached distances are of other pairs
 
     def measure(self, configuration: mink.Configuration) -> tuple[Array, Array]:
@@ -853,9 +865,14 @@ class HandCollisions(mink.Limit):
         if self._q is not None and np.array_equal(self._q, d.qpos):
             return self._dist, self._fromto
         n = len(self.pairs)
-        dist, fromto = np.empty(n), np.zeros((n, 6))
+        dist, fromto = np.full(n, self.distmax), np.zeros((n, 6))
         m, distmax = self.model, self.distmax
-        for i, (g1, g2) in enumerate(self.pairs):
+        # Bounding spheres farther apart than the detection distance: at distmax, as
+        # mj_geomDistance would say, without calling it (most pairs, most ticks).
+        g1s, g2s = self._g[:n, 0], self._g[:n, 1]
+        gap = np.linalg.norm(d.geom_xpos[g1s] - d.geom_xpos[g2s], axis=1) - self._rsum[:n]
+        for i in np.flatnonzero(gap <= distmax):
+            g1, g2 = self.pairs[i]
             dist[i] = mujoco.mj_geomDistance(m, d, g1, g2, distmax, fromto[i])
         self._q, self._dist, self._fromto = d.qpos.copy(), dist, fromto
         return dist, fromto
