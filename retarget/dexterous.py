@@ -18,6 +18,7 @@ Fingers the robot lacks (the pinky on four-finger hands) are ignored.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mink
@@ -528,6 +529,9 @@ class JointCouplingTask(mink.Task):
         return self._J
 
 
+_YZX, _ZXY = np.array([1, 2, 0]), np.array([2, 0, 1])  # index orders of a cross product
+
+
 class HandTask(mink.Task):
     """The fingertip, pinch-vector and core-distance tasks of one hand as one stacked task whose
     rows share one set of site Jacobians (the IK's largest cost was these tasks' Jacobians, each
@@ -580,32 +584,33 @@ class HandTask(mink.Task):
         V = d.site_xpos[self._sites] - d.site_xpos[self._palm]
         jr = self._jr
         # R_pᵀ (J_i − J_p + [v_i]× J_ω,p) for every tip at once.
-        cross = V[:, [1, 2, 0], None] * jr[None, [2, 0, 1], :]
-        cross -= V[:, [2, 0, 1], None] * jr[None, [1, 2, 0], :]
+        cross = V[:, _YZX, None] * jr[_ZXY]
+        cross -= V[:, _ZXY, None] * jr[_YZX]
         tip_J = np.matmul(R.T, J - self._jp + cross)
         pos = V @ R
         tip_e = pos - self.tips.targets
+        if not self.active or self.thumb_row is None:
+            return tip_e.ravel(), tip_J.reshape(-1, tip_J.shape[-1]), self.tips.cost
         errors = [tip_e.ravel()]
         jacobians = [tip_J.reshape(-1, tip_J.shape[-1])]
         costs = [self.tips.cost]
-        if self.active and self.thumb_row is not None:
-            t = self.thumb_row
-            for f in self.active:
-                task, i = self.pinch[f], self.pinch_rows[f]
-                errors.append(pos[i] - pos[t] - task.target)
-                jacobians.append(tip_J[i] - tip_J[t])
-                costs.append(task.cost)
-            for f in self.active:
-                core = self.cores.get(f)
-                if core is None:
-                    continue
-                mujoco.mj_jacSite(m, d, self._ja, None, core._a)
-                mujoco.mj_jacSite(m, d, self._jb, None, core._b)
-                v = d.site_xpos[core._b] - d.site_xpos[core._a]
-                dist = float(np.linalg.norm(v))
-                errors.append(np.array([dist - core.distance]))
-                jacobians.append(((v / max(dist, 1e-9)) @ (self._jb - self._ja))[None, :])
-                costs.append(core.cost)
+        t = self.thumb_row
+        for f in self.active:
+            task, i = self.pinch[f], self.pinch_rows[f]
+            errors.append(pos[i] - pos[t] - task.target)
+            jacobians.append(tip_J[i] - tip_J[t])
+            costs.append(task.cost)
+        for f in self.active:
+            core = self.cores.get(f)
+            if core is None:
+                continue
+            mujoco.mj_jacSite(m, d, self._ja, None, core._a)
+            mujoco.mj_jacSite(m, d, self._jb, None, core._b)
+            v = d.site_xpos[core._b] - d.site_xpos[core._a]
+            dist = math.sqrt(float(v @ v))
+            errors.append(np.array([dist - core.distance]))
+            jacobians.append(((v / max(dist, 1e-9)) @ (self._jb - self._ja))[None, :])
+            costs.append(core.cost)
         return np.concatenate(errors), np.vstack(jacobians), np.concatenate(costs)
 
     def compute_error(self, configuration: mink.Configuration) -> Array:

@@ -16,7 +16,6 @@ Every other task and limit is taken as mink builds it (`compute_qp_residual`,
 from __future__ import annotations
 
 from collections.abc import Sequence
-from ctypes import c_int
 
 import daqp
 import mink
@@ -59,6 +58,13 @@ class FastQP:
         self._range_gain = float(configuration_limit.gain)
         self._vel_idx = np.asarray(velocity_limit.indices, dtype=int)
         self._vel = np.asarray(velocity_limit.limit, dtype=np.float64)
+        # Full-length bounds: ±INF where a joint has no range or no velocity limit.
+        g = self._range_gain
+        self._lo = np.full(nv, -INF / g)
+        self._hi = np.full(nv, INF / g)
+        self._lo[idx], self._hi[idx] = self._lower, self._upper
+        self._vmax = np.full(nv, INF)
+        self._vmax[self._vel_idx] = self._vel
         self._H = np.zeros((nv, nv))
         self._c = np.zeros(nv)
         self._diag = np.zeros(nv)
@@ -66,14 +72,9 @@ class FastQP:
     def bounds(self, q: Array, dt: float) -> tuple[Array, Array]:
         """(lower, upper) box on Δq: the range limit's gain·(q_min − q) … gain·(q_max − q)
         intersected with ±v_max·dt."""
-        lb = np.full(self.nv, -INF)
-        ub = np.full(self.nv, INF)
-        qi = q[self._range_idx]
-        lb[self._range_idx] = self._range_gain * (self._lower - qi)
-        ub[self._range_idx] = self._range_gain * (self._upper - qi)
-        vi, vmax = self._vel_idx, self._vel * dt
-        lb[vi] = np.maximum(lb[vi], -vmax)
-        ub[vi] = np.minimum(ub[vi], vmax)
+        g, vmax = self._range_gain, self._vmax * dt
+        lb = np.maximum(g * (self._lo - q), -vmax)
+        ub = np.minimum(g * (self._hi - q), vmax)
         return lb, ub
 
     def solve(
@@ -95,11 +96,13 @@ class FastQP:
         jacobians: list[Array] = []
         errors: list[Array] = []
         for task in tasks:
-            if isinstance(task, mink.DampingTask):  # J = I, e = 0
+            # Exact types (a subclass may change the error or Jacobian: the generic path).
+            kind = type(task)
+            if kind is mink.DampingTask:  # J = I, e = 0
                 diag += task.cost * task.cost
-            elif isinstance(task, mink.PostureTask) and task.target_q is not None:  # J = I
+            elif kind is mink.PostureTask and task.target_q is not None:  # type: ignore[attr-defined]
                 w = task.cost * task.cost
-                e = q - task.target_q  # q ⊖ q* of hinge and slide joints
+                e = q - task.target_q  # type: ignore[attr-defined]  # q ⊖ q*: hinge, slide
                 diag += w
                 c += task.gain * w * e
                 if task.lm_damping:
@@ -134,7 +137,7 @@ class FastQP:
         else:
             A = np.zeros((0, nv))
             bupper, blower = ub, lb
-        sense = np.zeros(bupper.shape[0], dtype=c_int)
+        sense = np.zeros(bupper.shape[0], dtype=np.intc)  # every row an inequality
         x, _, exitflag, _ = daqp.solve(H, c, A, bupper, blower, sense)
         if exitflag <= 0:
             raise mink.NoSolutionFound("daqp")
