@@ -199,6 +199,27 @@ def dexterous(n_repeat: int = 3) -> dict[str, Any]:
                     glob_ours.append(float(np.linalg.norm(ours[f] - glob[f])) * 1e3)
                     glob_base.append(float(np.linalg.norm(base[f] - glob[f])) * 1e3)
 
+    # The same ticks again, each solved `repeats` times from the same state (the retargeter's
+    # hysteresis and the IK's configuration are the same every time), taking the least CPU time:
+    # the shared machine's interference only ever adds time, so this is the cost of the work.
+    repeats = 5
+    min_cpu: list[float] = []
+    for seq in seqs.values():
+        ik = ArmIK(model, [], dt=1 / 90, hands=[hand])
+        dex = DexterousRetargeter(hand, L)
+        dex.observe(seq[0], 0.0)
+        dex.size.ready = True
+        for _ in range(n_repeat):
+            for joints in seq:
+                q0 = ik.configuration.q.copy()
+                best = np.inf
+                for _ in range(repeats):
+                    ik.configuration.update(q0)
+                    c0 = time.thread_time()
+                    ik.solve({}, {"right": dex.targets(joints)})
+                    best = min(best, time.thread_time() - c0)
+                min_cpu.append(best)
+
     def summary(errs: dict[str, list[float]]) -> dict[str, float]:
         out = {k: round(float(np.mean(v)), 1) for k, v in errs.items()}
         out["all"] = round(float(np.mean([e for v in errs.values() for e in v])), 1)
@@ -208,6 +229,7 @@ def dexterous(n_repeat: int = 3) -> dict[str, Any]:
     return {
         "allegro_retarget_ms": _pct(times),
         "allegro_retarget_cpu_ms": _pct(cpu_times),
+        "allegro_retarget_cpu_min_of_5_ms": _pct(min_cpu),
         "fingertip_error_mm_mean": {"ours": ours_s, "reference_baseline": base_s},
         "error_ratio_ours_over_baseline": round(ours_s["all"] / base_s["all"], 3),
         "error_ratio_at_hand_scale": round(float(np.mean(glob_ours) / np.mean(glob_base)), 3),

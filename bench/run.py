@@ -58,6 +58,8 @@ def machine() -> dict[str, Any]:
         "python": platform.python_version(),
         "commit": commit,
         "date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        # The machine is shared: how busy it was when the run started (1-minute average).
+        "load_average": round(os.getloadavg()[0], 1),
     }
 
 
@@ -140,7 +142,9 @@ def _setups_rows(r: dict[str, Any]) -> list[str]:
         rows += [
             "",
             f"Allegro retargeting per frame: {_pp(dex['allegro_retarget_ms'])} (goal p99 ≤ 1 ms); "
-            f"CPU time {_pp(dex.get('allegro_retarget_cpu_ms', {}))}.",
+            f"CPU time {_pp(dex.get('allegro_retarget_cpu_ms', {}))}; least CPU time of 5 "
+            f"solves of each tick from the same state (the load only adds) "
+            f"{_pp(dex.get('allegro_retarget_cpu_min_of_5_ms', {}))}.",
             "",
             "| fingertip error, mean [mm] | " + " | ".join(ours) + " |",
             "|---|" + "---|" * len(ours),
@@ -342,7 +346,8 @@ def write_doc(all_results: dict[str, Any]) -> None:
         "machine is shared and noisy: read medians and p99 together, and compare runs on one machine.",
         "",
         f"Machine: {m['cpu']}, {m['cores']} cores, {m['memory_gib']} GiB, {m['os']}, "
-        f"Python {m['python']}; commit {m['commit']}, {m['date']}.",
+        f"Python {m['python']}; commit {m['commit']}, {m['date']}"
+        f"{', load average ' + str(m['load_average']) if 'load_average' in m else ''}.",
         "",
         "## Server core (sim Panda)",
         "",
