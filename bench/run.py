@@ -128,12 +128,13 @@ def _pp(d: dict[str, Any] | None, a: str = "p50", b: str = "p99", unit: str = "m
 
 def _setups_rows(r: dict[str, Any]) -> list[str]:
     rows = [
-        "| setup | rate | control step (retarget + IK + command) | IK failures |",
-        "|---|---|---|---|",
+        "| setup | rate | control step (retarget + IK + command) | its CPU time | IK failures |",
+        "|---|---|---|---|---|",
     ]
     for name, p in r.get("pipeline", {}).items():
         rows.append(
-            f"| `{name}` | {p['rate_hz']:.0f} Hz | {_pp(p['step_ms'])} | {p['ik_failures']} |"
+            f"| `{name}` | {p['rate_hz']:.0f} Hz | {_pp(p['step_ms'])} "
+            f"| {_pp(p.get('step_cpu_ms'))} | {p['ik_failures']} |"
         )
     dex = r.get("dexterous", {})
     if dex:
