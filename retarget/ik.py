@@ -258,12 +258,14 @@ class ArmIK:
                     break  # the last step: nothing to decide
                 if float(np.abs(v).max()) * step_dt < self.stall_rad:
                     break  # converged as far as the limits allow: more iterations won't move it
+                # Fingertips first: rarely all within tolerance, and far cheaper than the SE(3)
+                # error of a frame task, which is then not computed.
                 if all(
-                    np.linalg.norm(task.compute_error(self.configuration)[:3]) < self.tolerance_m
-                    for task in self.frame_tasks.values()
-                ) and all(
                     ft.max_tip_error(self.configuration) < self.tolerance_m
                     for ft in self.finger_tasks.values()
+                ) and all(
+                    np.linalg.norm(task.compute_error(self.configuration)[:3]) < self.tolerance_m
+                    for task in self.frame_tasks.values()
                 ):
                     break
         except mink.NoSolutionFound as exc:
