@@ -14,6 +14,7 @@ LIBERO_DEFAULTS: dict[str, object] = {
     "camera_size": "256x256",
     "camera_fps": 20.0,
     "cameras": "all",
+    "camera_mesh_faces": 1500,
 }
 
 
@@ -106,6 +107,13 @@ class Settings(BaseSettings):
     camera_fps: float = Field(30.0, gt=0, le=60, description="camera frame rate [frames/s]")
     camera_quality: Literal["fast", "full"] = Field(
         "fast", description="sim rendering: fast (no MSAA/shadows/reflections/skybox) or full"
+    )
+    camera_mesh_faces: int = Field(
+        0,
+        ge=0,
+        le=10_000_000,
+        description="sim rendering: meshes over this many triangles are simplified for the "
+        "cameras (0 = as they are; software GL pays per triangle)",
     )
     stream_codec: Literal["vp8", "h264"] = Field(
         "vp8", description="preferred WebRTC codec (the other is offered too; H.264 baseline)"

@@ -324,3 +324,44 @@ async def test_page_reports_are_sanitized_and_summarized() -> None:
     assert service.summary()["viewer_codecs"] == ["VP8"]
     await service.close()
     assert service.peers == {}
+
+
+def test_render_copy_meshes_simplified_within_budget_and_look_the_same() -> None:
+    """server/cameras/lod.py: a dense mesh (a 20 k-triangle sphere) drops to ≤ the budget, every
+    index stays in its mesh, and the 64² render of it barely changes."""
+    import copy
+
+    import mujoco
+
+    from server.cameras.lod import simplify_meshes
+
+    n = 100  # a UV sphere: n × n quads
+    th, ph = np.meshgrid(np.linspace(0, np.pi, n + 1), np.linspace(0, 2 * np.pi, n + 1))
+    verts = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1) * 0.1
+    idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
+    faces = np.concatenate([np.stack([a, b, c], -1), np.stack([a, c, d], -1)]).reshape(-1, 3)
+    xml = f"""<mujoco><asset><mesh name="ball" vertex="{" ".join(map(str, verts.ravel()))}"
+      face="{" ".join(map(str, faces.ravel()))}"/></asset><worldbody>
+      <light pos="0 0 1"/><camera name="cam" pos="0 -0.5 0" xyaxes="1 0 0 0 0 1"/>
+      <geom type="mesh" mesh="ball" rgba="0.8 0.3 0.2 1"/></worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    before = int(model.mesh_facenum[0])
+    assert before > 15_000
+    small = copy.copy(model)
+    report = simplify_meshes(small, 1500)
+    after = int(small.mesh_facenum[0])
+    assert report.meshes == 1 and report.faces_before == before and report.faces_after == after
+    assert 300 <= after <= 1500, after
+    assert int(model.mesh_facenum[0]) == before  # the source model is untouched
+    used = small.mesh_face[:after]
+    assert used.min() >= 0 and used.max() < small.mesh_vertnum[0]
+    images = []
+    for m in (model, small):
+        data = mujoco.MjData(m)
+        mujoco.mj_forward(m, data)
+        with mujoco.Renderer(m, 64, 64) as r:
+            r.update_scene(data, camera="cam")
+            images.append(r.render().astype(float))
+    assert images[0].std() > 10  # the ball is in view
+    assert np.abs(images[0] - images[1]).mean() < 3.0, np.abs(images[0] - images[1]).mean()

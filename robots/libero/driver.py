@@ -48,14 +48,25 @@ def default_python() -> Path:
 CAMERA_NAMES = {"agentview": "scene", "robot0_eye_in_hand": "wrist"}
 
 
+COLLISION_GROUP = 0  # robosuite: visual geoms in group 1, collision geoms in group 0
+HIDDEN_GROUP = 3  # what MuJoCo's viewer and ours (server/geometry.py) leave out
+
+
 def scene_model(xml: str) -> mujoco.MjModel:
-    """The worker's model in our MuJoCo, its cameras renamed to ours (the qpos layout is its)."""
+    """The worker's model in our MuJoCo, its cameras renamed to ours (the qpos layout is its).
+
+    robosuite's collision geoms (group 0) move to group 3: robosuite's renderer does not draw
+    them, and every viewer of ours (cameras, twin, dashboard) hides group 3 as MuJoCo's does
+    (with them drawn, the Panda showed its coloured collision shapes and cost twice the geoms).
+    """
     spec = mujoco.MjSpec.from_string(xml)
     for theirs, ours in CAMERA_NAMES.items():
         spec.camera(theirs).name = ours
     spec.visual.global_.offwidth = max(spec.visual.global_.offwidth, 1280)
     spec.visual.global_.offheight = max(spec.visual.global_.offheight, 960)
-    return spec.compile()
+    model = spec.compile()
+    model.geom_group[model.geom_group == COLLISION_GROUP] = HIDDEN_GROUP
+    return model
 
 
 @dataclass(frozen=True)

@@ -103,6 +103,7 @@ def build_cameras(settings: Settings, robot: RobotInfo) -> dict[str, LiveCamera]
                 height=height,
                 fps=settings.camera_fps,
                 quality=settings.camera_quality,
+                mesh_faces=settings.camera_mesh_faces,
             ):
                 cameras[cam.name] = cam
     for name, device in parse_devices(settings.camera_devices):

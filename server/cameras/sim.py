@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 
 from server.cameras.base import CameraStats
+from server.cameras.lod import LodReport, simplify_meshes
 from server.recording.cameras import CameraFrame
 from server.slots import LatestSlot
 
@@ -79,8 +80,12 @@ class SimRenderThread:
         fps: float,
         quality: str = "fast",
         always_on: bool = False,
+        mesh_faces: int = 0,
     ) -> None:
         self._model_src = model
+        self.mesh_faces = mesh_faces  # > 0: meshes simplified to this many triangles (lod.py)
+        self.lod: LodReport | None = None
+        self._prepared: mujoco.MjModel | Exception | None = None  # the render copy (start())
         self._qpos = qpos
         self.fps = fps
         self.quality = quality
@@ -108,6 +113,14 @@ class SimRenderThread:
     def start(self) -> None:
         if self._thread is not None:
             return
+        if self._prepared is None:
+            # The model copy (and its mesh simplification, ~1 s of CPU once) here, at start-up,
+            # not in the nice render thread: there it would compete with the first seconds of
+            # teleop for the GIL, and take a minute at nice 10 on a busy machine.
+            try:
+                self._prepared = self._setup()
+            except Exception as exc:  # reported by the thread, like a missing GL context
+                self._prepared = exc
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="sim-render", daemon=True)
         self._thread.start()
@@ -122,7 +135,8 @@ class SimRenderThread:
     # -- the render thread ---------------------------------------------------------------------
     def _setup(
         self,
-    ) -> tuple[mujoco.MjModel, mujoco.MjData, dict[tuple[int, int], mujoco.Renderer]]:
+    ) -> mujoco.MjModel:
+        """Our copy of the model, with the render settings (and simplified meshes)."""
         model = copy.copy(self._model_src)  # vis settings changed on our copy only
         width = max(c.width for c in self.cameras)
         height = max(c.height for c in self.cameras)
@@ -131,22 +145,39 @@ class SimRenderThread:
         if self.quality == "fast":
             model.vis.quality.offsamples = 0
             model.vis.quality.shadowsize = 0
+        if self.mesh_faces > 0:
+            self.lod = simplify_meshes(model, self.mesh_faces)
+            log.info(
+                "sim cameras: %d meshes simplified to <= %d triangles (%d -> %d triangles)",
+                self.lod.meshes,
+                self.mesh_faces,
+                self.lod.faces_before,
+                self.lod.faces_after,
+            )
         if model.nlight == 0:  # a scene without lights (stretch) would render nearly black
             model.vis.headlight.active = 1
             model.vis.headlight.ambient[:] = 0.35
             model.vis.headlight.diffuse[:] = 0.65
+        return model
+
+    def _renderers(
+        self, model: mujoco.MjModel
+    ) -> tuple[mujoco.MjData, dict[tuple[int, int], mujoco.Renderer]]:
         data = mujoco.MjData(model)
         renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         for c in self.cameras:
             size = (c.width, c.height)
             if size not in renderers:
                 renderers[size] = mujoco.Renderer(model, height=c.height, width=c.width)
-        return model, data, renderers
+        return data, renderers
 
     def _run(self) -> None:
-        lower_priority()  # before the GL context: llvmpipe's own threads inherit it
         try:
-            model, data, renderers = self._setup()
+            model = self._prepared
+            if not isinstance(model, mujoco.MjModel):
+                raise RuntimeError(f"cannot copy the model: {model}")
+            lower_priority()  # before the GL context: llvmpipe's own threads inherit it
+            data, renderers = self._renderers(model)
         except Exception as exc:  # no GL: cameras show "no signal", the rest goes on
             self.error = f"sim cameras unavailable: cannot create a GL context ({exc})"
             log.error("%s; set MUJOCO_GL=egl or osmesa", self.error)
@@ -241,6 +272,9 @@ def build_sim_cameras(
     fps: float,
     quality: str = "fast",
     always_on: bool = False,
+    mesh_faces: int = 0,
 ) -> list[SimCamera]:
-    thread = SimRenderThread(model, qpos, fps=fps, quality=quality, always_on=always_on)
+    thread = SimRenderThread(
+        model, qpos, fps=fps, quality=quality, always_on=always_on, mesh_faces=mesh_faces
+    )
     return [thread.add(n, width=width, height=height) for n in names]
