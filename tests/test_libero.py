@@ -3,13 +3,18 @@ and a killed worker being a fault (docs/libero.md). Needs `.venv-libero` (`make 
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import signal
+import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
+import av
 import httpx
 import numpy as np
 import pyarrow.parquet as pq
@@ -22,7 +27,7 @@ from robots.libero.tasks import PAPER_TASKS, UnknownTask, catalog, resolve_task
 from robots.spec import EndEffectorPose, RobotCommand
 from server.recording.check import check_dataset
 from server.recording.layout import EPISODES_PATH
-from server.recording.replay import libero_step_actions, replay_libero_episode
+from server.recording.replay import libero_step_actions
 from tests.conftest import RunningServer, start_server
 from tests.setup_helpers import FORWARD, LEFT, LOADED_MACHINE, UP, start_operator, wait_for
 
@@ -196,11 +201,22 @@ def _ee(server: RunningServer) -> np.ndarray:
     return np.array(server.status()["robot"]["end_effectors"]["right"]["position"])
 
 
-def test_scripted_operator_closes_the_drawer(server: RunningServer, workdir: Path) -> None:
+def _block_mean(rgb: np.ndarray, size: int = 32) -> np.ndarray:
+    h, w, _ = rgb.shape
+    return rgb.reshape(size, h // size, size, w // size, 3).mean(axis=(1, 3))
+
+
+def _corr(a: np.ndarray, b: np.ndarray) -> float:
+    a, b = a - a.mean(), b - b.mean()
+    return float((a * b).sum() / np.sqrt((a * a).sum() * (b * b).sum()))
+
+
+@pytest.fixture(scope="module")
+def drawer_episode(server: RunningServer, workdir: Path) -> dict[str, Any]:
+    """The scripted operator closes the top drawer over /ws while recording (one episode that
+    the tests below check, and replay through the CLI)."""
     status = server.status()
     robot = status["robot"]
-    assert robot["backend"] == "libero" and robot["task"]["name"] == DRAWER_TASK
-    assert robot["task"]["success"] is False
     drawer = np.array(robot["task"]["objects"][DRAWER])
     streamer = start_operator(server)
     r = server.post("/api/recording/start", {"task": robot["task"]["language"]})
@@ -228,13 +244,21 @@ def test_scripted_operator_closes_the_drawer(server: RunningServer, workdir: Pat
             server.status()["robot"]
         )
         task = server.status()["robot"]["task"]
-        assert task["success_step"] > 0
         # Success ends the episode (kept, after a 0.5 s tail), with `next.success` per frame.
         assert wait_for(lambda: not server.status()["recording"]["active"], timeout=5)
     finally:
         streamer.stop()
     dataset = workdir / "dataset"
     assert wait_for(lambda: check_dataset(dataset) == [], timeout=5), check_dataset(dataset)
+    return {"dataset": dataset, "start": robot, "task": task}
+
+
+def test_scripted_operator_closes_the_drawer(drawer_episode: dict[str, Any]) -> None:
+    robot, task = drawer_episode["start"], drawer_episode["task"]
+    assert robot["backend"] == "libero" and robot["task"]["name"] == DRAWER_TASK
+    assert robot["task"]["success"] is False
+    assert task["success"] is True and task["success_step"] > 0
+    dataset = drawer_episode["dataset"]
     info = json.loads((dataset / "meta" / "info.json").read_text())
     assert info["total_episodes"] == 1
     assert info["features"]["next.success"]["dtype"] == "bool"
@@ -263,20 +287,72 @@ def test_scripted_operator_closes_the_drawer(server: RunningServer, workdir: Pat
     assert 0.3 * 20 <= tail <= 1.0 * 20, tail  # ended ~0.5 s after success (20 fps)
     episodes = pq.read_table(dataset / EPISODES_PATH)
     assert episodes["success"].to_pylist() == [True]  # stored with the episode
-    # `xrteach replay`: the recorded actions, stepped open-loop in a new worker from the init
-    # state the episode started from, close the drawer too, near the same step.
     init = table["observation.libero.init_state"].to_pylist()
     steps = np.array(table["observation.libero.step"].to_pylist())
     assert len(set(init)) == 1 and init[0] >= 0 and (np.diff(steps) >= 0).all()
     applied = np.array(table["observation.libero.applied_action"].to_pylist())
     assert applied.shape == (len(table), 7) and np.abs(applied[:, :3]).max() > 0.2
-    report = replay_libero_episode(dataset, 0)
+
+
+def test_recorded_images_have_the_public_datasets_orientation(
+    drawer_episode: dict[str, Any],
+) -> None:
+    """The public LIBERO datasets store robosuite's raw render rotated by 180° (docs/libero.md);
+    the recorded agentview of the episode's init state matches robosuite's own render of it, so
+    turned, and
+    none of the other three layouts (tests/data/make_libero_reference.py wrote the reference)."""
+    table = pq.read_table(next((drawer_episode["dataset"] / "data").rglob("*.parquet")))
+    init = int(table["observation.libero.init_state"][0].as_py())
+    refs = np.load(Path(__file__).parent / "data" / "libero_90_0_agentview_raw.npy")
+    assert init < len(refs), f"init state {init}: add it to tests/data/make_libero_reference.py"
+    raw = refs[init].astype(float)
+    public = raw[::-1, ::-1]
+    video = next((drawer_episode["dataset"] / "videos" / "observation.images.image").rglob("*.mp4"))
+    with av.open(str(video)) as container:  # the first rendered frame (before the arm moved)
+        decoded = itertools.islice(container.decode(video=0), 8)
+        frames = [f.to_ndarray(format="rgb24") for f in decoded]
+    first = next((f for f in frames if f.std() > 10), None)
+    assert first is not None, [float(f.std()) for f in frames]
+    ours = _block_mean(first.astype(float))
+    layouts = {
+        "public (raw turned 180°)": public,
+        "raw robosuite (upside down)": raw,
+        "true view (our renderer)": raw[::-1],
+        "true view, 180°": raw[:, ::-1],
+    }
+    corr = {name: round(_corr(ours, ref), 3) for name, ref in layouts.items()}
+    best, *others = corr.values()
+    assert best > 0.8 and best - max(others) > 0.2, corr
+    # What that means on the image: the Panda (far side of the table from the agentview camera)
+    # is in the top rows, the cabinet (left of the true view) on the right half.
+
+
+def test_xrteach_replay_cli_reproduces_the_recorded_success(
+    drawer_episode: dict[str, Any],
+) -> None:
+    """`xrteach replay DIR --episode 0 --json` as a user runs it: the recorded actions, stepped
+    open-loop in a new worker from the episode's init state, close the drawer too (exit 0)."""
+    dataset = drawer_episode["dataset"]
+    done = subprocess.run(
+        [sys.executable, "-m", "server.cli", "replay", str(dataset), "--episode", "0", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=180,
+        cwd=Path(__file__).resolve().parent.parent,
+        env={**os.environ, "XDG_CONFIG_HOME": str(dataset.parent / "config")},
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    report = json.loads(done.stdout)
+    table = pq.read_table(next((dataset / "data").rglob("*.parquet")))
+    steps = np.array(table["observation.libero.step"].to_pylist())
     # Every step the recording caught is replayed with the action the worker applied.
-    assert report.exact_steps == len(set(steps.tolist()) - {0}), report
-    assert report.recorded_success and report.success, report
-    assert report.task == DRAWER_TASK and report.init_state == init[0]
-    assert report.steps == steps[-1] and report.held_steps == steps[0]
-    assert abs(report.success_step - report.recorded_success_step) <= 10, report
+    assert report["exact_steps"] == len(set(steps.tolist()) - {0}), report
+    assert report["recorded_success"] and report["success"], report
+    init = table["observation.libero.init_state"].to_pylist()
+    assert report["task"] == DRAWER_TASK and report["init_state"] == init[0]
+    assert report["steps"] == steps[-1] and report["held_steps"] == steps[0]
+    assert report["frames"] == len(table)
+    assert abs(report["success_step"] - report["recorded_success_step"]) <= 10, report
 
 
 def _worker_pids(server: RunningServer) -> list[int]:

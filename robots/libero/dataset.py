@@ -24,6 +24,17 @@ IMAGE_KEYS = {"scene": "observation.images.image", "wrist": "observation.images.
 IMAGE_SIZE = (256, 256)  # (height, width) of LeRobot's LIBERO images
 
 
+def public_image(rgb: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:
+    """A camera frame of ours laid out as the public LIBERO datasets store theirs.
+
+    Our renderer gives the true camera view (row 0 at the top). robosuite's raw render, what
+    LIBERO's environment returns, has OpenGL's row order: the true view flipped upside down.
+    The public datasets (OpenVLA's regenerated LIBERO RLDS, and the LeRobot datasets made from
+    them) rotate that raw render by 180° — which leaves the true view mirrored left-right. So
+    that is what we store (docs/libero.md, "Image orientation")."""
+    return np.ascontiguousarray(rgb[:, ::-1])
+
+
 def quat_to_axis_angle(wxyz: npt.ArrayLike) -> Array:
     """robosuite's `quat2axisangle` (angle 2·acos(w), so in [0, 2π): no flip near π)."""
     w, x, y, z = (float(v) for v in np.asarray(wxyz, dtype=np.float64))

@@ -139,17 +139,19 @@ class Worker:
         """Step recorded OSC actions open-loop from an init state, as fast as it goes.
 
         Answers `replayed` (success, success_step); then a fresh episode starts from the next
-        init state. Progress messages every 20 steps keep the server's watchdog quiet.
+        init state. A progress message every 0.25 s keeps the server's watchdog (2 s) quiet
+        however slow the steps are (a busy machine).
         """
         self.reset(init_index)
         success_step = -1
-        t0 = time.monotonic()
+        t0 = last_progress = time.monotonic()
         for i, action in enumerate(np.asarray(actions, dtype=np.float64).reshape(-1, 7)):
             self.obs, _r, _d, _info = self.env.step(action)
             if success_step < 0 and bool(self.env.check_success()):
                 success_step = i + 1
-            if i % 20 == 19:
+            if time.monotonic() - last_progress > 0.25:
                 wire.send(self.sock, {"type": "progress", "step": i + 1})
+                last_progress = time.monotonic()
         wire.send(
             self.sock,
             {

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 
 from retarget.controller import VALUE_NAMES
@@ -87,6 +88,16 @@ def camera_key(camera: str, layout: str = "joints") -> str:
         if camera in IMAGE_KEYS:
             return IMAGE_KEYS[camera]
     return VIDEO_PREFIX + camera
+
+
+def camera_image(rgb: np.ndarray, layout: str = "joints") -> np.ndarray:
+    """A camera frame as the layout stores it: as rendered, except on the LIBERO layout, whose
+    images follow the public LIBERO datasets' orientation (robots/libero/dataset.py)."""
+    if layout == "libero":
+        from robots.libero.dataset import public_image
+
+        return public_image(rgb)
+    return rgb
 
 
 def build_features(

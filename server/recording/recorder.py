@@ -31,6 +31,7 @@ from server.recording.features import (
     TELEOP_STATES,
     VideoOptions,
     build_features,
+    camera_image,
     camera_key,
 )
 from server.session import SessionControls, SessionError
@@ -404,7 +405,9 @@ class Recorder:
                 )
                 values[f"observation.camera_time.{name}"] = 0.0
             else:
-                images[camera_key(name, self.spec.dataset_layout)] = frame_c.rgb
+                images[camera_key(name, self.spec.dataset_layout)] = camera_image(
+                    frame_c.rgb, self.spec.dataset_layout
+                )
                 values[f"observation.camera_time.{name}"] = to_unix + frame_c.t_capture_ns / 1e9
         return values, images
 
