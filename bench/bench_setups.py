@@ -238,14 +238,32 @@ def dexterous(n_repeat: int = 3) -> dict[str, Any]:
 
 
 # -- the control pipeline ---------------------------------------------------------------------------
+def pipeline_frame(spec: Any, k: int) -> Any:
+    """Tick k's hand frame of the pipeline benchmark: the right hand on a slow loop (both hands
+    on a two-armed setup), received now."""
+    from server.control import ReceivedFrame
+    from server.protocol import decode_frame, encode_frame
+
+    two = len(spec.arms) == 2
+    t = k / spec.control_rate_hz
+    w = 2 * np.pi * 0.5 * t
+    right = np.array([0.2 + 0.05 * np.sin(w), 1.2 + 0.04 * np.sin(2 * w), -0.35 - 0.05 * np.cos(w)])
+    q = quat_from_axis_angle([0, 1, 0], 0.3 * np.sin(w))
+    a = 0.5 - 0.5 * np.cos(w)
+    rh = synthetic_hand(right, q, curl=a if spec.hands else 0.0, pinch=1 - a)
+    lh = synthetic_hand(right * [-1, 1, 1], side="left") if two else None
+    data = encode_frame(seq=k + 1, t_ms=t * 1e3, head=head_pose(), right_hand=rh, left_hand=lh)
+    now = time.monotonic_ns()
+    return ReceivedFrame(decode_frame(data), now, now)
+
+
 def pipeline(setup_name: str, duration_s: float = 2.0, **settings_extra: Any) -> dict[str, Any]:
     """`ControlLoop.step` (retarget + IK + command) at the setup's rate, with the sim running
     (libero: the worker; `settings_extra` e.g. libero_task="libero_90/0")."""
     from robots.base import DriverRequest
     from robots.registry import get_setup
     from server.config import Settings
-    from server.control import ControlLoop, ReceivedFrame
-    from server.protocol import decode_frame, encode_frame
+    from server.control import ControlLoop
     from server.session import Session
     from server.slots import LatestSlot
     from server.telemetry import Telemetry
@@ -256,22 +274,10 @@ def pipeline(setup_name: str, duration_s: float = 2.0, **settings_extra: Any) ->
     spec = robot.spec
     session = Session()
     loop = ControlLoop(robot, session, LatestSlot(), Telemetry(), settings)
-    two = len(spec.arms) == 2
     period = 1.0 / spec.control_rate_hz
 
-    def frame(k: int) -> ReceivedFrame:
-        t = k * period
-        w = 2 * np.pi * 0.5 * t
-        right = np.array(
-            [0.2 + 0.05 * np.sin(w), 1.2 + 0.04 * np.sin(2 * w), -0.35 - 0.05 * np.cos(w)]
-        )
-        q = quat_from_axis_angle([0, 1, 0], 0.3 * np.sin(w))
-        a = 0.5 - 0.5 * np.cos(w)
-        rh = synthetic_hand(right, q, curl=a if spec.hands else 0.0, pinch=1 - a)
-        lh = synthetic_hand(right * [-1, 1, 1], side="left") if two else None
-        data = encode_frame(seq=k + 1, t_ms=t * 1e3, head=head_pose(), right_hand=rh, left_hand=lh)
-        now = time.monotonic_ns()
-        return ReceivedFrame(decode_frame(data), now, now)
+    def frame(k: int) -> Any:
+        return pipeline_frame(spec, k)
 
     robot.start()
     try:

@@ -310,20 +310,75 @@ def _franka_rows(r: dict[str, Any]) -> list[str]:
 
 
 def _libero_rows(r: dict[str, Any]) -> list[str]:
+    tasks = r.get("tasks", r)  # (results of before the cameras' rows: the tasks only)
     rows = [
+        f"Per task, {r.get('run_s', '?')} s at once as the server runs them: the control loop at "
+        "20 Hz, the worker, both sim cameras read by a viewer, the twin's pose stream. Camera "
+        "fps = distinct frames per 1 s window (p50, min); render = both cameras, 256², once "
+        "with the scene's meshes as they are and once simplified (`--camera-mesh-faces`): the "
+        "process's CPU time (whatever the load) and the wall time it took. Load average "
+        f"{r.get('load_before', '?')} before, {r.get('load_after', '?')} after (2 cores).",
+        "",
         "| task | launch | env.step | command → state | steps/s | control step "
-        "| render 2 cams | fps per camera |",
-        "|---|---|---|---|---|---|---|---|",
+        "| camera fps scene / wrist | render 2 cams full → simplified | twin |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for key, t in r.items():
+    for key, t in tasks.items():
         c = t.get("control_step_ms", {})
+        fps = t.get("camera_fps", {})
+        cost = t.get("render_cost", {})
+        full, simple = cost.get("full", {}), cost.get("simplified", {})
+        twin = t.get("twin", {})
         rows.append(
             f"| `{key}` {t['language']} | {t['launch_s']} s | p50 {t['step_ms_p50']} / p99 "
             f"{t['step_ms_p99']} ms | p50 {t['round_trip_ms_p50']} / p99 {t['round_trip_ms_p99']} ms "
-            f"| {t['steps_per_s']} | {_pp(c)} | {t['render_size']}: p50 "
-            f"{t['render_two_cameras_ms_p50']} / p99 {t['render_two_cameras_ms_p99']} ms "
-            f"| {t['camera_fps_each']} |"
+            f"| {t['steps_per_s']} | {_pp(c)} "
+            f"| {fps.get('scene', {}).get('p50')} (min {fps.get('scene', {}).get('min')}) / "
+            f"{fps.get('wrist', {}).get('p50')} (min {fps.get('wrist', {}).get('min')}) "
+            f"| {full.get('triangles')} → {simple.get('triangles')} triangles: CPU "
+            f"{full.get('two_cameras_cpu_ms_p50')} → {simple.get('two_cameras_cpu_ms_p50')} ms, "
+            f"wall {full.get('two_cameras_ms_p50')} → {simple.get('two_cameras_ms_p50')} ms "
+            f"| {twin.get('messages_per_s')} msg/s, {twin.get('bytes_per_s')} B/s, GLB "
+            f"{twin.get('glb_mb')} MB |"
         )
+    sampled = r.get("sampled", {})
+    if sampled:
+        rows += [
+            "",
+            "One task of every other suite, the render cost alone (its first init state):",
+            "",
+            "| task | triangles full → simplified | render 2 cams p50 full → simplified: CPU; wall |",
+            "|---|---|---|",
+        ]
+        for key, t in sampled.items():
+            rows.append(
+                f"| `{key}` {t['language']} | {t['full']['triangles']} → "
+                f"{t['simplified']['triangles']} | {t['full'].get('two_cameras_cpu_ms_p50')} → "
+                f"{t['simplified'].get('two_cameras_cpu_ms_p50')} ms; "
+                f"{t['full']['two_cameras_ms_p50']} → {t['simplified']['two_cameras_ms_p50']} ms |"
+            )
+    webrtc = r.get("webrtc", {})
+    if webrtc:
+        rows += [
+            "",
+            "Over WebRTC (a real server, `--robot libero --cameras all`, an operator driving, one "
+            "aiortc viewer; loopback-only namespace):",
+            "",
+            "| task | received fps scene / wrist | capture → decode p50 / p95 | control tick "
+            "period (frame-driven) | missed deadlines |",
+            "|---|---|---|---|---|",
+        ]
+        for key, w in webrtc.items():
+            if "received" not in w:
+                rows.append(f"| `{key}` | {w.get('skipped') or 'failed'} | | | |")
+                continue
+            got = w["received"]
+            sc, wr = got.get("scene", {}), got.get("wrist", {})
+            rows.append(
+                f"| `{key}` | {sc.get('fps')} / {wr.get('fps')} | {sc.get('latency_p50_ms')} / "
+                f"{sc.get('latency_p95_ms')} ms (scene) | {_pp(w.get('control_period_ms'))} "
+                f"| {w.get('deadline_misses')} |"
+            )
     return rows
 
 
