@@ -199,6 +199,27 @@ def dexterous(n_repeat: int = 3) -> dict[str, Any]:
                     glob_ours.append(float(np.linalg.norm(ours[f] - glob[f])) * 1e3)
                     glob_base.append(float(np.linalg.norm(base[f] - glob[f])) * 1e3)
 
+    # The same ticks again, each solved `repeats` times from the same state (the retargeter's
+    # hysteresis and the IK's configuration are the same every time), taking the least CPU time:
+    # the shared machine's interference only ever adds time, so this is the cost of the work.
+    repeats = 5
+    min_cpu: list[float] = []
+    for seq in seqs.values():
+        ik = ArmIK(model, [], dt=1 / 90, hands=[hand])
+        dex = DexterousRetargeter(hand, L)
+        dex.observe(seq[0], 0.0)
+        dex.size.ready = True
+        for _ in range(n_repeat):
+            for joints in seq:
+                q0 = ik.configuration.q.copy()
+                best = np.inf
+                for _ in range(repeats):
+                    ik.configuration.update(q0)
+                    c0 = time.thread_time()
+                    ik.solve({}, {"right": dex.targets(joints)})
+                    best = min(best, time.thread_time() - c0)
+                min_cpu.append(best)
+
     def summary(errs: dict[str, list[float]]) -> dict[str, float]:
         out = {k: round(float(np.mean(v)), 1) for k, v in errs.items()}
         out["all"] = round(float(np.mean([e for v in errs.values() for e in v])), 1)
@@ -208,6 +229,7 @@ def dexterous(n_repeat: int = 3) -> dict[str, Any]:
     return {
         "allegro_retarget_ms": _pct(times),
         "allegro_retarget_cpu_ms": _pct(cpu_times),
+        "allegro_retarget_cpu_min_of_5_ms": _pct(min_cpu),
         "fingertip_error_mm_mean": {"ours": ours_s, "reference_baseline": base_s},
         "error_ratio_ours_over_baseline": round(ours_s["all"] / base_s["all"], 3),
         "error_ratio_at_hand_scale": round(float(np.mean(glob_ours) / np.mean(glob_base)), 3),
@@ -216,14 +238,32 @@ def dexterous(n_repeat: int = 3) -> dict[str, Any]:
 
 
 # -- the control pipeline ---------------------------------------------------------------------------
+def pipeline_frame(spec: Any, k: int) -> Any:
+    """Tick k's hand frame of the pipeline benchmark: the right hand on a slow loop (both hands
+    on a two-armed setup), received now."""
+    from server.control import ReceivedFrame
+    from server.protocol import decode_frame, encode_frame
+
+    two = len(spec.arms) == 2
+    t = k / spec.control_rate_hz
+    w = 2 * np.pi * 0.5 * t
+    right = np.array([0.2 + 0.05 * np.sin(w), 1.2 + 0.04 * np.sin(2 * w), -0.35 - 0.05 * np.cos(w)])
+    q = quat_from_axis_angle([0, 1, 0], 0.3 * np.sin(w))
+    a = 0.5 - 0.5 * np.cos(w)
+    rh = synthetic_hand(right, q, curl=a if spec.hands else 0.0, pinch=1 - a)
+    lh = synthetic_hand(right * [-1, 1, 1], side="left") if two else None
+    data = encode_frame(seq=k + 1, t_ms=t * 1e3, head=head_pose(), right_hand=rh, left_hand=lh)
+    now = time.monotonic_ns()
+    return ReceivedFrame(decode_frame(data), now, now)
+
+
 def pipeline(setup_name: str, duration_s: float = 2.0, **settings_extra: Any) -> dict[str, Any]:
     """`ControlLoop.step` (retarget + IK + command) at the setup's rate, with the sim running
     (libero: the worker; `settings_extra` e.g. libero_task="libero_90/0")."""
     from robots.base import DriverRequest
     from robots.registry import get_setup
     from server.config import Settings
-    from server.control import ControlLoop, ReceivedFrame
-    from server.protocol import decode_frame, encode_frame
+    from server.control import ControlLoop
     from server.session import Session
     from server.slots import LatestSlot
     from server.telemetry import Telemetry
@@ -234,22 +274,10 @@ def pipeline(setup_name: str, duration_s: float = 2.0, **settings_extra: Any) ->
     spec = robot.spec
     session = Session()
     loop = ControlLoop(robot, session, LatestSlot(), Telemetry(), settings)
-    two = len(spec.arms) == 2
     period = 1.0 / spec.control_rate_hz
 
-    def frame(k: int) -> ReceivedFrame:
-        t = k * period
-        w = 2 * np.pi * 0.5 * t
-        right = np.array(
-            [0.2 + 0.05 * np.sin(w), 1.2 + 0.04 * np.sin(2 * w), -0.35 - 0.05 * np.cos(w)]
-        )
-        q = quat_from_axis_angle([0, 1, 0], 0.3 * np.sin(w))
-        a = 0.5 - 0.5 * np.cos(w)
-        rh = synthetic_hand(right, q, curl=a if spec.hands else 0.0, pinch=1 - a)
-        lh = synthetic_hand(right * [-1, 1, 1], side="left") if two else None
-        data = encode_frame(seq=k + 1, t_ms=t * 1e3, head=head_pose(), right_hand=rh, left_hand=lh)
-        now = time.monotonic_ns()
-        return ReceivedFrame(decode_frame(data), now, now)
+    def frame(k: int) -> Any:
+        return pipeline_frame(spec, k)
 
     robot.start()
     try:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Request
 
 from server.messages import (
     ConfirmBody,
@@ -43,8 +45,16 @@ def status(request: Request) -> Status:
     summary="Percentiles of every pipeline stage and of the control loop",
     response_model=TelemetryReply,
 )
-def telemetry(request: Request) -> TelemetryReply:
-    return TelemetryReply.model_validate(_runtime(request).telemetry.detail())
+def telemetry(
+    request: Request,
+    since_tick: Annotated[int | None, Query(ge=0)] = None,
+    since_frame: Annotated[int | None, Query(ge=0)] = None,
+) -> TelemetryReply:
+    """`since_tick` / `since_frame`: only the samples after an earlier reply's
+    `control.ticks` / `control.frames_commanded` (a benchmark's window)."""
+    return TelemetryReply.model_validate(
+        _runtime(request).telemetry.detail(since_tick, since_frame)
+    )
 
 
 @router.post("/teleop/engage", summary="Start following the operator's hands (re-anchors)")

@@ -14,6 +14,7 @@ LIBERO_DEFAULTS: dict[str, object] = {
     "camera_size": "256x256",
     "camera_fps": 20.0,
     "cameras": "all",
+    "camera_mesh_faces": 1500,
 }
 
 
@@ -63,6 +64,10 @@ class Settings(BaseSettings):
     xarm_max_joint_speed: float = Field(
         2.0, gt=0, le=3.1416, description="xArm: streamed joint targets move at most this [rad/s]"
     )
+    core: Literal["process", "thread"] = Field(
+        "process",
+        description="run control loop, session and robot in their own process (or a thread)",
+    )
     home_speed: float = Field(
         0.3, gt=0.0, le=1.0, description="joint speed of the Home motion [rad/s]"
     )
@@ -102,6 +107,13 @@ class Settings(BaseSettings):
     camera_fps: float = Field(30.0, gt=0, le=60, description="camera frame rate [frames/s]")
     camera_quality: Literal["fast", "full"] = Field(
         "fast", description="sim rendering: fast (no MSAA/shadows/reflections/skybox) or full"
+    )
+    camera_mesh_faces: int = Field(
+        0,
+        ge=0,
+        le=10_000_000,
+        description="sim rendering: meshes over this many triangles are simplified for the "
+        "cameras (0 = as they are; software GL pays per triangle)",
     )
     stream_codec: Literal["vp8", "h264"] = Field(
         "vp8", description="preferred WebRTC codec (the other is offered too; H.264 baseline)"

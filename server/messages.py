@@ -406,11 +406,20 @@ class RecordingStatus(Model):
     error: str | None
 
 
+class CoreInfo(Model):
+    """Where the control core runs (docs/architecture.md)."""
+
+    mode: Literal["process", "thread"]
+    alive: bool
+    pid: int | None = None
+
+
 class ControlStatus(Model):
     rate_hz: float
     ik_failures: int
     deadline_misses: int
     last_error: str | None
+    core: CoreInfo | None = None
 
 
 class ServerInfo(Model):
@@ -605,7 +614,7 @@ class StopBody(Model):
 
 
 class Percentiles(Model):
-    """One measured quantity over the last samples (up to 4096) [ms]."""
+    """One measured quantity over its newest samples (at most its ring's size) [ms]."""
 
     n: int
     p50: float
@@ -628,6 +637,7 @@ class ControlTelemetry(Model):
     frames_commanded: int
     period_ms: Percentiles  # control period
     work_ms: Percentiles  # work per tick
+    estop_ms: Percentiles  # e-stop request → the robot's halt returned
 
 
 class TelemetryReply(Model):

@@ -6,13 +6,13 @@ import sys
 import threading
 from typing import TextIO
 
-from server.session import Session
+from server.session import SessionControls
 from server.worker import Worker
 
 HELP = "Terminal: press Enter for an E-STOP; type 'clear' and Enter to clear it."
 
 
-def handle_line(line: str, session: Session) -> str:
+def handle_line(line: str, session: SessionControls) -> str:
     """Act on one typed line; returns what to print."""
     word = line.strip().lower()
     if word in ("clear", "c"):
@@ -22,7 +22,7 @@ def handle_line(line: str, session: Session) -> str:
     return "E-STOP: the robot holds. Type 'clear' and Enter to clear it."
 
 
-def watch_terminal(session: Session, stream: TextIO | None = None) -> Worker | None:
+def watch_terminal(session: SessionControls, stream: TextIO | None = None) -> Worker | None:
     """Start thread `terminal-estop` when the server runs in an interactive terminal.
 
     It blocks reading the terminal, so it ends with the process (a daemon), not on a stop.

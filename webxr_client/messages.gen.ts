@@ -234,6 +234,18 @@ export interface ControlStatus {
   ik_failures: number;
   deadline_misses: number;
   last_error: string | null;
+  core?: CoreInfo | null;
+}
+/**
+ * Where the control core runs (docs/architecture.md).
+ *
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "CoreInfo".
+ */
+export interface CoreInfo {
+  mode: "process" | "thread";
+  alive: boolean;
+  pid?: number | null;
 }
 /**
  * This interface was referenced by `Messages`'s JSON-Schema
@@ -246,9 +258,10 @@ export interface ControlTelemetry {
   frames_commanded: number;
   period_ms: Percentiles;
   work_ms: Percentiles;
+  estop_ms: Percentiles;
 }
 /**
- * One measured quantity over the last samples (up to 4096) [ms].
+ * One measured quantity over its newest samples (at most its ring's size) [ms].
  *
  * This interface was referenced by `Messages`'s JSON-Schema
  * via the `definition` "Percentiles".

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 
-from robots.base import Robot
+from robots.base import RobotInfo
 from server.cameras.base import Camera, CameraFrame, CameraStats, ThreadCamera
 from server.cameras.opencv import OpenCVCamera
 from server.cameras.sim import SimCamera, SimRenderThread, build_sim_cameras
@@ -65,7 +65,7 @@ def parse_devices(text: str) -> list[tuple[str, int | str]]:
     return out
 
 
-def build_cameras(settings: Settings, robot: Robot) -> dict[str, Camera]:
+def build_cameras(settings: Settings, robot: RobotInfo) -> dict[str, Camera]:
     """The cameras the settings ask for (not started): synthetic, then sim, then OpenCV."""
     cameras: dict[str, Camera] = {}
     synthetic_w, synthetic_h = parse_size(settings.synthetic_camera_size)
@@ -94,6 +94,7 @@ def build_cameras(settings: Settings, robot: Robot) -> dict[str, Camera]:
                 height=height,
                 fps=settings.camera_fps,
                 quality=settings.camera_quality,
+                mesh_faces=settings.camera_mesh_faces,
             ):
                 cameras[cam.name] = cam
     for name, device in parse_devices(settings.camera_devices):

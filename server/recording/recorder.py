@@ -19,11 +19,11 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from robots.base import Robot
+from robots.base import RobotInfo
 from robots.libero.dataset import libero_sample
 from robots.spec import RobotSpec
 from server.cameras.base import Camera
-from server.control import ControlLoop, ReceivedFrame
+from server.control import ReceivedFrame, SnapshotSource
 from server.inputs import SOURCES, controller_section
 from server.recording.dataset import CommittedEpisode, Dataset, DatasetMismatch
 from server.recording.episode import EpisodeWriter
@@ -32,9 +32,10 @@ from server.recording.features import (
     TELEOP_STATES,
     VideoOptions,
     build_features,
+    camera_image,
     camera_key,
 )
-from server.session import Session, SessionError
+from server.session import SessionControls, SessionError
 from server.slots import LatestSlot
 from server.text import control_character, printable
 from server.worker import Worker
@@ -62,9 +63,9 @@ class Recorder:
         self,
         *,
         root: Path,
-        robot: Robot,
-        control: ControlLoop,
-        session: Session,
+        robot: RobotInfo,
+        control: SnapshotSource,
+        session: SessionControls,
         frames: LatestSlot[ReceivedFrame],
         cameras: dict[str, Camera],
         fps: int = 30,
@@ -403,7 +404,9 @@ class Recorder:
                 )
                 values[f"observation.camera_time.{name}"] = 0.0
             else:
-                images[camera_key(name, self.spec.dataset_layout)] = frame_c.rgb
+                images[camera_key(name, self.spec.dataset_layout)] = camera_image(
+                    frame_c.rgb, self.spec.dataset_layout
+                )
                 values[f"observation.camera_time.{name}"] = to_unix + frame_c.t_capture_ns / 1e9
         return values, images
 
