@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import asyncio
 import logging
 from collections.abc import AsyncIterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
@@ -24,6 +26,7 @@ from server.recording.routes import router as recording_router
 from server.runtime import Runtime
 from server.session import SessionError
 from server.twin.routes import router as twin_router
+from server.worker import OBSERVER_NICE, lower_priority
 from server.ws import websocket_endpoint
 
 log = logging.getLogger(__name__)
@@ -89,6 +92,15 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        # The loop's executor runs aiortc's video encoders (and `to_thread` calls): nicer
+        # threads, so the event loop itself gets the CPU first (docs/architecture.md).
+        asyncio.get_running_loop().set_default_executor(
+            ThreadPoolExecutor(
+                thread_name_prefix="executor",
+                initializer=lower_priority,
+                initargs=(OBSERVER_NICE,),
+            )
+        )
         runtime.start()
         if twin is not None:
             twin.start()

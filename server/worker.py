@@ -8,13 +8,26 @@ thread that outlived its `join` timeout still sees its own stop and ends.
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
 import threading
 from collections.abc import Callable
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Worker"]
+__all__ = ["OBSERVER_NICE", "Worker", "lower_priority"]
+
+# Observers (recording writers, the twin, the dashboard, video encoders) run this much nicer
+# than the server's event loop, so the loop that takes the operator's frames and e-stops gets
+# the CPU first when the machine is busy (docs/architecture.md).
+OBSERVER_NICE = 5
+
+
+def lower_priority(nice: int) -> None:
+    """Make the calling thread (and threads it starts) nicer (Linux: nice is per thread)."""
+    with contextlib.suppress(AttributeError, OSError):  # not Linux / not allowed: as it is
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
 
 
 class Worker:
@@ -26,8 +39,10 @@ class Worker:
         target: Callable[[threading.Event], object],
         *,
         join_timeout_s: float | None = 3.0,
+        nice: int = 0,
     ) -> None:
         self.name = name
+        self.nice = nice  # > 0: the thread runs at this niceness (`lower_priority`)
         self.join_timeout_s = join_timeout_s  # [s]; None waits for the thread however long
         self.error: BaseException | None = None  # what ended the target, when it raised
         self._target = target
@@ -82,6 +97,8 @@ class Worker:
         return self.join(timeout)
 
     def _run(self, stopping: threading.Event) -> None:
+        if self.nice:
+            lower_priority(self.nice)
         try:
             self._target(stopping)
         except Exception as exc:  # logged and kept: the owner reports it, the server goes on

@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 
 from server.cameras.base import CameraFrame, ThreadCamera
-from server.cameras.sim import lower_priority
+from server.cameras.sim import RENDER_NICE
+from server.worker import lower_priority
 
 log = logging.getLogger(__name__)
 
@@ -48,7 +49,7 @@ class OpenCVCamera(ThreadCamera):
         return cap
 
     def _run(self, stop: threading.Event) -> None:
-        lower_priority()
+        lower_priority(RENDER_NICE)
         try:
             import cv2
         except ImportError:

@@ -9,10 +9,8 @@ track or the recorder), so an idle server renders nothing.
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import logging
-import os
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -23,7 +21,7 @@ import numpy as np
 from server.cameras.base import CameraFrame, CameraStats
 from server.cameras.lod import LodReport, simplify_meshes
 from server.slots import LatestSlot
-from server.worker import Worker
+from server.worker import Worker, lower_priority
 
 log = logging.getLogger(__name__)
 
@@ -32,12 +30,6 @@ STILL_TOLERANCE = 1e-5  # [rad or m] qpos closer than this to the last rendered 
 
 
 RENDER_NICE = 10  # the render thread yields the CPU to the control loop and physics
-
-
-def lower_priority(nice: int = RENDER_NICE) -> None:
-    """Make the calling thread (and threads it starts) nicer (Linux: nice is per thread)."""
-    with contextlib.suppress(AttributeError, OSError):  # not Linux / not allowed: as it is
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
 
 
 class SimCamera:
@@ -171,7 +163,7 @@ class SimRenderThread:
             model = self._prepared
             if not isinstance(model, mujoco.MjModel):
                 raise RuntimeError(f"cannot copy the model: {model}")
-            lower_priority()  # before the GL context: llvmpipe's own threads inherit it
+            lower_priority(RENDER_NICE)  # before the GL context: llvmpipe's own threads inherit it
             data, renderers = self._renderers(model)
         except Exception as exc:  # no GL: cameras show "no signal", the rest goes on
             self.error = f"sim cameras unavailable: cannot create a GL context ({exc})"

@@ -31,7 +31,7 @@ from server.dashboard.gate import PROXY_HEADER
 from server.messages import TaskStatus
 from server.session import MAX_SCALE, MIN_SCALE, SessionError
 from server.text import printable
-from server.worker import Worker
+from server.worker import OBSERVER_NICE, Worker
 
 if TYPE_CHECKING:
     import viser
@@ -95,7 +95,7 @@ class Dashboard:
         self.updates = 0
         self.update_ms: deque[float] = deque(maxlen=512)
         self._stats_lock = threading.Lock()
-        self._worker = Worker("dashboard", self._run, join_timeout_s=5.0)
+        self._worker = Worker("dashboard", self._run, join_timeout_s=5.0, nice=OBSERVER_NICE)
         self._plot_t: deque[float] = deque()
         self._plot_rows: deque[tuple[float, ...]] = deque()
         self._last_commanded = 0

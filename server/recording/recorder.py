@@ -38,7 +38,7 @@ from server.recording.features import (
 from server.session import SessionControls, SessionError
 from server.slots import LatestSlot
 from server.text import control_character, printable
-from server.worker import Worker
+from server.worker import OBSERVER_NICE, Worker
 
 log = logging.getLogger(__name__)
 
@@ -428,6 +428,7 @@ class Recorder:
             "recorder-writer",
             lambda _stop: self._write(writer, samples, failure),
             join_timeout_s=None,
+            nice=OBSERVER_NICE,  # encoding and disk: after the event loop and the sampler
         )
         cpu0 = time.thread_time()
         writer_thread.start()

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 from server.twin.export import load_or_build
 from server.twin.scene import SceneInfo
 from server.twin.stream import PoseSource
-from server.worker import Worker
+from server.worker import OBSERVER_NICE, Worker
 
 if TYPE_CHECKING:
     from server.runtime import Runtime
@@ -28,7 +28,7 @@ class Twin:
         self.info = SceneInfo(model, runtime.spec)
         self.poses = PoseSource(runtime, self.info)
         self._glb: Future[tuple[bytes, bytes]] = Future()  # (GLB, its gzip)
-        self._builder = Worker("twin-export", lambda _stop: self._build())
+        self._builder = Worker("twin-export", lambda _stop: self._build(), nice=OBSERVER_NICE)
         self._built = False
         self.build_s: float | None = None
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from server.twin.poses import POSE_FLOATS, PoseEncoder
 from server.twin.scene import SceneInfo
-from server.worker import Worker
+from server.worker import OBSERVER_NICE, Worker
 
 if TYPE_CHECKING:
     from server.runtime import Runtime
@@ -53,7 +53,7 @@ class PoseSource:
         self._version = 0
         self._listeners = 0
         self._wake = threading.Event()
-        self._worker = Worker("twin-poses", self._run, join_timeout_s=2.0)
+        self._worker = Worker("twin-poses", self._run, join_timeout_s=2.0, nice=OBSERVER_NICE)
         self.messages = 0
         self.cpu_ns = 0  # thread CPU spent sampling and encoding
 
