@@ -449,29 +449,36 @@ class ControlLoop:
         last_tick = last_frame_tick = time.monotonic_ns()
         next_deadline = last_tick + period_ns
         while not self._stop.is_set():
-            timeout = max(0.0, (next_deadline - time.monotonic_ns()) / 1e9)
-            received, version = self.frames.wait_newer(self._last_version, timeout)
-            now = time.monotonic_ns()
-            is_new = version != self._last_version
-            if is_new and now - last_frame_tick < min_gap_ns:
-                time.sleep((min_gap_ns - (now - last_frame_tick)) / 1e9)
-                received, version = self.frames.get()
-                now = time.monotonic_ns()
-            if is_new:
-                last_frame_tick = now
-            if self._stop.is_set():
-                break
-            self._last_version = version
-            missed = now > next_deadline + period_ns // 2  # tick came > 1.5 periods apart
             try:
-                self.step(received, is_new, now)
-            except Exception as exc:  # a bug must hold the robot, not kill the loop
-                log.exception("control tick failed; the robot holds")
-                self.last_error = f"control tick failed: {exc}"
+                timeout = max(0.0, (next_deadline - time.monotonic_ns()) / 1e9)
+                received, version = self.frames.wait_newer(self._last_version, timeout)
+                now = time.monotonic_ns()
+                is_new = version != self._last_version
+                if is_new and now - last_frame_tick < min_gap_ns:
+                    time.sleep((min_gap_ns - (now - last_frame_tick)) / 1e9)
+                    received, version = self.frames.get()
+                    now = time.monotonic_ns()
+                if is_new:
+                    last_frame_tick = now
+                if self._stop.is_set():
+                    break
+                self._last_version = version
+                missed = now > next_deadline + period_ns // 2  # tick came > 1.5 periods apart
+                try:
+                    self.step(received, is_new, now)
+                except Exception as exc:  # a bug must hold the robot, not kill the loop
+                    log.exception("control tick failed; the robot holds")
+                    self.last_error = f"control tick failed: {exc}"
+                    self.session.pause("internal error in the control loop (see server log)")
+                self._tick += 1
+                self.publish(now)
+                done = time.monotonic_ns()
+                self.telemetry.tick((now - last_tick) / 1e6, (done - now) / 1e6, missed)
+                last_tick = now
+                next_deadline = now + period_ns
+            except Exception as exc:  # outside the step (frames, publishing): same rule
+                log.exception("control loop error; the robot holds")
+                self.last_error = f"control loop error: {exc}"
                 self.session.pause("internal error in the control loop (see server log)")
-            self._tick += 1
-            self.publish(now)
-            done = time.monotonic_ns()
-            self.telemetry.tick((now - last_tick) / 1e6, (done - now) / 1e6, missed)
-            last_tick = now
-            next_deadline = now + period_ns
+                self._stop.wait(self.period_s)
+                next_deadline = time.monotonic_ns() + period_ns

@@ -60,6 +60,24 @@ def test_shared_slot_never_hands_out_a_torn_value(tmp_path: Path) -> None:
         block.unlink()
 
 
+def test_a_slot_stuck_mid_write_reads_as_nothing_new_without_raising() -> None:
+    block = SharedBlock.create("test", SeqSlot.bytes_needed(64))
+    try:
+        slot = SeqSlot(block.buf, 0, 64)
+        slot.write(b"first")
+        data, version = slot.read()
+        assert data == b"first"
+        header = np.ndarray((2,), np.int64, block.buf, 0)
+        header[0] += 1  # a writer preempted between its two counter updates
+        t = time.monotonic()
+        assert slot.read(version - 1) == (None, version - 1)  # "nothing newer", no exception
+        assert time.monotonic() - t < 0.05
+        header[0] += 1  # the writer resumes and finishes
+        assert slot.read(version)[1] == version + 1
+    finally:
+        block.unlink()
+
+
 def test_snapshot_codec_round_trips_a_sim_snapshot_and_refuses_unknown_types() -> None:
     core = LocalCore(Settings(robot="panda", core="thread"))
     snap = core.control.publish(time.monotonic_ns())

@@ -18,6 +18,7 @@ import select
 import struct
 import tempfile
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -27,6 +28,7 @@ from server.control import ReceivedFrame
 from server.protocol import HandFrame
 
 _HEADER = 16  # int64 sequence, int64 length
+_READ_ATTEMPTS = 24  # a reader gives up on a mid-write slot after ~1.6 ms and reads it next time
 
 
 def shm_dir() -> Path:
@@ -94,18 +96,24 @@ class SeqSlot:
         return int(self._header[0]) // 2
 
     def read(self, last_version: int = -1) -> tuple[bytes | None, int]:
-        """(the newest bytes, their version), or (None, version) when not newer than `last`."""
-        for _ in range(10_000):
+        """(the newest bytes, their version), or (None, `last_version`) when nothing is newer.
+
+        Never waits for long and never raises: a writer caught mid-copy (descheduled by a busy
+        machine) gets a few yields, then the reader goes on with what it had and reads the new
+        value on its next call. It never spins: the writer may be waiting for this very CPU.
+        """
+        for attempt in range(_READ_ATTEMPTS):
             seq = int(self._header[0])
             if seq // 2 == last_version:
                 return None, last_version
-            if seq & 1:
-                continue  # the writer is mid-copy: a few microseconds
+            if seq & 1:  # the writer is mid-copy (a few microseconds, unless it was preempted)
+                time.sleep(0 if attempt < 8 else 0.0001)
+                continue
             n = min(int(self._header[1]), self.capacity)
             data = bytes(self._data[:n])
             if int(self._header[0]) == seq:
                 return (data if seq else None), seq // 2
-        raise RuntimeError("a shared slot stayed mid-write: its writer is stuck")
+        return None, last_version
 
 
 # A frame in the slot: seq, flags, t_recv, t_decoded, driving (int64) · t_ms · the poses (float64).
