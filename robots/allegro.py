@@ -13,7 +13,7 @@ import numpy as np
 from retarget.transforms import mat_to_quat
 from robots.menagerie import load_spec
 from robots.scene_parts import add_cube, add_scene_camera, add_table
-from robots.scene_tasks import SceneTask, cube_flipped
+from robots.scene_tasks import SceneTask, cube_flipped, pinched_up
 from robots.spec import ArmSpec, HandSpec, RobotSpec
 
 MENAGERIE_NAME = "wonik_allegro"
@@ -138,9 +138,10 @@ def _add_floating_wrist(spec: mujoco.MjSpec) -> mujoco.MjsSite:
             name=name,
             type=mujoco.mjtJoint.mjJNT_SLIDE if slide else mujoco.mjtJoint.mjJNT_HINGE,
             axis=list(axis),
+            # An MjSpec's compiler reads hinge ranges in degrees (its default, as MJCF's).
             range=[-0.35, 0.35]
             if slide
-            else ([-1.4, 1.4] if name == "wrist_pitch" else [-3.0, 3.0]),
+            else np.degrees([-1.4, 1.4] if name == "wrist_pitch" else [-3.0, 3.0]).tolist(),
             damping=5.0 if slide else 0.5,
             armature=0.01,
         )
@@ -178,7 +179,9 @@ def _floating_spec(*, scene: bool) -> mujoco.MjSpec:
         )
         add_table(spec, center_xy=(0.55, 0.0), half_size=(0.3, 0.35), top_z=TABLE_TOP)
         add_cube(spec, name="cube", pos=(0.6, -0.18, TABLE_TOP + 0.03), edge=0.06)
-        add_pinch_object(spec, pos=(0.7, 0.25, TABLE_TOP + 0.02))
+        # 6 cm tall: a pinch from above (the floating wrist rolled, thumb side down) holds it
+        # with both pads 2 cm or more from its ends (allegro/peg_lift).
+        add_pinch_object(spec, pos=(0.7, 0.25, TABLE_TOP + 0.03), height=0.06)
         add_scene_camera(spec, name="scene", pos=(1.2, 0.4, 0.75), target=(0.55, 0.0, 0.25))
         spec.body(f"{PREFIX}palm").add_camera(
             name="wrist", pos=[0.06, 0.0, -0.04], xyaxes=[0, 1, 0, -1, 0, 0.6], fovy=75.0
@@ -188,14 +191,17 @@ def _floating_spec(*, scene: bool) -> mujoco.MjSpec:
     return spec
 
 
-def add_pinch_object(spec: mujoco.MjSpec, *, pos: tuple[float, float, float]) -> None:
-    """A 4 cm tall, 2.4 cm wide cylinder of 20 g: small enough to need a thumb–index pinch."""
+def add_pinch_object(
+    spec: mujoco.MjSpec, *, pos: tuple[float, float, float], height: float = 0.04
+) -> None:
+    """A `height` tall (4 cm), 2.4 cm wide cylinder of 20 g: small enough to need a thumb–index
+    pinch. `pos` is its centre: half its height above the table."""
     body = spec.worldbody.add_body(name="peg", pos=list(pos))
     body.add_freejoint(name="peg_free")
     body.add_geom(
         name="peg",
         type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-        size=[0.012, 0.02, 0],
+        size=[0.012, height / 2, 0],
         mass=0.02,
         rgba=[0.2, 0.6, 0.9, 1.0],
         friction=[1.5, 0.01, 0.001],
@@ -211,12 +217,26 @@ def kinematic_model() -> mujoco.MjModel:
     return _floating_spec(scene=False).compile()
 
 
-# The setup's task (status, recording).
-TASK = SceneTask(
-    name="allegro/cube_flipped",
-    language="flip the cube onto another face",
-    check=cube_flipped(),
-    objects=("cube", "peg"),
+# The setup's tasks (status, recording; `--task`, the first is the default).
+PEG_LIFT = 0.05  # [m] the peg held this far above where it stood counts as lifted
+TASKS = (
+    SceneTask(
+        name="allegro/cube_flipped",
+        language="flip the cube onto another face",
+        check=cube_flipped(),
+        objects=("cube", "peg"),
+    ),
+    SceneTask(
+        name="allegro/peg_lift",
+        language="pinch the peg and lift it",
+        check=pinched_up(
+            "peg",
+            thumb=f"{PREFIX}th_",
+            fingers=tuple(f"{PREFIX}{f}_" for f in ("ff", "mf", "rf")),
+            lift=PEG_LIFT,
+        ),
+        objects=("peg", "cube"),
+    ),
 )
 
 SPEC = RobotSpec(

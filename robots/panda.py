@@ -55,11 +55,14 @@ def kinematic_model() -> mujoco.MjModel:
     return spec.compile()
 
 
-TASK = SceneTask(
-    name="panda/cube_in_bowl",
-    language="put the cube in the bowl",
-    check=cube_in_bowl(),
-    objects=("cube", "bowl"),
+# The setup's tasks (`--task`, the first is the default).
+TASKS = (
+    SceneTask(
+        name="panda/cube_in_bowl",
+        language="put the cube in the bowl",
+        check=cube_in_bowl(),
+        objects=("cube", "bowl"),
+    ),
 )
 
 SPEC = RobotSpec(

@@ -10,6 +10,7 @@ from robots.base import DriverRequest, Robot
 from robots.spec import RobotSpec
 
 if TYPE_CHECKING:
+    from robots.scene_tasks import SceneTask
     from robots.sim import GripperDriver, MujocoSim
 
 DriverFactory = Callable[[DriverRequest], Robot]
@@ -25,11 +26,16 @@ class Setup:
 
     spec: RobotSpec
     # None where no MuJoCo scene of ours stands behind the setup (libero: its simulation is
-    # the worker, a driver): the first driver is then the default backend.
-    make_sim: Callable[[], MujocoSim] | None
+    # the worker, a driver): the first driver is then the default backend. Called with no
+    # argument it builds the scene with its default task; a setup with `tasks` also takes
+    # `task=` one of them.
+    make_sim: Callable[..., MujocoSim] | None
     drivers: Mapping[str, DriverFactory] = field(default_factory=dict)
     # Extra lines `xrteach robots` prints under the setup (libero: its suites and tasks).
     details: Callable[[], list[str]] | None = None
+    # The scene's named tasks with success checks (robots/scene_tasks.py); the first is the
+    # default, `--task NAME` picks another.
+    tasks: tuple[SceneTask, ...] = ()
 
     @property
     def backends(self) -> tuple[str, ...]:
@@ -46,6 +52,34 @@ class Setup:
             return self.default_backend
         return requested if requested in self.backends else None
 
+    def task(self, text: str) -> SceneTask | None:
+        """The task `--task text` names: its name (`allegro/peg_lift`), the name without the
+        setup (`peg_lift`) or its language; "" is the default (the first). None: no tasks."""
+        if not self.tasks:
+            if text.strip():
+                raise UnknownTask(self.spec.setup, text, ())
+            return None
+        wanted = " ".join(text.lower().split())
+        if not wanted:
+            return self.tasks[0]
+        for t in self.tasks:
+            if wanted in (t.name.lower(), t.name.lower().partition("/")[2], t.language.lower()):
+                return t
+        raise UnknownTask(self.spec.setup, text, tuple(t.name for t in self.tasks))
+
+    def sim_for(self, task: str = "") -> MujocoSim:
+        """Our simulation of the setup with the task `--task task` names (raises UnknownTask)."""
+        assert self.make_sim is not None
+        chosen = self.task(task)
+        return self.make_sim() if chosen is None else self.make_sim(task=chosen)
+
+    def task_lines(self) -> list[str]:
+        """Lines for `xrteach robots`: the setup's tasks, the default first."""
+        return [
+            f"    task {t.name:26s} {t.language}" + ("  (default)" if i == 0 else "")
+            for i, t in enumerate(self.tasks)
+        ]
+
     def default_robot(self, request: DriverRequest) -> Robot:
         """The robot of the default backend: our sim, or (libero) the first driver."""
         if self.make_sim is not None:
@@ -60,6 +94,20 @@ class UnknownSetup(KeyError):
 
     def __str__(self) -> str:
         return f"unknown robot setup {self.name!r}; known setups: {', '.join(setup_names())}"
+
+
+class UnknownTask(ValueError):
+    def __init__(self, setup: str, task: str, known: tuple[str, ...]) -> None:
+        super().__init__(task)
+        self.setup, self.task, self.known = setup, task, known
+
+    def __str__(self) -> str:
+        if not self.known:
+            return f"setup {self.setup!r} has no tasks of ours, so no {self.task!r}"
+        return (
+            f"setup {self.setup!r} has no task {self.task!r}; its tasks: "
+            f"{', '.join(self.known)} (the first is the default; see `xrteach robots`)"
+        )
 
 
 class UnknownBackend(KeyError):
@@ -88,11 +136,12 @@ def _franka_hand() -> dict[str, GripperDriver]:
     return {"right": driver}
 
 
-def _panda_sim() -> MujocoSim:
+def _panda_sim(task: SceneTask | None = None) -> MujocoSim:
     from robots import panda
     from robots.sim import MujocoSim
 
-    return MujocoSim(panda.SPEC, panda.build_scene(), _franka_hand(), task=panda.TASK)
+    scene = panda.build_scene()
+    return MujocoSim(panda.SPEC, scene, _franka_hand(), task=task or panda.TASKS[0])
 
 
 def _fr3_sim() -> MujocoSim:
@@ -116,11 +165,11 @@ def _kinova_allegro_sim() -> MujocoSim:
     return MujocoSim(arm_hand.KINOVA_SPEC, arm_hand.kinova_scene(), {})
 
 
-def _allegro_sim() -> MujocoSim:
+def _allegro_sim(task: SceneTask | None = None) -> MujocoSim:
     from robots import allegro
     from robots.sim import MujocoSim
 
-    return MujocoSim(allegro.SPEC, allegro.build_scene(), {}, task=allegro.TASK)
+    return MujocoSim(allegro.SPEC, allegro.build_scene(), {}, task=task or allegro.TASKS[0])
 
 
 def _xarm_gripper(prefix: str) -> GripperDriver:
@@ -142,12 +191,12 @@ def _xarm7_sim() -> MujocoSim:
     return MujocoSim(xarm7.SPEC, xarm7.build_scene(), {"right": _xarm_gripper("")})
 
 
-def _xarm_bimanual_sim() -> MujocoSim:
+def _xarm_bimanual_sim(task: SceneTask | None = None) -> MujocoSim:
     from robots import xarm_bimanual as xb
     from robots.sim import MujocoSim
 
     grippers = {side: _xarm_gripper(f"{side}/") for side in ("left", "right")}
-    return MujocoSim(xb.SPEC, xb.build_scene(), grippers, task=xb.TASK)
+    return MujocoSim(xb.SPEC, xb.build_scene(), grippers, task=task or xb.TASKS[0])
 
 
 def _xarm7_driver(request: DriverRequest) -> Robot:
@@ -203,7 +252,7 @@ def _setups() -> dict[str, Setup]:
     from robots import allegro, arm_hand, fr3, libero, panda, stretch, xarm7, xarm_bimanual
 
     return {
-        "panda": Setup(spec=panda.SPEC, make_sim=_panda_sim),
+        "panda": Setup(spec=panda.SPEC, make_sim=_panda_sim, tasks=panda.TASKS),
         "fr3": Setup(spec=fr3.SPEC, make_sim=_fr3_sim, drivers={"franka": fr3.make_franka}),
         "franka-allegro": Setup(spec=arm_hand.FRANKA_SPEC, make_sim=_franka_allegro_sim),
         "kinova-allegro": Setup(spec=arm_hand.KINOVA_SPEC, make_sim=_kinova_allegro_sim),
@@ -212,9 +261,10 @@ def _setups() -> dict[str, Setup]:
             spec=xarm_bimanual.SPEC,
             make_sim=_xarm_bimanual_sim,
             drivers={"xarm": _xarm_bimanual_driver},
+            tasks=xarm_bimanual.TASKS,
         ),
         "stretch": Setup(spec=stretch.SPEC, make_sim=_stretch_sim),
-        "allegro": Setup(spec=allegro.SPEC, make_sim=_allegro_sim),
+        "allegro": Setup(spec=allegro.SPEC, make_sim=_allegro_sim, tasks=allegro.TASKS),
         "xarm7-leap": Setup(spec=_xarm7_leap_spec(), make_sim=_xarm7_leap_sim),
         "libero": Setup(
             spec=libero.SPEC,

@@ -96,6 +96,24 @@ def held_up(obj: str, hand_prefix: str, lift: float = 0.05, min_contacts: int = 
     return check
 
 
+def pinched_up(obj: str, *, thumb: str, fingers: tuple[str, ...], lift: float = 0.05) -> Check:
+    """`obj` is held at least `lift` above where it started in a pinch: touched by the thumb
+    (bodies named `thumb`…) and by exactly one of the `fingers` (each a body-name prefix), and
+    by nothing else (not the palm, another finger, the table or another object)."""
+
+    def check(model: mujoco.MjModel, data: mujoco.MjData) -> bool:
+        b = model.body(obj).id
+        if float(data.xpos[b][2]) - float(_free_qpos0(model, obj)[2]) < lift:
+            return False
+        names = [model.body(t).name for t in _touching(model, data, b, "")]
+        if not any(n.startswith(thumb) for n in names):
+            return False
+        touching = {f for f in fingers for n in names if n.startswith(f)}
+        return len(touching) == 1 and all(n.startswith((thumb, *fingers)) for n in names)
+
+    return check
+
+
 def handed_over(obj: str, giver: str, taker: str, lift: float = 0.05) -> Check:
     """`obj` was held up by the `giver` arm's gripper alone, then by the `taker`'s alone (in
     that order, within one episode). Stateful: a simulation time that went back (a reset)

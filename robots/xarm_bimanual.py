@@ -61,11 +61,13 @@ def kinematic_model() -> mujoco.MjModel:
 
 
 # The cube in front of the left arm, lifted by the left gripper, then held by the right alone.
-TASK = SceneTask(
-    name="xarm7-bimanual/handover",
-    language="hand the cube from the left arm to the right arm",
-    check=handed_over("cube", giver="left/", taker="right/"),
-    objects=("cube", "cube2", "bowl"),
+TASKS = (
+    SceneTask(
+        name="xarm7-bimanual/handover",
+        language="hand the cube from the left arm to the right arm",
+        check=handed_over("cube", giver="left/", taker="right/"),
+        objects=("cube", "cube2", "bowl"),
+    ),
 )
 
 SPEC = RobotSpec(

@@ -180,6 +180,21 @@ def serve(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    if setup.make_sim is not None:  # our scenes' tasks (libero's worker resolves its own)
+        from robots.registry import UnknownTask
+
+        if settings.task.strip() and setup.backend_for(settings.backend) != "sim":
+            print(
+                f"xrteach: --task: the {settings.backend} backend has no success checks; "
+                "--task picks a task of the simulation (--backend sim)",
+                file=sys.stderr,
+            )
+            return 2
+        try:
+            setup.task(settings.task)
+        except UnknownTask as exc:
+            print(f"xrteach: --task: {exc}", file=sys.stderr)
+            return 2
     host = settings.bind_host()
     if not _port_free(host, settings.port):
         print(
@@ -255,6 +270,8 @@ def robots_cmd(_: argparse.Namespace) -> int:
             f"{spec.control_rate_hz:.0f} Hz, cameras: {cams}, backends: {backends} — "
             f"{spec.description}"
         )
+        for line in setup.task_lines():
+            print(line)
         for line in setup.details() if setup.details is not None else ():
             print(line)
     return 0

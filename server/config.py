@@ -66,7 +66,12 @@ class Settings(BaseSettings):
     home_speed: float = Field(
         0.3, gt=0.0, le=1.0, description="joint speed of the Home motion [rad/s]"
     )
-    libero_task: str = Field("libero_90/20", description="--robot libero: SUITE/INDEX or language")
+    task: str = Field(
+        "",
+        description="the setup's task: a name `xrteach robots` lists (allegro/peg_lift), or for "
+        "--robot libero SUITE/INDEX or its language; empty: the setup's default",
+    )
+    libero_task: str = Field("", description="older spelling of --task for --robot libero")
     host: str | None = Field(
         None, description="interface to bind; default all interfaces (localhost only with --http)"
     )

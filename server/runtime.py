@@ -38,7 +38,7 @@ def make_robot(settings: Settings) -> Robot:
     if backend is None:
         raise UnknownBackend(settings.robot, settings.backend, setup.backends)
     if backend == "sim" and setup.make_sim is not None:
-        return setup.make_sim()
+        return setup.sim_for(settings.task)  # raises UnknownTask (lists the setup's tasks)
     factory = setup.drivers[backend]
     return factory(DriverRequest(host=settings.robot_host, options=settings.model_dump()))
 

@@ -51,6 +51,33 @@ def test_robots_lists_setups_with_dof_rate_and_cameras(tmp_path: Path) -> None:
     r = run_cli("robots", tmp=tmp_path)
     assert r.returncode == 0
     assert "panda" in r.stdout and "7 arm DoF" in r.stdout and "90 Hz" in r.stdout
+    # Each setup's tasks, the default marked.
+    tasks = [line.split() for line in r.stdout.splitlines() if line.startswith("    task ")]
+    names = [t[1] for t in tasks]
+    assert names[:2] == ["panda/cube_in_bowl", "xarm7-bimanual/handover"], names
+    assert "allegro/cube_flipped" in names and "allegro/peg_lift" in names
+    assert [t[1] for t in tasks if t[-1] == "(default)"] == [
+        "panda/cube_in_bowl",
+        "xarm7-bimanual/handover",
+        "allegro/cube_flipped",
+    ]
+
+
+def test_unknown_task_lists_the_setups_tasks(tmp_path: Path) -> None:
+    r = run_cli("serve", "--robot", "allegro", "--task", "juggle", "--http", tmp=tmp_path)
+    assert r.returncode == 2
+    assert r.stderr.strip() == (
+        "xrteach: --task: setup 'allegro' has no task 'juggle'; its tasks: allegro/cube_flipped, "
+        "allegro/peg_lift (the first is the default; see `xrteach robots`)"
+    )
+    r = run_cli("serve", "--robot", "fr3", "--task", "juggle", "--http", tmp=tmp_path)
+    assert r.returncode == 2 and "'fr3' has no tasks" in r.stderr
+    # The real arms have no success check: --task is for the simulation.
+    r = run_cli(
+        "serve", "--robot", "xarm7-bimanual", "--backend", "xarm", "--task", "handover",
+        "--http", tmp=tmp_path,
+    )  # fmt: skip
+    assert r.returncode == 2 and "--backend sim" in r.stderr
 
 
 def test_https_by_default_with_a_certificate_for_localhost(tmp_path: Path) -> None:

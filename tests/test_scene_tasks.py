@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import mujoco
 import numpy as np
 import pyarrow.parquet as pq
+import pytest
 
-from robots.registry import get_setup
+from robots.registry import UnknownTask, get_setup
 from robots.spec import RobotCommand
 from server.recording.check import check_dataset, list_episodes
 from server.recording.layout import EPISODES_PATH
@@ -24,6 +26,7 @@ from tests.setup_helpers import (
     start_operator,
     wait_for,
 )
+from tests.tools.client import HandStreamer
 
 
 def test_panda_cube_in_the_bowl_succeeds_only_when_it_rests_inside() -> None:
@@ -60,21 +63,9 @@ def test_scripted_operator_puts_the_cube_in_the_bowl(tmp_path: Path) -> None:
     try:
         objects = server.status()["robot"]["task"]["objects"]
         cube, bowl = np.array(objects["cube"]), np.array(objects["bowl"])
-        assert (
-            server.post("/api/recording/start", {"task": "put the cube in the bowl"}).status_code
-            == 200
-        )
+        _start_recording(server, "put the cube in the bowl")
         engage(server)
-        at = _ee(server)
-
-        def go(goal: np.ndarray, speed: float = 0.15) -> None:
-            nonlocal at
-            streamer.move_right(_xr(goal - at), duration_s=float(np.linalg.norm(goal - at)) / speed)
-            at = goal
-            assert wait_for(lambda: np.linalg.norm(_ee(server) - goal) < 0.015, timeout=5), (
-                f"at {_ee(server)}, wanted {goal}"
-            )
-
+        go = _mover(server, streamer)
         go(np.array([cube[0], cube[1], cube[2] + 0.12]))
         go(np.array([cube[0], cube[1], cube[2] + 0.01]), speed=0.08)
         ramp(streamer, 0.5, pinch=1.0)  # close on the cube
@@ -83,22 +74,106 @@ def test_scripted_operator_puts_the_cube_in_the_bowl(tmp_path: Path) -> None:
         go(np.array([bowl[0], bowl[1], cube[2] + 0.15]))
         go(np.array([bowl[0], bowl[1], bowl[2] + 0.09]), speed=0.08)
         ramp(streamer, 0.3, pinch=0.0)  # let go
-        assert wait_for(lambda: server.status()["robot"]["task"]["success"], timeout=5), (
-            server.status()["robot"]["task"]
-        )
-        assert wait_for(lambda: not server.status()["recording"]["active"], timeout=5)
-        # (the commit runs after the recording stopped)
-        assert wait_for(lambda: server.get("/api/episodes").json()["episodes"], timeout=5)
-        episodes = server.get("/api/episodes").json()["episodes"]
-        assert [e["success"] for e in episodes] == [True], episodes
+        _wait_success_and_commit(server)
     finally:
         streamer.stop()
         server.stop()
-    dataset = tmp_path / "dataset"  # the episode ended itself on success, kept
+    _check_success_episode(tmp_path / "dataset")
+
+
+# The pinch of the synthetic hand as the dexterous retargeter gives it on the floating Allegro,
+# the operator's wrist rolled 90° (thumb side down, palm facing right): measured over /ws,
+# relative to the palm site. Pinch 0.5 pre-shapes (thumb tip at (0.109, -0.015, -0.044), index
+# tip at (0.198, -0.036, -0.060), 9.3 cm apart); above ~0.55 the retargeter's pinch mode brings
+# the index back to the thumb (0.6: 3.0 cm apart around (0.12, -0.024, -0.047)). The peg goes
+# 2.6 cm in front of the thumb tip, 2 cm to the palm side of it, its middle 5.5 cm below the palm
+# site (the thumb pad 1.1 cm above that, the index pad 0.5 cm below).
+PEG_FROM_PALM = np.array([0.135, -0.035, -0.055])
+
+
+def test_scripted_operator_pinches_the_peg_and_lifts_it(tmp_path: Path) -> None:
+    """allegro/peg_lift over /ws: the operator rolls the wrist, pre-shapes a thumb–index pinch
+    around the peg (path from `robot.task.objects`), pinches (the dexterous retargeter drives
+    thumb and index) and lifts; the server reports success and the episode is kept."""
+    server = start_server(
+        tmp_path, "--robot", "allegro", "--task", "allegro/peg_lift", *LOADED_MACHINE
+    )
+    streamer = start_operator(server)
+    try:
+        task = server.status()["robot"]["task"]
+        assert task["name"] == "allegro/peg_lift" and not task["success"], task
+        peg = np.array(task["objects"]["peg"])
+        _start_recording(server, "pinch the peg and lift it")
+        time.sleep(1.1)  # the first second of tracking measures the operator's hand
+        engage(server)
+        for i in range(1, 46):  # roll the wrist over 0.5 s
+            a = (np.pi / 2) * i / 45
+            streamer.set_right(wxyz=(np.cos(a / 2), 0.0, 0.0, np.sin(a / 2)))
+            time.sleep(1 / 90)
+        ramp(streamer, 0.4, pinch=0.5)
+        assert wait_for(
+            lambda: np.allclose(_ee_wxyz(server), [0.707, 0.0, -0.707, 0.0], atol=0.02)
+        ), _ee_wxyz(server)
+        go = _mover(server, streamer, tolerance=0.006)
+        go(peg - PEG_FROM_PALM + [0.0, 0.0, 0.08])
+        go(peg - PEG_FROM_PALM, speed=0.08)
+        assert not server.status()["robot"]["task"]["success"]
+        ramp(streamer, 0.6, pinch=1.0)
+        time.sleep(0.5)
+        go(peg - PEG_FROM_PALM + [0.0, 0.0, 0.1], speed=0.08)
+        lifted = np.array(server.status()["robot"]["task"]["objects"]["peg"])
+        assert lifted[2] > peg[2] + 0.08, lifted  # it came up with the hand
+        _wait_success_and_commit(server)
+    finally:
+        streamer.stop()
+        server.stop()
+    _check_success_episode(tmp_path / "dataset")
+
+
+def _start_recording(server: RunningServer, task: str) -> None:
+    r = server.post("/api/recording/start", {"task": task})
+    assert r.status_code == 200, r.text
+
+
+def _mover(
+    server: RunningServer, streamer: HandStreamer, arm: str = "right", tolerance: float = 0.015
+) -> Callable[..., None]:
+    """`go(goal, speed)`: move `arm`'s end effector to `goal` [m, base frame] in a straight
+    line by moving its operator wrist (scale 1), and wait until it is there."""
+    at = _ee(server, arm)
+
+    def go(goal: np.ndarray, speed: float = 0.15) -> None:
+        nonlocal at
+        delta, duration = _xr(goal - at), float(np.linalg.norm(goal - at)) / speed
+        if arm == "right":
+            streamer.move_right(delta, duration_s=duration)
+        else:
+            streamer.move_both(np.zeros(3), delta, duration_s=duration)
+        at = goal
+        there = lambda: bool(np.linalg.norm(_ee(server, arm) - goal) < tolerance)  # noqa: E731
+        assert wait_for(there, timeout=5), f"{arm} at {_ee(server, arm)}, wanted {goal}"
+
+    return go
+
+
+def _wait_success_and_commit(server: RunningServer) -> None:
+    """The server reports success; the recording ends itself and its episode is kept."""
+    assert wait_for(lambda: server.status()["robot"]["task"]["success"], timeout=5), (
+        server.status()["robot"]["task"]
+    )
+    assert wait_for(lambda: not server.status()["recording"]["active"], timeout=5)
+    # (the commit runs after the recording stopped)
+    assert wait_for(lambda: server.get("/api/episodes").json()["episodes"], timeout=5)
+    episodes = server.get("/api/episodes").json()["episodes"]
+    assert [e["success"] for e in episodes] == [True], episodes
+
+
+def _check_success_episode(dataset: Path) -> None:
+    """One valid episode, `next.success` false at its start and true at its end; its success
+    is stored with it in meta/episodes (and listed)."""
     assert wait_for(lambda: check_dataset(dataset) == [], timeout=5), check_dataset(dataset)
     success = pq.read_table(next((dataset / "data").rglob("*.parquet")))["next.success"].to_pylist()
     assert success[0] is False and success[-1] is True
-    # The episode's success is stored with it in meta/episodes (and listed).
     assert pq.read_table(dataset / EPISODES_PATH)["success"].to_pylist() == [True]
     assert [e["success"] for e in list_episodes(dataset)] == [True]
 
@@ -107,8 +182,12 @@ def _xr(delta_base: np.ndarray) -> np.ndarray:
     return delta_base[0] * FORWARD + delta_base[1] * LEFT + delta_base[2] * UP
 
 
-def _ee(server: RunningServer) -> np.ndarray:
-    return np.array(server.status()["robot"]["end_effectors"]["right"]["position"])
+def _ee(server: RunningServer, arm: str = "right") -> np.ndarray:
+    return np.array(server.status()["robot"]["end_effectors"][arm]["position"])
+
+
+def _ee_wxyz(server: RunningServer, arm: str = "right") -> np.ndarray:
+    return np.array(server.status()["robot"]["end_effectors"][arm]["wxyz"])
 
 
 def test_allegro_cube_flipped_by_a_push_counts_a_nudge_does_not() -> None:
@@ -146,6 +225,31 @@ def test_allegro_cube_flipped_by_a_push_counts_a_nudge_does_not() -> None:
         d.qpos[cube + 3 : cube + 7] = [np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0]
         mujoco.mj_forward(m, d)
     assert sim.state().task is not None and not sim.state().task.success  # type: ignore[union-attr]
+
+
+def test_allegro_peg_lift_is_a_task_to_choose_and_needs_a_pinch() -> None:
+    """`--task` picks by name, short name or language; the default stays the flip. Sim-level:
+    the peg standing, or 10 cm up touched by nothing, is not pinched up."""
+    setup = get_setup("allegro")
+    assert [t.name for t in setup.tasks] == ["allegro/cube_flipped", "allegro/peg_lift"]
+    assert setup.task("") is setup.tasks[0]
+    for text in ("allegro/peg_lift", "peg_lift", "Pinch the peg  and lift it"):
+        assert setup.task(text) is setup.tasks[1], text
+    with pytest.raises(UnknownTask, match="allegro/cube_flipped, allegro/peg_lift"):
+        setup.task("allegro/juggle")
+    sim = setup.sim_for("peg_lift")
+    task = sim.state().task
+    assert task is not None and task.name == "allegro/peg_lift"
+    assert task.language == "pinch the peg and lift it" and set(task.objects) == {"peg", "cube"}
+    sim.step(100)
+    assert not sim.state().task.success  # type: ignore[union-attr]
+    m, d = sim.model, sim.data
+    peg = int(m.jnt_qposadr[m.body("peg").jntadr[0]])
+    with sim._lock:  # 10 cm up, in the air: up, but not held
+        d.qpos[peg + 2] += 0.1
+        mujoco.mj_forward(m, d)
+    sim.step(1)
+    assert d.xpos[m.body("peg").id][2] > 0.3 and not sim.state().task.success  # type: ignore[union-attr]
 
 
 def test_xarm_bimanual_handover_needs_left_then_right() -> None:

@@ -52,13 +52,15 @@ SPEC = RobotSpec(
 
 
 def make_robot(options: Mapping[str, Any]) -> Any:
-    """The LIBERO robot for `--libero-task` (worker launched now: its model is needed early)."""
+    """The LIBERO robot for `--task` (or its older spelling `--libero-task`; the worker is
+    launched now: its model is needed early)."""
     from robots.base import RobotUnavailable
     from robots.libero.driver import LiberoRobot
     from robots.libero.tasks import DEFAULT_TASK, UnknownTask, resolve_task
 
     try:
-        task = resolve_task(str(options.get("libero_task") or DEFAULT_TASK))
+        given = options.get("task") or options.get("libero_task") or DEFAULT_TASK
+        task = resolve_task(str(given))
     except UnknownTask as exc:
         raise RobotUnavailable(str(exc)) from None
     return LiberoRobot(SPEC, task)

@@ -58,18 +58,16 @@ def resolve_task(text: str) -> LiberoTask:
     if sep:
         if suite not in tasks:
             raise UnknownTask(
-                f"--libero-task: no suite {suite!r}; suites: {', '.join(tasks)} (see `xrteach robots`)"
+                f"--task: no suite {suite!r}; suites: {', '.join(tasks)} (see `xrteach robots`)"
             )
         if not index.isdigit() or int(index) >= len(tasks[suite]):
-            raise UnknownTask(
-                f"--libero-task: {suite} has tasks 0…{len(tasks[suite]) - 1}, not {index!r}"
-            )
+            raise UnknownTask(f"--task: {suite} has tasks 0…{len(tasks[suite]) - 1}, not {index!r}")
         return tasks[suite][int(index)]
     wanted = " ".join(text.lower().split())
     matches = [t for ts in tasks.values() for t in ts if t.language.lower() == wanted]
     if not matches:
         raise UnknownTask(
-            f"--libero-task: no task says {text!r}; give SUITE/INDEX or a task's language "
+            f"--task: no task says {text!r}; give SUITE/INDEX or a task's language "
             "exactly as `xrteach robots` lists it"
         )
     paper = [t for t in matches if t.paper]
@@ -84,7 +82,5 @@ def listing() -> list[str]:
         for t in tasks:
             mark = "*" if t.paper else " "
             lines.append(f"   {mark} {t.key:16s} {t.language}")
-    lines.append(
-        "  * the paper's tasks; serve one with --libero-task SUITE/INDEX (or its language)"
-    )
+    lines.append("  * the paper's tasks; serve one with --task SUITE/INDEX (or its language)")
     return lines
