@@ -11,6 +11,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from robots import allegro
 from robots.registry import UnknownTask, get_setup
 from robots.spec import RobotCommand
 from server.recording.check import check_dataset, list_episodes
@@ -24,6 +25,7 @@ from tests.setup_helpers import (
     engage,
     ramp,
     start_operator,
+    tips,
     wait_for,
 )
 from tests.tools.client import HandStreamer
@@ -115,15 +117,49 @@ def test_scripted_operator_pinches_the_peg_and_lifts_it(tmp_path: Path) -> None:
             lambda: np.allclose(_ee_wxyz(server), [0.707, 0.0, -0.707, 0.0], atol=0.02)
         ), _ee_wxyz(server)
         go = _mover(server, streamer, tolerance=0.006)
-        go(peg - PEG_FROM_PALM + [0.0, 0.0, 0.08])
+        go(peg - PEG_FROM_PALM + [0.0, 0.0, 0.08], speed=0.25)
         go(peg - PEG_FROM_PALM, speed=0.08)
         assert not server.status()["robot"]["task"]["success"]
         ramp(streamer, 0.6, pinch=1.0)
         time.sleep(0.5)
-        go(peg - PEG_FROM_PALM + [0.0, 0.0, 0.1], speed=0.08)
+        go(peg - PEG_FROM_PALM + [0.0, 0.0, 0.1], speed=0.1)
+        # It came up with the hand (the hand 10 cm; the peg 7–8 cm: the pinch drags it 8–9 cm
+        # sideways on the table while it closes, and holds it lower than it stood).
         lifted = np.array(server.status()["robot"]["task"]["objects"]["peg"])
-        assert lifted[2] > peg[2] + 0.08, lifted  # it came up with the hand
+        assert lifted[2] > peg[2] + allegro.PEG_LIFT, (lifted, peg)
         _wait_success_and_commit(server)
+    finally:
+        streamer.stop()
+        server.stop()
+    _check_success_episode(tmp_path / "dataset")
+
+
+def test_scripted_operator_flips_the_cube_by_pushing_it_over(tmp_path: Path) -> None:
+    """allegro/cube_flipped (the default task) over /ws: the open hand, palm down, puts its
+    middle fingertip 1 cm behind the cube's near face, 2 cm above its middle (the cube is 6 cm:
+    1 cm below its top edge), and pushes 8 cm forward at 0.15 m/s: the cube tips over its far
+    bottom edge onto the next face. Path from `robot.task.objects` and the fingertips in the
+    status."""
+    server = start_server(tmp_path, "--robot", "allegro", *LOADED_MACHINE)
+    streamer = start_operator(server)
+    try:
+        task = server.status()["robot"]["task"]
+        assert task["name"] == "allegro/cube_flipped" and not task["success"], task
+        cube = np.array(task["objects"]["cube"])
+        _start_recording(server, "flip the cube onto another face")
+        time.sleep(1.1)  # the first second of tracking measures the operator's hand
+        engage(server)
+        tip_from_palm = tips(server)["middle"] - _ee(server)
+        palm = cube + [-(0.03 + 0.012 + 0.01), 0.0, 0.02] - tip_from_palm
+        go = _mover(server, streamer)
+        go(palm + [0.0, 0.0, 0.1], speed=0.25)
+        go(palm, speed=0.1)
+        assert not server.status()["robot"]["task"]["success"]
+        go(palm + [0.08, 0.0, 0.0])  # push
+        go(palm + [0.03, 0.0, 0.12], speed=0.2)  # and away
+        _wait_success_and_commit(server)
+        up = server.status()["robot"]["task"]["objects"]["cube"]
+        assert up[0] > cube[0] + 0.03, up  # it rolled forward, over its far edge
     finally:
         streamer.stop()
         server.stop()
@@ -151,7 +187,9 @@ def _mover(
             streamer.move_both(np.zeros(3), delta, duration_s=duration)
         at = goal
         there = lambda: bool(np.linalg.norm(_ee(server, arm) - goal) < tolerance)  # noqa: E731
-        assert wait_for(there, timeout=5), f"{arm} at {_ee(server, arm)}, wanted {goal}"
+        assert wait_for(there, timeout=5), (
+            f"{arm} at {_ee(server, arm)}, wanted {goal}; teleop {server.status()['teleop']}"
+        )
 
     return go
 
