@@ -20,7 +20,6 @@ from tests.conftest import RunningServer, start_server
 from tests.setup_helpers import (
     FORWARD,
     LEFT,
-    LOADED_MACHINE,
     UP,
     engage,
     ramp,
@@ -29,6 +28,11 @@ from tests.setup_helpers import (
     wait_for,
 )
 from tests.tools.client import HandStreamer
+
+# The scripted operators test tasks, not the stale-input pause: at load 14–16 on the 2 cores
+# their hand stream had 600 ms gaps (LOADED_MACHINE) and the session paused mid-task
+# ("input stale: no tracked hand or controller for 600 ms"; 2 of 12 runs).
+SCRIPTED = ("--stale-after-ms", "3000")
 
 
 def test_panda_cube_in_the_bowl_succeeds_only_when_it_rests_inside() -> None:
@@ -60,7 +64,7 @@ def test_panda_cube_in_the_bowl_succeeds_only_when_it_rests_inside() -> None:
 
 def test_scripted_operator_puts_the_cube_in_the_bowl(tmp_path: Path) -> None:
     """Pick and place over /ws, path planned from the object poses in the status."""
-    server = start_server(tmp_path, *LOADED_MACHINE)
+    server = start_server(tmp_path, *SCRIPTED)
     streamer = start_operator(server)
     try:
         objects = server.status()["robot"]["task"]["objects"]
@@ -97,9 +101,7 @@ def test_scripted_operator_pinches_the_peg_and_lifts_it(tmp_path: Path) -> None:
     """allegro/peg_lift over /ws: the operator rolls the wrist, pre-shapes a thumb–index pinch
     around the peg (path from `robot.task.objects`), pinches (the dexterous retargeter drives
     thumb and index) and lifts; the server reports success and the episode is kept."""
-    server = start_server(
-        tmp_path, "--robot", "allegro", "--task", "allegro/peg_lift", *LOADED_MACHINE
-    )
+    server = start_server(tmp_path, "--robot", "allegro", "--task", "allegro/peg_lift", *SCRIPTED)
     streamer = start_operator(server)
     try:
         task = server.status()["robot"]["task"]
@@ -115,7 +117,7 @@ def test_scripted_operator_pinches_the_peg_and_lifts_it(tmp_path: Path) -> None:
         ramp(streamer, 0.4, pinch=0.5)
         assert wait_for(
             lambda: np.allclose(_ee_wxyz(server), [0.707, 0.0, -0.707, 0.0], atol=0.02)
-        ), _ee_wxyz(server)
+        ), (_ee_wxyz(server), _control_state(server))
         go = _mover(server, streamer, tolerance=0.006)
         go(peg - PEG_FROM_PALM + [0.0, 0.0, 0.08], speed=0.25)
         go(peg - PEG_FROM_PALM, speed=0.08)
@@ -140,7 +142,7 @@ def test_scripted_operator_flips_the_cube_by_pushing_it_over(tmp_path: Path) -> 
     1 cm below its top edge), and pushes 8 cm forward at 0.15 m/s: the cube tips over its far
     bottom edge onto the next face. Path from `robot.task.objects` and the fingertips in the
     status."""
-    server = start_server(tmp_path, "--robot", "allegro", *LOADED_MACHINE)
+    server = start_server(tmp_path, "--robot", "allegro", *SCRIPTED)
     streamer = start_operator(server)
     try:
         task = server.status()["robot"]["task"]
@@ -188,10 +190,16 @@ def _mover(
         at = goal
         there = lambda: bool(np.linalg.norm(_ee(server, arm) - goal) < tolerance)  # noqa: E731
         assert wait_for(there, timeout=5), (
-            f"{arm} at {_ee(server, arm)}, wanted {goal}; teleop {server.status()['teleop']}"
+            f"{arm} at {_ee(server, arm)}, wanted {goal}; {_control_state(server)}"
         )
 
     return go
+
+
+def _control_state(server: RunningServer) -> dict[str, object]:
+    """What a failed wait reports: teleop state and reason, control errors, input rates."""
+    status = server.status()
+    return {k: status[k] for k in ("teleop", "control", "input")}
 
 
 def _wait_success_and_commit(server: RunningServer) -> None:
