@@ -31,7 +31,8 @@ from tests.tools.client import HandStreamer
 
 # The scripted operators test tasks, not the stale-input pause: at load 14–16 on the 2 cores
 # their hand stream had 600 ms gaps (LOADED_MACHINE) and the session paused mid-task
-# ("input stale: no tracked hand or controller for 600 ms"; 2 of 12 runs).
+# (5 times in ~28 runs; the statuses printed said "input stale: no tracked hand or controller
+# for 600 ms").
 SCRIPTED = ("--stale-after-ms", "3000")
 
 
