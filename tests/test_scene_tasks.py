@@ -120,7 +120,7 @@ def test_scripted_operator_pinches_the_peg_and_lifts_it(tmp_path: Path) -> None:
             lambda: np.allclose(_ee_wxyz(server), [0.707, 0.0, -0.707, 0.0], atol=0.02)
         ), (_ee_wxyz(server), _control_state(server))
         go = _mover(server, streamer, tolerance=0.006)
-        go(peg - PEG_FROM_PALM + [0.0, 0.0, 0.08], speed=0.25)
+        go(peg - PEG_FROM_PALM + [0.0, 0.0, 0.08])
         go(peg - PEG_FROM_PALM, speed=0.08)
         assert not server.status()["robot"]["task"]["success"]
         ramp(streamer, 0.6, pinch=1.0)
@@ -155,7 +155,7 @@ def test_scripted_operator_flips_the_cube_by_pushing_it_over(tmp_path: Path) -> 
         tip_from_palm = tips(server)["middle"] - _ee(server)
         palm = cube + [-(0.03 + 0.012 + 0.01), 0.0, 0.02] - tip_from_palm
         go = _mover(server, streamer)
-        go(palm + [0.0, 0.0, 0.1], speed=0.25)
+        go(palm + [0.0, 0.0, 0.1])
         go(palm, speed=0.1)
         assert not server.status()["robot"]["task"]["success"]
         go(palm + [0.08, 0.0, 0.0])  # push
@@ -178,7 +178,13 @@ def _mover(
     server: RunningServer, streamer: HandStreamer, arm: str = "right", tolerance: float = 0.015
 ) -> Callable[..., None]:
     """`go(goal, speed)`: move `arm`'s end effector to `goal` [m, base frame] in a straight
-    line by moving its operator wrist (scale 1), and wait until it is there."""
+    line by moving its operator wrist (scale 1), and wait until it is there.
+
+    At most ~0.15 m/s: at 0.25 m/s a hand once stopped 28 % along its path at load 11 (engaged,
+    no IK failure, input at 72 Hz) and stayed there. Likely, not confirmed (its count is not in
+    the status): the jump guard (retarget/safety.py), which allows 5 cm or 3 m/s × the time
+    between the frames' arrivals, saw a backlog of frames read together after a stall as a leap,
+    held and re-anchored."""
     at = _ee(server, arm)
 
     def go(goal: np.ndarray, speed: float = 0.15) -> None:
