@@ -20,6 +20,7 @@ from robots.libero import dataset, osc, wire
 from robots.libero.driver import LiberoRobot, default_python
 from robots.libero.tasks import PAPER_TASKS, UnknownTask, catalog, resolve_task
 from robots.spec import EndEffectorPose, RobotCommand
+from server.config import Settings
 from server.recording.check import check_dataset
 from server.recording.layout import EPISODES_PATH
 from server.recording.replay import libero_step_actions, replay_libero_episode
@@ -89,6 +90,19 @@ def test_recorded_frames_become_one_action_per_worker_step() -> None:
     assert held == 3 and out.shape == (6, 7)
     np.testing.assert_allclose(out[:, 0], [0.0, 0.0, 0.0, 0.1, 0.3, 0.3])
     np.testing.assert_allclose(out[:, 6], [1.0, 1.0, 1.0, 1.0, -1.0, -1.0])
+
+
+def test_task_flag_and_its_older_spelling_pick_the_task() -> None:
+    """`--task` (shared with our scenes' tasks) and `--libero-task` (older) both pick it; `--task`
+    wins; neither: the default; an unknown one names `--task`."""
+    chosen = lambda **o: libero.chosen_task(Settings(robot="libero", **o).model_dump()).key  # noqa: E731
+    assert chosen(task="libero_90/0") == "libero_90/0"
+    assert chosen(libero_task="libero_90/46") == "libero_90/46"
+    assert chosen(task="libero_90/0", libero_task="libero_90/46") == "libero_90/0"
+    assert chosen() == "libero_90/20"
+    assert chosen(task="turn on the stove") == "libero_90/20"
+    with pytest.raises(UnknownTask, match="--task: libero_90 has tasks 0…89"):
+        chosen(task="libero_90/90")
 
 
 def test_catalog_has_the_suites_and_the_papers_tasks() -> None:

@@ -51,16 +51,22 @@ SPEC = RobotSpec(
 )
 
 
+def chosen_task(options: Mapping[str, Any]) -> Any:
+    """The LiberoTask `--task` names (or its older spelling `--libero-task`; `--task` wins),
+    else the default; raises UnknownTask."""
+    from robots.libero.tasks import DEFAULT_TASK, resolve_task
+
+    return resolve_task(str(options.get("task") or options.get("libero_task") or DEFAULT_TASK))
+
+
 def make_robot(options: Mapping[str, Any]) -> Any:
-    """The LIBERO robot for `--task` (or its older spelling `--libero-task`; the worker is
-    launched now: its model is needed early)."""
+    """The LIBERO robot for `--task` (the worker is launched now: its model is needed early)."""
     from robots.base import RobotUnavailable
     from robots.libero.driver import LiberoRobot
-    from robots.libero.tasks import DEFAULT_TASK, UnknownTask, resolve_task
+    from robots.libero.tasks import UnknownTask
 
     try:
-        given = options.get("task") or options.get("libero_task") or DEFAULT_TASK
-        task = resolve_task(str(given))
+        task = chosen_task(options)
     except UnknownTask as exc:
         raise RobotUnavailable(str(exc)) from None
     return LiberoRobot(SPEC, task)
