@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
+from retarget import qp
 from retarget.dexterous import FingerTargets, FingertipTasks
 from retarget.transforms import mat_to_quat
 from robots.spec import ArmSpec, HandSpec
@@ -121,10 +122,15 @@ class ArmIK:
         velocities = {j: arm.max_joint_velocity for arm in self.arms for j in arm.joint_names}
         velocities.update({j: h.max_joint_velocity for h in self.hands for j in h.joint_names})
         # Passing limits= replaces mink's default, so the joint range limit is listed explicitly.
-        self.limits: list[mink.Limit] = [
-            mink.ConfigurationLimit(model),
-            mink.VelocityLimit(model, velocities),
-        ]
+        range_limit = mink.ConfigurationLimit(model)
+        velocity_limit = mink.VelocityLimit(model, velocities)
+        self.limits: list[mink.Limit] = [range_limit, velocity_limit]
+        # mink's QP with these two limits as box bounds (retarget/qp.py), where the model allows.
+        self._qp = (
+            qp.FastQP(model, range_limit, velocity_limit)
+            if solver == "daqp" and qp.supported(model)
+            else None
+        )
         if collision_pairs:
             self.limits.append(
                 mink.CollisionAvoidanceLimit(
@@ -231,26 +237,35 @@ class ArmIK:
         step_dt = self.dt / self.max_iters
         guard = self._guard_distance()  # carried from step to step: one evaluation per step
         try:
-            for _ in range(self.max_iters):
-                v = mink.solve_ik(
-                    self.configuration,
-                    tasks,
-                    step_dt,
-                    self.solver,
-                    damping=1e-3,
-                    limits=limits,
+            for i in range(self.max_iters):
+                v = (
+                    # limits[:2] (range, velocity) are the fast QP's box bounds.
+                    self._qp.solve(self.configuration, tasks, limits[2:], step_dt, damping=1e-3)
+                    if self._qp is not None
+                    else mink.solve_ik(
+                        self.configuration,
+                        tasks,
+                        step_dt,
+                        self.solver,
+                        damping=1e-3,
+                        limits=limits,
+                    )
                 )
                 if not np.isfinite(v).all():
                     raise IKFailed("the IK returned a non-finite velocity")
                 guard = self._integrate_guarded(v, step_dt, guard)
+                if i == self.max_iters - 1:
+                    break  # the last step: nothing to decide
                 if float(np.abs(v).max()) * step_dt < self.stall_rad:
                     break  # converged as far as the limits allow: more iterations won't move it
+                # Fingertips first: rarely all within tolerance, and far cheaper than the SE(3)
+                # error of a frame task, which is then not computed.
                 if all(
-                    np.linalg.norm(task.compute_error(self.configuration)[:3]) < self.tolerance_m
-                    for task in self.frame_tasks.values()
-                ) and all(
                     ft.max_tip_error(self.configuration) < self.tolerance_m
                     for ft in self.finger_tasks.values()
+                ) and all(
+                    np.linalg.norm(task.compute_error(self.configuration)[:3]) < self.tolerance_m
+                    for task in self.frame_tasks.values()
                 ):
                     break
         except mink.NoSolutionFound as exc:
