@@ -178,29 +178,44 @@ def _mover(
     server: RunningServer, streamer: HandStreamer, arm: str = "right", tolerance: float = 0.015
 ) -> Callable[..., None]:
     """`go(goal, speed)`: move `arm`'s end effector to `goal` [m, base frame] in a straight
-    line by moving its operator wrist (scale 1), and wait until it is there.
+    line by moving its operator wrist (scale 1), and wait until it is there. Like an operator
+    watching the robot, it corrects once it has stopped short: at most twice, by what is left.
 
-    At most ~0.15 m/s: at 0.25 m/s a hand once stopped 28 % along its path at load 11 (engaged,
-    no IK failure, input at 72 Hz) and stayed there. Likely, not confirmed (its count is not in
-    the status): the jump guard (retarget/safety.py), which allows 5 cm or 3 m/s × the time
-    between the frames' arrivals, saw a backlog of frames read together after a stall as a leap,
-    held and re-anchored."""
-    at = _ee(server, arm)
+    Why: at load 11 a hand sometimes stopped part way (28 % and 68 % along a 21 cm path at
+    0.25 and 0.15 m/s; engaged, no IK failure, the input at 43–72 Hz of the 90 sent) and stayed
+    there. Likely, not confirmed (its count is not in the status): the jump guard
+    (retarget/safety.py, 5 cm or 3 m/s × the time between the frames' arrivals) took frames
+    that arrived together after a stall for a leap, held and re-anchored where the hand was."""
 
     def go(goal: np.ndarray, speed: float = 0.15) -> None:
-        nonlocal at
-        delta, duration = _xr(goal - at), float(np.linalg.norm(goal - at)) / speed
-        if arm == "right":
-            streamer.move_right(delta, duration_s=duration)
-        else:
-            streamer.move_both(np.zeros(3), delta, duration_s=duration)
-        at = goal
         there = lambda: bool(np.linalg.norm(_ee(server, arm) - goal) < tolerance)  # noqa: E731
-        assert wait_for(there, timeout=5), (
+        for attempt in range(3):
+            start = _ee(server, arm)
+            delta, duration = _xr(goal - start), float(np.linalg.norm(goal - start)) / speed
+            if arm == "right":
+                streamer.move_right(delta, duration_s=duration)
+            else:
+                streamer.move_both(np.zeros(3), delta, duration_s=duration)
+            if wait_for(there, timeout=3 if attempt < 2 else 5):
+                return
+            _wait_still(server, arm)
+        raise AssertionError(
             f"{arm} at {_ee(server, arm)}, wanted {goal}; {_control_state(server)}"
         )
 
     return go
+
+
+def _wait_still(server: RunningServer, arm: str, timeout: float = 3.0) -> None:
+    """Until the end effector moved less than 2 mm in 0.2 s (or `timeout`)."""
+    deadline = time.monotonic() + timeout
+    before = _ee(server, arm)
+    while time.monotonic() < deadline:
+        time.sleep(0.2)
+        now = _ee(server, arm)
+        if np.linalg.norm(now - before) < 0.002:
+            return
+        before = now
 
 
 def _control_state(server: RunningServer) -> dict[str, object]:
