@@ -93,9 +93,11 @@ def test_scripted_operator_puts_the_cube_in_the_bowl(tmp_path: Path) -> None:
 # relative to the palm site. Pinch 0.5 pre-shapes (thumb tip at (0.109, -0.015, -0.044), index
 # tip at (0.198, -0.036, -0.060), 9.3 cm apart); above ~0.55 the retargeter's pinch mode brings
 # the index back to the thumb (0.6: 3.0 cm apart around (0.12, -0.024, -0.047)). The peg goes
-# 2.6 cm in front of the thumb tip, 2 cm to the palm side of it, its middle 5.5 cm below the palm
-# site (the thumb pad 1.1 cm above that, the index pad 0.5 cm below).
-PEG_FROM_PALM = np.array([0.135, -0.035, -0.055])
+# 2.6 cm in front of the thumb tip, 2 cm to the palm side of it, its middle 4.5 cm below the palm
+# site (the thumb pad level with it, the index pad 1.5 cm below): the closing index drags the
+# peg 8–9 cm along the table, and pushed higher (middle 5.5 cm below the palm, after the merge of
+# the faster hand IK) it tipped the peg over in 9 of 16 runs; 4.5 cm: 4 of 4 (and below).
+PEG_FROM_PALM = np.array([0.135, -0.035, -0.045])
 
 
 def test_scripted_operator_pinches_the_peg_and_lifts_it(tmp_path: Path) -> None:
