@@ -102,9 +102,9 @@ PEG_FROM_PALM = np.array([0.135, -0.035, -0.045])
 
 @pytest.mark.xfail(
     strict=False,
-    reason="the closing index drags the peg along the table and, since main's faster hand IK, "
-    "often tips it over (passed 7 of 8, then 0 of 3 at load 2-4; 9 of 10 before the merge): "
-    "the grasp needs re-planning, see docs/robots.md",
+    reason="the closing index drags the peg along the table and, since the merge of main's "
+    "hand-IK changes, often tips it over (back to back at load 3.3: the branch before the merge "
+    "3 of 3, after it 0 of 3); the grasp needs re-planning, see docs/robots.md",
 )
 def test_scripted_operator_pinches_the_peg_and_lifts_it(tmp_path: Path) -> None:
     """allegro/peg_lift over /ws: the operator rolls the wrist, pre-shapes a thumb–index pinch
