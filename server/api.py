@@ -1,12 +1,19 @@
-"""REST routes (PROTOCOL.md): status and session control. Errors are {"error": {code, message}}."""
+"""REST routes (docs/rest.md): status and session control. Errors are {"error": {code, message}}."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import APIRouter, Query, Request
 
-from server.messages import ConfirmBody, EstopBody, ScaleBody, StateReply, Status
+from server.messages import (
+    ConfirmBody,
+    EstopBody,
+    ScaleBody,
+    StateReply,
+    Status,
+    TelemetryReply,
+)
 from server.runtime import Runtime
 from server.session import SessionError
 
@@ -33,15 +40,21 @@ def status(request: Request) -> Status:
     return _runtime(request).status_model()
 
 
-@router.get("/telemetry", summary="Percentiles of every pipeline stage and of the control loop")
+@router.get(
+    "/telemetry",
+    summary="Percentiles of every pipeline stage and of the control loop",
+    response_model=TelemetryReply,
+)
 def telemetry(
     request: Request,
     since_tick: Annotated[int | None, Query(ge=0)] = None,
     since_frame: Annotated[int | None, Query(ge=0)] = None,
-) -> dict[str, Any]:
+) -> TelemetryReply:
     """`since_tick` / `since_frame`: only the samples after an earlier reply's
     `control.ticks` / `control.frames_commanded` (a benchmark's window)."""
-    return _runtime(request).telemetry.detail(since_tick, since_frame)
+    return TelemetryReply.model_validate(
+        _runtime(request).telemetry.detail(since_tick, since_frame)
+    )
 
 
 @router.post("/teleop/engage", summary="Start following the operator's hands (re-anchors)")

@@ -9,10 +9,8 @@ track or the recorder), so an idle server renders nothing.
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import logging
-import os
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -20,9 +18,10 @@ from collections.abc import Callable, Sequence
 import mujoco
 import numpy as np
 
-from server.cameras.base import CameraStats
-from server.recording.cameras import CameraFrame
+from server.cameras.base import CameraFrame, CameraStats
+from server.cameras.lod import LodReport, simplify_meshes
 from server.slots import LatestSlot
+from server.worker import Worker, lower_priority
 
 log = logging.getLogger(__name__)
 
@@ -31,12 +30,6 @@ STILL_TOLERANCE = 1e-5  # [rad or m] qpos closer than this to the last rendered 
 
 
 RENDER_NICE = 10  # the render thread yields the CPU to the control loop and physics
-
-
-def lower_priority(nice: int = RENDER_NICE) -> None:
-    """Make the calling thread (and threads it starts) nicer (Linux: nice is per thread)."""
-    with contextlib.suppress(AttributeError, OSError):  # not Linux / not allowed: as it is
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
 
 
 class SimCamera:
@@ -79,8 +72,12 @@ class SimRenderThread:
         fps: float,
         quality: str = "fast",
         always_on: bool = False,
+        mesh_faces: int = 0,
     ) -> None:
         self._model_src = model
+        self.mesh_faces = mesh_faces  # > 0: meshes simplified to this many triangles (lod.py)
+        self.lod: LodReport | None = None
+        self._prepared: mujoco.MjModel | Exception | None = None  # the render copy (start())
         self._qpos = qpos
         self.fps = fps
         self.quality = quality
@@ -88,9 +85,8 @@ class SimRenderThread:
         self.reuse_still = True  # benchmarks turn this off to measure rendering itself
         self.rendered = 0  # frames actually rendered (the rest were a still scene re-published)
         self.cameras: list[SimCamera] = []
-        self._stop = threading.Event()
         self._wake = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._worker = Worker("sim-render", self._run)
         self.error: str | None = None
         self.render_ms = 0.0  # mean render time of one camera frame, last second [ms]
 
@@ -106,23 +102,28 @@ class SimRenderThread:
             self._wake.set()
 
     def start(self) -> None:
-        if self._thread is not None:
+        if self._worker.alive and not self._worker.stopping.is_set():
             return
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="sim-render", daemon=True)
-        self._thread.start()
+        if self._prepared is None:
+            # The model copy (and its mesh simplification, ~1 s of CPU once) here, at start-up,
+            # not in the nice render thread: there it would compete with the first seconds of
+            # teleop for the GIL, and take a minute at nice 10 on a busy machine.
+            try:
+                self._prepared = self._setup()
+            except Exception as exc:  # reported by the thread, like a missing GL context
+                self._prepared = exc
+        self._worker.start()
 
     def stop(self) -> None:
-        self._stop.set()
-        self._wake.set()
-        if self._thread is not None:
-            self._thread.join(timeout=3.0)
-            self._thread = None
+        self._worker.request_stop()
+        self._wake.set()  # an idle render thread waits on this, not on the stop event
+        self._worker.join()
 
     # -- the render thread ---------------------------------------------------------------------
     def _setup(
         self,
-    ) -> tuple[mujoco.MjModel, mujoco.MjData, dict[tuple[int, int], mujoco.Renderer]]:
+    ) -> mujoco.MjModel:
+        """Our copy of the model, with the render settings (and simplified meshes)."""
         model = copy.copy(self._model_src)  # vis settings changed on our copy only
         width = max(c.width for c in self.cameras)
         height = max(c.height for c in self.cameras)
@@ -131,22 +132,39 @@ class SimRenderThread:
         if self.quality == "fast":
             model.vis.quality.offsamples = 0
             model.vis.quality.shadowsize = 0
+        if self.mesh_faces > 0:
+            self.lod = simplify_meshes(model, self.mesh_faces)
+            log.info(
+                "sim cameras: %d meshes simplified to <= %d triangles (%d -> %d triangles)",
+                self.lod.meshes,
+                self.mesh_faces,
+                self.lod.faces_before,
+                self.lod.faces_after,
+            )
         if model.nlight == 0:  # a scene without lights (stretch) would render nearly black
             model.vis.headlight.active = 1
             model.vis.headlight.ambient[:] = 0.35
             model.vis.headlight.diffuse[:] = 0.65
+        return model
+
+    def _renderers(
+        self, model: mujoco.MjModel
+    ) -> tuple[mujoco.MjData, dict[tuple[int, int], mujoco.Renderer]]:
         data = mujoco.MjData(model)
         renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         for c in self.cameras:
             size = (c.width, c.height)
             if size not in renderers:
                 renderers[size] = mujoco.Renderer(model, height=c.height, width=c.width)
-        return model, data, renderers
+        return data, renderers
 
-    def _run(self) -> None:
-        lower_priority()  # before the GL context: llvmpipe's own threads inherit it
+    def _run(self, stop: threading.Event) -> None:
         try:
-            model, data, renderers = self._setup()
+            model = self._prepared
+            if not isinstance(model, mujoco.MjModel):
+                raise RuntimeError(f"cannot copy the model: {model}")
+            lower_priority(RENDER_NICE)  # before the GL context: llvmpipe's own threads inherit it
+            data, renderers = self._renderers(model)
         except Exception as exc:  # no GL: cameras show "no signal", the rest goes on
             self.error = f"sim cameras unavailable: cannot create a GL context ({exc})"
             log.error("%s; set MUJOCO_GL=egl or osmesa", self.error)
@@ -167,7 +185,7 @@ class SimRenderThread:
         last_rgb: dict[str, np.ndarray] = {}
         primed = False
         try:
-            while not self._stop.is_set():
+            while not stop.is_set():
                 now = time.monotonic()
                 wanted = [c for c in self.cameras if c.wanted(now)]
                 if not primed:  # one frame of every camera at start: no reader ever gets None
@@ -218,7 +236,7 @@ class SimRenderThread:
                 next_t += period
                 delay = next_t - time.monotonic()
                 if delay > 0:
-                    self._stop.wait(delay)
+                    stop.wait(delay)
                 else:  # behind: render again at once, but never try to catch up
                     next_t = time.monotonic()
         except Exception as exc:
@@ -241,6 +259,9 @@ def build_sim_cameras(
     fps: float,
     quality: str = "fast",
     always_on: bool = False,
+    mesh_faces: int = 0,
 ) -> list[SimCamera]:
-    thread = SimRenderThread(model, qpos, fps=fps, quality=quality, always_on=always_on)
+    thread = SimRenderThread(
+        model, qpos, fps=fps, quality=quality, always_on=always_on, mesh_faces=mesh_faces
+    )
     return [thread.add(n, width=width, height=height) for n in names]
