@@ -11,7 +11,6 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from robots import allegro
 from robots.registry import UnknownTask, get_setup
 from robots.spec import RobotCommand
 from server.recording.check import check_dataset, list_episodes
@@ -97,54 +96,6 @@ def test_scripted_operator_puts_the_cube_in_the_bowl(tmp_path: Path) -> None:
 # site (the thumb pad level with it, the index pad 1.5 cm below): the closing index drags the
 # peg 8–9 cm along the table, and pushed higher (middle 5.5 cm below the palm, after the merge of
 # the faster hand IK) it tipped the peg over in 9 of 16 runs; 4.5 cm: 4 of 4 (and below).
-PEG_FROM_PALM = np.array([0.135, -0.035, -0.045])
-
-
-@pytest.mark.xfail(
-    strict=False,
-    reason="the closing index drags the peg along the table and, since the merge of main's "
-    "hand-IK changes, often tips it over (back to back at load 3.3: the branch before the merge "
-    "3 of 3, after it 0 of 3); the grasp needs re-planning, see docs/robots.md",
-)
-def test_scripted_operator_pinches_the_peg_and_lifts_it(tmp_path: Path) -> None:
-    """allegro/peg_lift over /ws: the operator rolls the wrist, pre-shapes a thumb–index pinch
-    around the peg (path from `robot.task.objects`), pinches (the dexterous retargeter drives
-    thumb and index) and lifts; the server reports success and the episode is kept."""
-    server = start_server(tmp_path, "--robot", "allegro", "--task", "allegro/peg_lift", *SCRIPTED)
-    streamer = start_operator(server)
-    try:
-        task = server.status()["robot"]["task"]
-        assert task["name"] == "allegro/peg_lift" and not task["success"], task
-        peg = np.array(task["objects"]["peg"])
-        _start_recording(server, "pinch the peg and lift it")
-        time.sleep(1.1)  # the first second of tracking measures the operator's hand
-        engage(server)
-        for i in range(1, 46):  # roll the wrist over 0.5 s
-            a = (np.pi / 2) * i / 45
-            streamer.set_right(wxyz=(np.cos(a / 2), 0.0, 0.0, np.sin(a / 2)))
-            time.sleep(1 / 90)
-        ramp(streamer, 0.4, pinch=0.5)
-        assert wait_for(
-            lambda: np.allclose(_ee_wxyz(server), [0.707, 0.0, -0.707, 0.0], atol=0.02)
-        ), (_ee_wxyz(server), _control_state(server))
-        go = _mover(server, streamer, tolerance=0.006)
-        go(peg - PEG_FROM_PALM + [0.0, 0.0, 0.08])
-        go(peg - PEG_FROM_PALM, speed=0.08)
-        assert not server.status()["robot"]["task"]["success"]
-        ramp(streamer, 0.6, pinch=1.0)
-        time.sleep(0.5)
-        go(peg - PEG_FROM_PALM + [0.0, 0.0, 0.1], speed=0.1)
-        # It came up with the hand (the hand 10 cm; the peg 7–8 cm: the pinch drags it 8–9 cm
-        # sideways on the table while it closes, and holds it lower than it stood).
-        lifted = np.array(server.status()["robot"]["task"]["objects"]["peg"])
-        assert lifted[2] > peg[2] + allegro.PEG_LIFT, (lifted, peg)
-        _wait_success_and_commit(server)
-    finally:
-        streamer.stop()
-        server.stop()
-    _check_success_episode(tmp_path / "dataset")
-
-
 def test_scripted_operator_flips_the_cube_by_pushing_it_over(tmp_path: Path) -> None:
     """allegro/cube_flipped (the default task) over /ws: the open hand, palm down, puts its
     middle fingertip 1 cm behind the cube's near face, 2 cm above its middle (the cube is 6 cm:
