@@ -55,12 +55,26 @@ class Retargeter(Protocol):
         ...
 
 
-def _measured_pose(arm: str, state: RobotState) -> Pose:
-    ee = state.end_effectors[arm]
-    return ee.position, quat_to_mat(ee.wxyz)
+class _Clutched:
+    """What most mappings share: start from the measured pose, no hand-pose anchor of their own."""
+
+    def sync(
+        self, state: RobotState, arm_q: Mapping[str, Array], hand_q: Mapping[str, Array]
+    ) -> None:
+        pass
+
+    def ee_pose(self, arm: str, state: RobotState) -> Pose:
+        ee = state.end_effectors[arm]
+        return ee.position, quat_to_mat(ee.wxyz)
+
+    def anchor(self, p_hand: Array, R_hand: Array, rotation_base_from_xr: Array) -> None:
+        pass
+
+    def reanchor(self, p_hand: Array, R_hand: Array) -> None:
+        pass
 
 
-class IKRetargeter:
+class IKRetargeter(_Clutched):
     def __init__(self, ik: ArmIK) -> None:
         self.ik = ik
 
@@ -71,12 +85,6 @@ class IKRetargeter:
 
     def ee_pose(self, arm: str, state: RobotState) -> Pose:
         return self.ik.ee_pose(arm)
-
-    def anchor(self, p_hand: Array, R_hand: Array, rotation_base_from_xr: Array) -> None:
-        pass
-
-    def reanchor(self, p_hand: Array, R_hand: Array) -> None:
-        pass
 
     def solve(
         self,
@@ -89,7 +97,7 @@ class IKRetargeter:
         return arm_q, self.ik.hand_q()
 
 
-class StretchRetargeter:
+class StretchRetargeter(_Clutched):
     """The Stretch follows the wrist pose itself (base, lift, telescope, wrist), not an EE target."""
 
     def __init__(self, spec: RobotSpec, stretch: StretchMapper) -> None:
@@ -100,9 +108,6 @@ class StretchRetargeter:
         self, state: RobotState, arm_q: Mapping[str, Array], hand_q: Mapping[str, Array]
     ) -> None:
         self.stretch.sync(state.q)
-
-    def ee_pose(self, arm: str, state: RobotState) -> Pose:
-        return _measured_pose(arm, state)
 
     def anchor(self, p_hand: Array, R_hand: Array, rotation_base_from_xr: Array) -> None:
         self.stretch.set_anchor(p_hand, R_hand, rotation_base_from_xr)
@@ -126,22 +131,8 @@ class StretchRetargeter:
         return self.stretch.solve_pose(side.position, side.rotation, scale), {}
 
 
-class CartesianRetargeter:
+class CartesianRetargeter(_Clutched):
     """LIBERO: the backend takes `RobotCommand.ee_targets`; no joint targets are made here."""
-
-    def sync(
-        self, state: RobotState, arm_q: Mapping[str, Array], hand_q: Mapping[str, Array]
-    ) -> None:
-        pass
-
-    def ee_pose(self, arm: str, state: RobotState) -> Pose:
-        return _measured_pose(arm, state)
-
-    def anchor(self, p_hand: Array, R_hand: Array, rotation_base_from_xr: Array) -> None:
-        pass
-
-    def reanchor(self, p_hand: Array, R_hand: Array) -> None:
-        pass
 
     def solve(
         self,
