@@ -149,6 +149,7 @@ def operator_main(argv: list[str]) -> int:
     from websockets.exceptions import ConnectionClosed
     from websockets.sync.client import connect
 
+    from server.worker import Pacer
     from tests.tools.client import HandStreamer
 
     p = argparse.ArgumentParser()
@@ -170,8 +171,8 @@ def operator_main(argv: list[str]) -> int:
 
     def send_loop() -> None:
         center = hands.right_wrist.copy()
-        period = 1.0 / a.rate
-        t0 = next_t = time.monotonic()
+        t0 = time.monotonic()
+        pacer = Pacer(a.rate)
         with contextlib.suppress(ConnectionClosed):
             while not stop.is_set():
                 phase = 2 * np.pi * (time.monotonic() - t0) / CIRCLE_PERIOD_S
@@ -179,12 +180,7 @@ def operator_main(argv: list[str]) -> int:
                 hands.set_right(center + offset)
                 ws.send(hands.frame())
                 sends.append(time.monotonic_ns())
-                next_t += period
-                delay = next_t - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-                else:
-                    next_t = time.monotonic()
+                pacer.wait()
 
     def recv_loop() -> None:
         state = None

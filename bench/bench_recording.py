@@ -31,11 +31,11 @@ def _operator(runtime: Any, stop: threading.Event, rate_hz: float = 90.0) -> Non
     from retarget.synthetic_hand import head_pose, synthetic_hand
     from server.control import ReceivedFrame
     from server.protocol import decode_frame, encode_frame
+    from server.worker import Pacer
 
-    period = 1.0 / rate_hz
     seq = 0
     t_start = time.monotonic()
-    next_t = t_start
+    pacer = Pacer(rate_hz)
     head = head_pose()
     while not stop.is_set():
         t = time.monotonic() - t_start
@@ -47,12 +47,7 @@ def _operator(runtime: Any, stop: threading.Event, rate_hz: float = 90.0) -> Non
         t_recv = time.monotonic_ns()
         frame = decode_frame(data)
         runtime.submit_frame(ReceivedFrame(frame, t_recv, time.monotonic_ns()))
-        next_t += period
-        delay = next_t - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
-        else:
-            next_t = time.monotonic()
+        pacer.wait()
 
 
 def _pct(values: np.ndarray, q: float) -> float:

@@ -12,11 +12,12 @@ import contextlib
 import logging
 import os
 import threading
+import time
 from collections.abc import Callable
 
 log = logging.getLogger(__name__)
 
-__all__ = ["OBSERVER_NICE", "Worker", "lower_priority"]
+__all__ = ["OBSERVER_NICE", "Pacer", "Worker", "lower_priority"]
 
 # Observers (recording writers, the twin, the dashboard, video encoders) run this much nicer
 # than the server's event loop, so the loop that takes the operator's frames and e-stops gets
@@ -104,3 +105,26 @@ class Worker:
         except Exception as exc:  # logged and kept: the owner reports it, the server goes on
             self.error = exc
             log.exception("thread %s stopped by an error", self.name)
+
+
+class Pacer:
+    """Paces a loop at `rate_hz` on the monotonic clock, without drift.
+
+    Each `wait()` sleeps until the next period (on `stop`, when given, so a stop ends the sleep);
+    a loop that is already late starts its schedule afresh from now instead of catching up.
+    """
+
+    def __init__(self, rate_hz: float, stop: threading.Event | None = None) -> None:
+        self.period = 1.0 / rate_hz  # [s]
+        self._stop = stop
+        self._next = time.monotonic()
+
+    def wait(self) -> None:
+        self._next += self.period
+        delay = self._next - time.monotonic()
+        if delay <= 0:
+            self._next = time.monotonic()
+        elif self._stop is not None:
+            self._stop.wait(delay)
+        else:
+            time.sleep(delay)

@@ -64,3 +64,26 @@ def test_restart_gives_a_fresh_event_so_a_late_thread_still_ends() -> None:
     release.set()
     w.join_timeout_s = 2.0
     assert w.stop() is True
+
+
+def test_pacer_keeps_the_rate_and_does_not_catch_up_after_a_stall() -> None:
+    import time
+
+    from server.worker import Pacer
+
+    pacer = Pacer(100.0)
+    t0 = time.monotonic()
+    for _ in range(10):
+        pacer.wait()
+    assert time.monotonic() - t0 >= 0.095  # ten 10 ms periods, never early
+    time.sleep(0.05)  # the loop stalls for five periods
+    t1 = time.monotonic()
+    pacer.wait()  # late: returns at once and restarts the schedule from now
+    pacer.wait()
+    pacer.wait()
+    assert time.monotonic() - t1 >= 0.019  # two whole periods, not a burst of catch-up ticks
+    stop = threading.Event()
+    stop.set()
+    t2 = time.monotonic()
+    Pacer(0.5, stop).wait()  # a set stop ends the 2 s sleep at once
+    assert time.monotonic() - t2 < 1.0

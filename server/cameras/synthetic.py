@@ -9,6 +9,7 @@ import numpy as np
 import numpy.typing as npt
 
 from server.cameras.base import CameraFrame, ThreadCamera
+from server.worker import Pacer
 
 
 class SyntheticCamera(ThreadCamera):
@@ -31,16 +32,10 @@ class SyntheticCamera(ThreadCamera):
         return rgb
 
     def _run(self, stop: threading.Event) -> None:
-        period = 1.0 / self.fps
-        next_t = time.monotonic()
+        pacer = Pacer(self.fps, stop)
         while not stop.is_set():
             t = time.monotonic_ns()
             self.slot.put(CameraFrame(self.render(self.frames), t))
             self.stats.frame(t)
             self.frames += 1
-            next_t += period
-            delay = next_t - time.monotonic()
-            if delay > 0:
-                stop.wait(delay)
-            else:
-                next_t = time.monotonic()
+            pacer.wait()

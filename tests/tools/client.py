@@ -15,6 +15,7 @@ from websockets.sync.client import ClientConnection, connect
 
 from retarget.synthetic_hand import head_pose, synthetic_hand
 from server.protocol import encode_frame
+from server.worker import Pacer
 
 Array = npt.NDArray[np.float64]
 
@@ -241,8 +242,7 @@ class HandStreamer:
 
     def _run(self) -> None:
         assert self._ws is not None
-        period = 1.0 / self.rate_hz if self.rate_hz else 0.0
-        next_t = time.monotonic()
+        pacer = Pacer(self.rate_hz) if self.rate_hz else None
         try:
             while not self._stop.is_set():
                 with self._lock:
@@ -251,13 +251,8 @@ class HandStreamer:
                     self._ws.send(self.frame())
                     self.sent += 1
                 self._drain()
-                if period:
-                    next_t += period
-                    delay = next_t - time.monotonic()
-                    if delay > 0:
-                        time.sleep(delay)
-                    else:
-                        next_t = time.monotonic()
+                if pacer is not None:
+                    pacer.wait()
         except ConnectionClosed as exc:
             self.close_code = exc.rcvd.code if exc.rcvd is not None else None
 
