@@ -38,6 +38,24 @@ def _episode_rows(root: Path, info: dict[str, Any], row: dict[str, Any], episode
     return table.filter(table["episode_index"].to_numpy() == episode)
 
 
+def _open_episode(
+    root: Path, episode: int, required: tuple[str, ...], not_ours: str
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The dataset's info and the episode's row, with the `required` features, else ReplayError
+    (`not_ours`: what a missing feature means for this kind of replay)."""
+    try:
+        info = load_info(root)
+        episodes = load_episodes(root, info)
+    except DatasetError as exc:
+        raise ReplayError(str(exc)) from exc
+    if not 0 <= episode < len(episodes):
+        raise ReplayError(f"no episode {episode}; {root} has {len(episodes)} episodes")
+    for key in required:
+        if key not in info["features"]:
+            raise ReplayError(f"{root / INFO_PATH}: feature {key!r} is missing: {not_ours}")
+    return info, episodes[episode]
+
+
 def _unreadable(root: Path, episode: int, exc: Exception) -> ReplayError:
     """The error for an episode whose data cannot be read (a dataset error says its own fix)."""
     if isinstance(exc, DatasetError):
@@ -91,28 +109,20 @@ def _command(spec: RobotSpec, action: np.ndarray) -> RobotCommand:
 def replay_episode(
     root: Path, episode: int, *, setup: str | None = None, progress: bool = False
 ) -> ReplayReport:
-    try:
-        info = load_info(root)
-        episodes = load_episodes(root, info)
-    except DatasetError as exc:
-        raise ReplayError(str(exc)) from exc
-    if not 0 <= episode < len(episodes):
-        raise ReplayError(f"no episode {episode}; {root} has {len(episodes)} episodes")
+    info, row = _open_episode(
+        root,
+        episode,
+        ("action", "observation.state", "observation.ee_pose"),
+        "this is not an xrteach recording (or info.json was edited)",
+    )
     setup_name = setup or str(info.get("robot_type"))
     spec = get_setup(setup_name).spec
     features = info["features"]
-    for key in ("action", "observation.state", "observation.ee_pose"):
-        if key not in features:
-            raise ReplayError(
-                f"{root / INFO_PATH}: feature {key!r} is missing: this is not an xrteach "
-                "recording (or info.json was edited)"
-            )
     if features["action"].get("names") != state_names(spec):
         raise ReplayError(
             f"the episode's actions are for {features['action'].get('names')}, setup "
             f"{setup_name!r} has {state_names(spec)}: replay with --robot {info.get('robot_type')}"
         )
-    row = episodes[episode]
     try:
         table = _episode_rows(root, info, row, episode)
         dim = features["action"]["shape"][0]
@@ -249,21 +259,12 @@ def replay_libero_episode(
     from robots.libero.driver import LiberoRobot
     from robots.libero.tasks import UnknownTask, resolve_task
 
-    try:
-        info = load_info(root)
-        episodes = load_episodes(root, info)
-    except DatasetError as exc:
-        raise ReplayError(str(exc)) from exc
-    if not 0 <= episode < len(episodes):
-        raise ReplayError(f"no episode {episode}; {root} has {len(episodes)} episodes")
-    features = info["features"]
-    for key in ("action", "observation.libero.init_state", "observation.libero.step"):
-        if key not in features:
-            raise ReplayError(
-                f"{root / INFO_PATH}: feature {key!r} is missing: not a LIBERO recording of this "
-                "xrteach version (record again on --robot libero)"
-            )
-    row = episodes[episode]
+    info, row = _open_episode(
+        root,
+        episode,
+        ("action", "observation.libero.init_state", "observation.libero.step"),
+        "not a LIBERO recording of this xrteach version (record again on --robot libero)",
+    )
     try:
         table = _episode_rows(root, info, row, episode)
         actions = column_numpy(table, "action", (7,)).astype(np.float64)
