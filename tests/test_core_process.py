@@ -9,6 +9,7 @@ the server reports without dying, and a killed server takes its core with it.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import threading
@@ -191,3 +192,30 @@ def test_a_killed_server_takes_its_core_with_it(tmp_path: Path) -> None:
         time.sleep(0.05)
     gone = not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text()
     assert gone, "the core process outlived its server"
+
+
+def test_errors_keep_the_type_their_callers_catch_across_the_pipe() -> None:
+    from robots.base import RecoverFailed, RobotUnavailable
+    from robots.menagerie import ModelUnavailable
+    from robots.registry import UnknownBackend
+    from server.core.process import error_reply, raise_reply
+    from server.session import SessionError
+
+    # cli.py prints ModelUnavailable and RobotUnavailable as one line with the fix
+    for exc, kind in (
+        (ModelUnavailable("set MENAGERIE_ROOT"), ModelUnavailable),
+        (RobotUnavailable("check the cable"), RobotUnavailable),
+        (RecoverFailed("release the user stop"), RecoverFailed),
+        (UnknownBackend("panda", "xarm", ("sim",)), ValueError),
+        (OSError("disk"), RuntimeError),
+    ):
+        with pytest.raises(kind) as raised:
+            raise_reply(json.loads(json.dumps(error_reply(exc))))
+        assert type(raised.value) is kind and str(raised.value) == str(exc)
+    with pytest.raises(SessionError) as err:
+        raise_reply(error_reply(SessionError("estopped", "clear it first", 409)))
+    assert (err.value.code, err.value.message, err.value.status) == (
+        "estopped",
+        "clear it first",
+        409,
+    )

@@ -30,6 +30,7 @@ import mujoco
 import numpy as np
 
 from robots.base import RecoverFailed, RobotHealth, RobotUnavailable
+from robots.menagerie import ModelUnavailable
 from robots.registry import UnknownBackend, get_setup
 from robots.spec import RobotSpec
 from server.config import Settings
@@ -66,7 +67,10 @@ class Layout:
 
 
 # -- errors across the pipe -------------------------------------------------------------------
+# The errors the server's callers handle by type (cli.py prints ModelUnavailable and
+# RobotUnavailable as one line with the fix): they keep their type across the pipe.
 _ERRORS: dict[str, type[Exception]] = {
+    "ModelUnavailable": ModelUnavailable,
     "RobotUnavailable": RobotUnavailable,
     "RecoverFailed": RecoverFailed,
     "ValueError": ValueError,
@@ -81,9 +85,9 @@ def error_reply(exc: BaseException) -> dict[str, Any]:
             "message": exc.message,
             "status": exc.status,
         }
-    kind = type(exc).__name__ if type(exc).__name__ in _ERRORS else "RuntimeError"
-    if isinstance(exc, UnknownBackend | ValueError) and kind == "RuntimeError":
-        kind = "ValueError"
+    if isinstance(exc, UnknownBackend):  # a KeyError, but to the user a bad --backend value
+        return {"kind": "ValueError", "message": str(exc)}
+    kind = next((k for k, cls in _ERRORS.items() if isinstance(exc, cls)), "RuntimeError")
     return {"kind": kind, "message": str(exc)}
 
 
@@ -96,10 +100,9 @@ def raise_reply(error: dict[str, Any]) -> None:
 class _Channel:
     """Request → reply over one pipe; one request at a time; late replies are dropped."""
 
-    def __init__(self, conn: Connection, timeout_s: float, name: str) -> None:
+    def __init__(self, conn: Connection, timeout_s: float) -> None:
         self.conn = conn
         self.timeout_s = timeout_s
-        self.name = name
         self._lock = threading.Lock()
         self._ids = itertools.count(1)
 
@@ -250,8 +253,8 @@ class ProcessCore:
         self.process.start()
         for conn in (fast_child, slow_child, wake_r):
             conn.close()
-        self.fast = _Channel(fast_parent, FAST_TIMEOUT_S, "fast")
-        self.slow = _Channel(slow_parent, SLOW_TIMEOUT_S, "slow")
+        self.fast = _Channel(fast_parent, FAST_TIMEOUT_S)
+        self.slow = _Channel(slow_parent, SLOW_TIMEOUT_S)
         self._wake = wake_w
         try:
             ready = self._wait_ready(slow_parent)
