@@ -21,6 +21,7 @@ from server import worker
 from server.api import router
 from server.auth import new_token, require_token_middleware
 from server.config import Settings
+from server.core.launch import CoreLaunch
 from server.dashboard.gate import dashboard_socket
 from server.dashboard.gate import router as dashboard_router
 from server.hardening import RequestLimits, SecurityHeaders
@@ -85,16 +86,21 @@ def _make_twin(runtime: Runtime) -> Any:
 
 
 def create_app(
-    settings: Settings | None = None, runtime: Runtime | None = None, *, freeze_heap: bool = False
+    settings: Settings | None = None,
+    runtime: Runtime | None = None,
+    *,
+    freeze_heap: bool = False,
+    core: CoreLaunch | None = None,
 ) -> FastAPI:
     """The server. `freeze_heap`: once started, put what start-up made out of the garbage
     collector's reach (`server.worker.freeze_heap`); for a process that is only this server
-    (`xrteach serve`), not for one that hosts other things (a test runner)."""
+    (`xrteach serve`), not for one that hosts other things (a test runner). `core`: the control
+    core process, spawned before this module was imported (`xrteach serve`)."""
     settings = settings or Settings()
     if settings.token is None:  # safe by default: nobody moves the robot without the token
         settings = settings.model_copy(update={"token": new_token()})
     assert settings.token is not None
-    runtime = runtime or Runtime(settings)
+    runtime = runtime or Runtime(settings, core=core)
     twin = _make_twin(runtime)
 
     @asynccontextmanager

@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import hmac
 import re
-import secrets
 from collections.abc import Awaitable, Callable
 from urllib.parse import urlsplit
 
 from fastapi import Request, Response
 from fastapi.responses import JSONResponse
+
+from server.config import new_token as new_token  # made there: `serve` needs it before this
 
 MUTATING_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
 _SECRETS_IN_TEXT = [
@@ -22,12 +23,6 @@ _SECRETS_IN_TEXT = [
     re.compile(r"(xrteach_dashboard=)[^;\s\"']+"),
     re.compile(r"(x-xrteach-dashboard-proxy:\s*)[^\s\"']+", re.IGNORECASE),
 ]
-
-
-def new_token() -> str:
-    """16 URL-safe characters; never a leading '-', which a command line would read as a flag."""
-    token = secrets.token_urlsafe(12)
-    return token if token[0] != "-" else "x" + token[1:]
 
 
 def token_matches(given: str | None, expected: str) -> bool:

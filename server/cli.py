@@ -203,6 +203,15 @@ def serve(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    if settings.token is None:
+        from server.config import new_token
+
+        settings = settings.model_copy(update={"token": new_token()})
+    core = None
+    if settings.core == "process":  # its start-up runs while the server imports its own
+        from server.core.launch import spawn_core
+
+        core = spawn_core(settings)
 
     import uvicorn
 
@@ -218,12 +227,8 @@ def serve(args: argparse.Namespace) -> int:
         cert_dir = settings.cert_dir or config_dir()
         cert, key = ensure_certificate(Path(cert_dir), lan)
         ssl = {"ssl_certfile": str(cert), "ssl_keyfile": str(key)}
-    if settings.token is None:
-        from server.auth import new_token
-
-        settings = settings.model_copy(update={"token": new_token()})
     try:
-        app = create_app(settings, freeze_heap=True)
+        app = create_app(settings, freeze_heap=True, core=core)
         # A driver connects here, before anything is served: no half-started server.
         app.state.runtime.connect()
     except (ModelUnavailable, RobotUnavailable) as exc:

@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
+import secrets
 from pathlib import Path
 from typing import Literal
 
 from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+def new_token() -> str:
+    """16 URL-safe characters; never a leading '-', which a command line would read as a flag."""
+    token = secrets.token_urlsafe(12)
+    return token if token[0] != "-" else "x" + token[1:]
+
 
 # What --robot libero changes when the flag (or its XRTEACH_ variable) is not given.
 LIBERO_DEFAULTS: dict[str, object] = {

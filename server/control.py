@@ -32,7 +32,7 @@ from server.inputs import (
     controller_closure,
 )
 from server.mapping import Retargeter, make_retargeter
-from server.protocol import HandFrame
+from server.protocol import ReceivedFrame
 from server.session import Session, TeleopState
 from server.slots import LatestSlot
 from server.telemetry import Telemetry
@@ -41,15 +41,6 @@ from server.worker import make_realtime, start_thread
 log = logging.getLogger(__name__)
 
 MAX_FRAME_RATE_FACTOR = 4
-
-
-@dataclass(frozen=True)
-class ReceivedFrame:
-    """A validated frame with the server's monotonic timestamps [ns]."""
-
-    frame: HandFrame
-    t_recv_ns: int
-    t_decoded_ns: int
 
 
 class FrameSource(Protocol):

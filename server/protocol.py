@@ -107,6 +107,15 @@ class HandFrame:
         return self.right_hand if self.right_valid else None
 
 
+@dataclass(frozen=True)
+class ReceivedFrame:
+    """A validated frame with the server's monotonic timestamps [ns]."""
+
+    frame: HandFrame
+    t_recv_ns: int
+    t_decoded_ns: int
+
+
 def seq_is_older(seq: int, newest: int) -> bool:
     """True when `seq` comes before `newest` in serial-number order (u32, wraps at 2^32)."""
     diff = (newest - seq) & 0xFFFFFFFF

@@ -20,6 +20,7 @@ from server.cameras.webrtc import VideoService
 from server.config import Settings
 from server.control import ReceivedFrame, SnapshotSource
 from server.core import make_core
+from server.core.launch import CoreLaunch
 from server.core.local import SWITCH_INTERVAL_S, LocalCore
 from server.messages import Role, Status, StatusMessage, dump_json
 from server.protocol import PROTOCOL_VERSION
@@ -40,11 +41,14 @@ class RobotView:
 
 
 class Runtime:
-    def __init__(self, settings: Settings, robot: Robot | None = None) -> None:
+    def __init__(
+        self, settings: Settings, robot: Robot | None = None, core: CoreLaunch | None = None
+    ) -> None:
         self.settings = settings
         # The robot, the session and the control loop: in a process of their own unless
-        # `--core thread` or a robot object is handed in (tests, benchmarks).
-        self.core = make_core(settings, robot)
+        # `--core thread` or a robot object is handed in (tests, benchmarks). `core`: that
+        # process, spawned before the server's imports (`xrteach serve`); waited for here.
+        self.core = make_core(settings, robot, core)
         self.robot = RobotView(self.core.spec, self.core.backend, self.core.sim)
         self.spec = self.core.spec
         self.session: SessionControls = self.core.session

@@ -25,8 +25,9 @@ from server.auth import redact
 from server.config import Settings
 from server.control import ControlSnapshot
 from server.core import wire
+from server.core.launch import SNAPSHOT_BYTES, Layout
 from server.core.local import LocalCore
-from server.core.process import SNAPSHOT_BYTES, Layout, error_reply
+from server.core.process import error_reply
 from server.core.shm import FRAME_SLOT_BYTES, SeqSlot, SharedBlock, SharedFrames
 from server.session import SessionError
 from server.telemetry import Telemetry

@@ -20,7 +20,6 @@ import dataclasses
 import itertools
 import json
 import logging
-import multiprocessing as mp
 import threading
 import time
 from multiprocessing.connection import Connection, wait
@@ -36,7 +35,8 @@ from robots.spec import RobotSpec
 from server.config import Settings
 from server.control import ControlSnapshot, ReceivedFrame
 from server.core import wire
-from server.core.shm import FRAME_SLOT_BYTES, FramePoster, SeqSlot, SharedBlock
+from server.core.launch import SNAPSHOT_BYTES, CoreLaunch, spawn_core
+from server.core.shm import FRAME_SLOT_BYTES, FramePoster, SeqSlot
 from server.inputs import has_driving_input
 from server.session import SessionError, TeleopState
 from server.telemetry import Telemetry
@@ -44,27 +44,8 @@ from server.worker import start_thread
 
 log = logging.getLogger(__name__)
 
-SNAPSHOT_BYTES = 4 << 20  # JSON of one snapshot (a LIBERO scene's qpos included): ~10-40 kB
 FAST_TIMEOUT_S = 3.0  # an engage/pause/e-stop reply; longer means the core is hung
 SLOW_TIMEOUT_S = 120.0  # start (a driver connects, LIBERO's worker boots), recover, home
-
-
-@dataclasses.dataclass(frozen=True)
-class Layout:
-    """Offsets of the slots in the one shared block."""
-
-    frames: int
-    snapshot: int
-    telemetry: int
-    size: int
-
-    @classmethod
-    def make(cls) -> Layout:
-        frames = 0
-        snapshot = frames + SeqSlot.bytes_needed(FRAME_SLOT_BYTES)
-        telemetry = snapshot + SeqSlot.bytes_needed(SNAPSHOT_BYTES)
-        telemetry = (telemetry + 63) // 64 * 64
-        return cls(frames, snapshot, telemetry, telemetry + Telemetry.shared_bytes())
 
 
 # -- errors across the pipe -------------------------------------------------------------------
@@ -220,46 +201,30 @@ class ProcessCore:
 
     mode = "process"
 
-    def __init__(self, settings: Settings) -> None:
+    def __init__(self, settings: Settings, launch: CoreLaunch | None = None) -> None:
+        """Takes over `launch` (a core `spawn_core` started early, `xrteach serve`) or starts
+        one now, then waits until it is ready."""
         self.settings = settings
         self.spec: RobotSpec = get_setup(settings.robot).spec
         self.driving_hands = tuple(sorted({arm.hand for arm in self.spec.arms}))
         self.exit_code: int | None = None
         self.scheduling: str | None = None  # the control thread's, once started
         self._stopping = False
-        layout = Layout.make()
-        block = SharedBlock.create("core", layout.size)
+        if launch is None:
+            launch = spawn_core(settings)
+        elif launch.settings_json != settings.model_dump_json():
+            launch.process.kill()
+            raise ValueError("the control core was started with other settings than these")
+        layout = launch.layout
+        block = launch.block
         self._block = block
-        ctx = mp.get_context("spawn")  # a fresh interpreter: no locks or threads inherited
-        fast_parent, fast_child = ctx.Pipe()
-        slow_parent, slow_child = ctx.Pipe()
-        wake_r, wake_w = ctx.Pipe(duplex=False)
-        model_path = block.path.with_name(block.path.name + ".mjb")
-        from server.core.child import core_main
-
-        self.process = ctx.Process(
-            target=core_main,
-            name="xrteach-core",
-            args=(
-                settings.model_dump_json(),
-                str(block.path),
-                dataclasses.asdict(layout),
-                str(model_path),
-                fast_child,
-                slow_child,
-                wake_r,
-            ),
-            daemon=True,
-        )
-        t0 = time.monotonic()
-        self.process.start()
-        for conn in (fast_child, slow_child, wake_r):
-            conn.close()
-        self.fast = _Channel(fast_parent, FAST_TIMEOUT_S)
-        self.slow = _Channel(slow_parent, SLOW_TIMEOUT_S)
-        self._wake = wake_w
+        model_path = launch.model_path
+        self.process = launch.process
+        self.fast = _Channel(launch.fast, FAST_TIMEOUT_S)
+        self.slow = _Channel(launch.slow, SLOW_TIMEOUT_S)
+        self._wake = launch.wake
         try:
-            ready = self._wait_ready(slow_parent)
+            ready = self._wait_ready(launch.slow)
         finally:
             block.unlink()  # mapped by both now (or the core is gone): no name left behind
         self.backend = str(ready["backend"])
@@ -284,7 +249,7 @@ class ProcessCore:
         log.info(
             "control core process %d up in %.1f s (%s, %s)",
             self.process.pid,
-            time.monotonic() - t0,
+            time.monotonic() - launch.started_s,
             self.spec.setup,
             self.backend,
         )

@@ -24,8 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from server.control import ReceivedFrame
-from server.protocol import HandFrame
+from server.protocol import HandFrame, ReceivedFrame
 
 _HEADER = 16  # int64 sequence, int64 length
 _READ_ATTEMPTS = 24  # a reader gives up on a mid-write slot after ~1.6 ms and reads it next time
