@@ -10,10 +10,18 @@ from __future__ import annotations
 import contextlib
 import os
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from typing import Any
 
-__all__ = ["make_realtime", "name_native_thread", "real_time_allowed", "start_thread"]
+__all__ = [
+    "make_realtime",
+    "name_native_thread",
+    "name_new_threads",
+    "name_python_threads",
+    "name_this_thread",
+    "real_time_allowed",
+    "start_thread",
+]
 
 _COMM_BYTES = 15  # Linux keeps a thread's name in 16 bytes, the last one NUL
 
@@ -28,6 +36,33 @@ def name_native_thread(thread: threading.Thread) -> None:
     name = thread.name.encode("utf-8", "replace")[:_COMM_BYTES]
     with contextlib.suppress(OSError), open(f"/proc/self/task/{tid}/comm", "wb") as comm:
         comm.write(name)
+
+
+def name_this_thread(name: str) -> None:
+    """Name the calling thread `name`, in Python and in the OS: for a thread a library started
+    (the event loop's executor, viser's callback pool). Cheap when it already has that name."""
+    thread = threading.current_thread()
+    if thread.name != name:
+        thread.name = name
+        name_native_thread(thread)
+
+
+def name_new_threads(before: Collection[threading.Thread], name: str) -> None:
+    """Name `name` (`name-1`, `name-2`, … when several) every thread not in `before`: those a
+    library's constructor just started, such as viser's server loop."""
+    new = [t for t in threading.enumerate() if t not in before and t.native_id is not None]
+    for i, thread in enumerate(new):
+        thread.name = name if len(new) == 1 else f"{name}-{i + 1}"
+        name_native_thread(thread)
+
+
+def name_python_threads() -> None:
+    """Give every Python thread but the main one its Python name in the OS: for those a library
+    started without it (aiortc's `video-decoder`, started once a peer has connected)."""
+    main = threading.main_thread()
+    for thread in threading.enumerate():
+        if thread is not main:
+            name_native_thread(thread)
 
 
 def start_thread(

@@ -29,7 +29,13 @@ from server.recording.routes import router as recording_router
 from server.runtime import Runtime
 from server.session import SessionError
 from server.twin.routes import router as twin_router
-from server.worker import OBSERVER_NICE, lower_priority, make_realtime, real_time_allowed
+from server.worker import (
+    OBSERVER_NICE,
+    make_realtime,
+    name_this_thread,
+    pool_thread_started,
+    real_time_allowed,
+)
 from server.ws import websocket_endpoint
 
 log = logging.getLogger(__name__)
@@ -110,10 +116,11 @@ def create_app(
         asyncio.get_running_loop().set_default_executor(
             ThreadPoolExecutor(
                 thread_name_prefix="executor",
-                initializer=lower_priority,
+                initializer=pool_thread_started,
                 initargs=(OBSERVER_NICE,),
             )
         )
+        name_this_thread("xrteach")  # the loop's thread: so `ps -L`, `top -H` show it
         # The loop reads the operator's frames and e-stops: real time (below the core's control
         # thread), so a busy machine does not make it wait for a CPU (docs/architecture.md).
         priority = real_time_allowed(

@@ -16,7 +16,15 @@ import threading
 import time
 from collections.abc import Callable
 
-from robots.realtime import make_realtime, name_native_thread, real_time_allowed, start_thread
+from robots.realtime import (
+    make_realtime,
+    name_native_thread,
+    name_new_threads,
+    name_python_threads,
+    name_this_thread,
+    real_time_allowed,
+    start_thread,
+)
 
 log = logging.getLogger(__name__)
 
@@ -28,6 +36,9 @@ __all__ = [
     "lower_priority",
     "make_realtime",
     "name_native_thread",
+    "name_new_threads",
+    "name_python_threads",
+    "name_this_thread",
     "real_time_allowed",
     "start_thread",
 ]
@@ -46,6 +57,13 @@ def lower_priority(nice: int) -> None:
     with contextlib.suppress(AttributeError, OSError):  # not Linux / not allowed: as it is
         tid = threading.get_native_id()
         os.setpriority(os.PRIO_PROCESS, tid, max(nice, os.getpriority(os.PRIO_PROCESS, tid)))
+
+
+def pool_thread_started(nice: int) -> None:
+    """A thread pool's initializer: the thread's Python name in the OS too (`executor_0`), and
+    nicer than the event loop (`lower_priority`)."""
+    name_native_thread(threading.current_thread())
+    lower_priority(nice)
 
 
 class Worker:

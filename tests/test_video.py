@@ -20,7 +20,7 @@ from server.cameras.stamp import read_stamp, stamp_ms, stamped, unwrap_ms
 from server.cameras.webrtc import codec_preferences, loopback_candidates_only
 from server.messages import VideoStats
 from tests.setup_helpers import IN_CI, loopback_netns_or_skip
-from tests.tools.launch import REPO
+from tests.tools.launch import REPO, unnamed_native_pools
 
 
 def test_stamp_round_trip_and_unwrap() -> None:
@@ -124,6 +124,18 @@ def test_sim_and_real_cameras_stream_over_webrtc_and_silent_viewer_is_reaped(
     assert video["cameras"]["scene"]["state"] == "ok"
     assert video["cameras"]["scene"]["latency_ms"]["p95"] is not None  # as the viewer reported
     assert result["viewers_while_watched"] == 1
+    # Every thread the OS shows is named (`ps -L`, `top -H`), but for the BLAS pools numpy and
+    # scipy start at import, before anything has a name (docs/architecture.md "Threads").
+    server_threads, core_threads = result["threads"]["server"], result["threads"]["core"]
+    assert server_threads[0] == "xrteach", server_threads  # the event loop: the main thread
+    assert {"camera-front", "sim-render", "core-monitor"} <= set(server_threads), server_threads
+    assert any(n.startswith("executor_") for n in server_threads), server_threads  # encoders
+    assert core_threads[0] == "xrteach-core", core_threads
+    assert {"control-loop", "core-fast", "sim-physics"} <= set(core_threads), core_threads
+    bare = Path(sys.executable).name[:15]  # what a thread nobody named shows
+    for names in (server_threads, core_threads):
+        unnamed = [n for n in names[1:] if n in (bare, names[0])]
+        assert len(unnamed) <= unnamed_native_pools(), " ".join(names)
     assert result["reaped_after_s"] is not None and result["reaped_after_s"] <= 10.0, detail
     assert "video_stats" in (result["reaped_viewer_told"] or ""), detail  # `video_closed` sent
 

@@ -36,6 +36,7 @@ from server.cameras.base import Camera
 from server.cameras.stamp import stamped
 from server.config import Settings
 from server.messages import OfferCamera, VideoClosed, VideoNone, VideoStats, WebrtcOffer
+from server.worker import name_python_threads
 
 log = logging.getLogger(__name__)
 logging.getLogger("aioice").setLevel(logging.WARNING)  # one INFO line per ICE check otherwise
@@ -253,6 +254,8 @@ class VideoService:
         peer.last_seen = time.monotonic()
         if message.cameras is None:
             return
+        if not peer.report:  # its first: the peer is connected, aiortc's threads are up
+            name_python_threads()
         peer.report = {
             name: {k: float(v) for k, v in stats.model_dump(exclude_none=True).items()}
             for name, stats in message.cameras.items()

@@ -4,8 +4,9 @@ Browsers never reach viser directly: the xrteach server serves its page at `/das
 its socket after the token and Origin checks (server/dashboard/gate.py). viser's own port admits
 only the relay (a per-start secret header) and GUI events count only from admitted clients.
 
-Threads: viser runs its own asyncio loop thread (and a pool for GUI callbacks); the dashboard adds
-one thread, `dashboard`, that copies snapshots out of the runtime and pushes them to viser at
+Threads: viser runs its own asyncio loop thread (`viser`) and a pool for GUI callbacks
+(`viser-gui`); the dashboard adds one thread, `dashboard`, that copies snapshots out of the
+runtime and pushes them to viser at
 `rate_hz` (2 Hz while nobody is watching). Nothing here is on the control path: the control loop
 never waits for the dashboard, and viser drops superseded pose messages for a slow browser, so a
 slow client gets fewer updates. The GUI callbacks call the same service objects as REST
@@ -31,7 +32,7 @@ from server.dashboard.gate import PROXY_HEADER
 from server.messages import TaskStatus
 from server.session import MAX_SCALE, MIN_SCALE, SessionError
 from server.text import printable
-from server.worker import OBSERVER_NICE, Worker
+from server.worker import OBSERVER_NICE, Worker, name_new_threads, name_this_thread
 
 if TYPE_CHECKING:
     import viser
@@ -110,8 +111,10 @@ class Dashboard:
 
         # viser prints its own URL box: that port is private (browsers use /dashboard/), so the
         # box goes nowhere.
+        before = threading.enumerate()
         with contextlib.redirect_stdout(io.StringIO()):
             self.server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
+        name_new_threads(before, "viser")  # its server's event loop
         self.port = self.server.get_port()
         self._gate_viser_port(self.server)
         self.server.gui.configure_theme(control_width="large", dark_mode=False)
@@ -378,6 +381,7 @@ class Dashboard:
 
     def _runner(self, name: str) -> Callable[[Any], None]:
         def run(event: Any) -> None:
+            name_this_thread("viser-gui")  # viser's callback pool
             if getattr(event, "client_id", None) not in self.admitted:
                 log.warning("dashboard: ignored %s from a client that was not admitted", name)
                 return
@@ -387,6 +391,7 @@ class Dashboard:
 
     def _layer_toggle(self, name: str, box: Any) -> Callable[[Any], None]:
         def toggle(_event: Any) -> None:
+            name_this_thread("viser-gui")
             self.set_layer_visible(name, bool(box.value))
 
         return toggle

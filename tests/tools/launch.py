@@ -25,6 +25,30 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def thread_names(pid: int) -> dict[int, str]:
+    """Each thread of process `pid`: its name as the OS shows it (`ps -L`, `top -H`)."""
+    names = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            names[int(task.name)] = (task / "comm").read_text().strip()
+        except FileNotFoundError:  # the thread ended while we looked
+            continue
+    return names
+
+
+def unnamed_native_pools() -> int:
+    """How many threads a bare Python shows under its own name after importing numpy and scipy:
+    their BLAS pools, started at import (before anything is named), the only ones xrteach's
+    processes leave unnamed (docs/architecture.md "Threads")."""
+    code = (
+        "import os, numpy, scipy.linalg; me = open('/proc/self/comm').read(); "
+        "print(sum(open(f'/proc/self/task/{t}/comm').read() == me "
+        "for t in os.listdir('/proc/self/task')) - 1)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return int(out.stdout)
+
+
 @dataclass
 class RunningServer:
     base_url: str

@@ -227,7 +227,7 @@ class Operator:
 
 
 async def _watch(args: argparse.Namespace, server_args: list[str]) -> dict[str, Any]:
-    from tests.tools.launch import start_server
+    from tests.tools.launch import start_server, thread_names
 
     use_loopback_only()
     with tempfile.TemporaryDirectory() as tmp:
@@ -241,7 +241,15 @@ async def _watch(args: argparse.Namespace, server_args: list[str]) -> dict[str, 
 
             async def status_while_watched() -> dict[str, Any]:
                 await asyncio.sleep(max(0.5, args.seconds - 1.0))
-                return await asyncio.to_thread(server.status)
+                status = await asyncio.to_thread(server.status)
+                # what `ps -L` shows while video is encoded: each process's threads, main first
+                pids = {"server": server.process.pid, "core": status["control"]["core"]["pid"]}
+                result["threads"] = {
+                    side: [names.pop(pid, "?"), *sorted(names.values())]
+                    for side, pid in pids.items()
+                    if pid and (names := thread_names(pid))
+                }
+                return status
 
             *_, status = await asyncio.gather(
                 *(v.run(args.seconds) for v in viewers), status_while_watched()
