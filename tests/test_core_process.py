@@ -46,9 +46,11 @@ def test_shared_slot_never_hands_out_a_torn_value(tmp_path: Path) -> None:
 
         writer = threading.Thread(target=write)
         writer.start()
+        # Reads until 200 values came through (a fraction of a second here; a slow machine
+        # only takes longer): every one whole, each newer than the last.
         seen, version = 0, -1
-        deadline = time.monotonic() + 1.0
-        while time.monotonic() < deadline:
+        deadline = time.monotonic() + 30.0
+        while seen < 200 and time.monotonic() < deadline:
             data, v = reader.read(version)
             if data is None:
                 continue
@@ -57,7 +59,7 @@ def test_shared_slot_never_hands_out_a_torn_value(tmp_path: Path) -> None:
             seen, version = seen + 1, v
         stop.set()
         writer.join()
-        assert seen > 10
+        assert seen == 200
         assert reader.read(version)[0] is None or reader.version() > version
     finally:
         block.unlink()
@@ -185,7 +187,10 @@ def test_the_control_and_estop_threads_run_real_time(server: RunningServer) -> N
     pid = core_pid(server)
     scheduling = server.status()["control"]["core"]["scheduling"]
     fifo = {t: p for t, p in _policies(pid).items() if p[0] == os.SCHED_FIFO}
-    if _real_time_allowed_here():  # then the server must have taken it
+    if os.getpriority(os.PRIO_PROCESS, 0) > 0:  # `nice make test`: a background job stays one
+        assert scheduling == "normal" and not fifo, (scheduling, fifo)
+        assert server.status()["server"]["event_loop"] == "normal"
+    elif _real_time_allowed_here():  # then the server must have taken it
         assert scheduling == "SCHED_FIFO 20"
         assert sorted(fifo.values()) == [(os.SCHED_FIFO, 20)] * 2, fifo
         names = _thread_names(pid)
