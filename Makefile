@@ -24,8 +24,8 @@ endif
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= $(MUJOCO_GL)
 
-.PHONY: install run test lint typecheck pytest client-test browser-test bench soak clean messages \
-  check-lerobot lock
+.PHONY: install run test test-fast lint typecheck pytest pytest-fast client-test browser-test bench soak clean \
+  messages check-lerobot lock
 
 install: $(VENV)/.installed $(LIBERO_VENV)/.installed node_modules/.installed static/app.js
 
@@ -63,8 +63,18 @@ typecheck: install
 	$(BIN)/mypy
 	npm run --silent typecheck
 
+# Two groups (docs/testing.md, tests/conftest.py): the modules checked to need no machine to
+# themselves on two workers (pytest-xdist, each module on one worker, so its shared servers stay
+# shared), then every other test alone.
+PYTEST := $(BIN)/pytest -q
 pytest: install
-	$(BIN)/pytest -q --durations=12 tests
+	$(PYTEST) -m parallel -n 2 --dist loadscope tests
+	$(PYTEST) -m "not parallel" --durations=10 tests
+
+# The inner loop while editing (≤ 90 s here): the same two groups, without the `slow` modules.
+pytest-fast: install
+	$(PYTEST) -m "parallel and not slow" -n 2 --dist loadscope tests
+	$(PYTEST) -m "not parallel and not slow" tests
 
 client-test: install
 	npm test --silent
@@ -73,6 +83,8 @@ browser-test: install
 	npm run --silent test:browser
 
 test: lint typecheck client-test pytest browser-test
+
+test-fast: lint client-test pytest-fast
 
 bench: install
 	$(PY) bench/run.py

@@ -49,7 +49,8 @@ const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 /** The access token the test servers run with: pages get it as ?token=, REST calls as Bearer. */
 export const TOKEN = randomBytes(9).toString("base64url");
 
-/** Start `xrteach serve --http` and wait until GET /api/status answers 200 (up to 30 s). */
+/** Start `xrteach serve --http` and wait until GET /api/status answers 200 (up to 60 s, as the
+ * pytest suite's `start_server` waits: a start takes seconds, longer on a busy machine). */
 export async function startServer(port) {
   port ??= await freePort();
   const base = `http://127.0.0.1:${port}`;
@@ -80,7 +81,7 @@ export async function startServer(port) {
   };
   child.stdout.on("data", keep);
   child.stderr.on("data", keep);
-  const deadline = Date.now() + 30000;
+  const deadline = Date.now() + 60000;
   while (Date.now() < deadline) {
     if (child.exitCode !== null) throw new Error(`server exited with ${child.exitCode}:\n${log}`);
     try {
@@ -89,11 +90,11 @@ export async function startServer(port) {
     } catch {
       // not listening yet
     }
-    await sleep(200);
+    await sleep(50);
   }
   if (Date.now() >= deadline) {
     child.kill("SIGKILL");
-    throw new Error(`server did not answer /api/status within 30 s:\n${log}`);
+    throw new Error(`server did not answer /api/status within 60 s:\n${log}`);
   }
   return {
     base,

@@ -137,7 +137,7 @@ def start_server(
                 return server
         except httpx.HTTPError:
             pass
-        time.sleep(0.2)
+        time.sleep(0.05)
     proc.kill()
     raise RuntimeError(f"server did not answer within {timeout_s:.0f} s:\n{server.log()}")
 
