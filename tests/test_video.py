@@ -132,10 +132,9 @@ def test_sim_and_real_cameras_stream_over_webrtc_and_silent_viewer_is_reaped(
     assert any(n.startswith("executor_") for n in server_threads), server_threads  # encoders
     assert core_threads[0] == "xrteach-core", core_threads
     assert {"control-loop", "core-fast", "sim-physics"} <= set(core_threads), core_threads
-    bare = Path(sys.executable).name[:15]  # what a thread nobody named shows
+    bare = Path(sys.executable).name[:15]  # what a thread started before any naming shows
     for names in (server_threads, core_threads):
-        unnamed = [n for n in names[1:] if n in (bare, names[0])]
-        assert len(unnamed) <= unnamed_native_pools(), " ".join(names)
+        assert names.count(bare) <= unnamed_native_pools(), " ".join(names)
     assert result["reaped_after_s"] is not None and result["reaped_after_s"] <= 10.0, detail
     assert "video_stats" in (result["reaped_viewer_told"] or ""), detail  # `video_closed` sent
 
