@@ -156,3 +156,35 @@ def test_status_reports_input_rate_and_pipeline_latency(
     assert status["teleop"]["precision_scale"] == 0.3  # --precision-scale, for the HUD toggle
     lat = status["latency_ms"]
     assert 0.0 < lat["pipeline_p50"] <= lat["pipeline_p99"] < 50.0, lat
+
+
+def test_every_teleop_reply_says_what_its_call_did(
+    server: RunningServer, operator: HandStreamer
+) -> None:
+    """Each reply's `reason` describes the call it answers, not the state an earlier one left."""
+
+    def reply(path: str, body: object | None = None) -> tuple[str, str]:
+        r = server.post(path, body)
+        assert r.status_code == 200, r.text
+        return r.json()["state"], r.json()["reason"]
+
+    calls: list[tuple[str, object | None, str, str]] = [
+        ("/api/estop", None, "estopped", "e-stopped (e-stop from the REST API)"),
+        ("/api/estop", {"reason": "gripper slipped"}, "estopped", "e-stopped (gripper slipped)"),
+        ("/api/estop/clear", None, "idle", "e-stop cleared"),
+        ("/api/estop/clear", None, "idle", "clear e-stop: nothing to do, the session is idle"),
+        ("/api/sim/reset", None, "idle", "simulation reset: robot and objects are home"),
+        ("/api/teleop/scale", {"scale": 0.3}, "idle", "scale set to 0.3"),
+        ("/api/teleop/pause", None, "idle", "pause: nothing to do, the session is idle"),
+        ("/api/teleop/engage", None, "engaged", "engaged: the robot follows"),
+        ("/api/teleop/engage", None, "engaged", "already engaged"),
+        ("/api/teleop/scale", {"scale": 1.0}, "engaged", "scale set to 1 (re-anchored)"),
+        ("/api/teleop/pause", None, "paused", "paused: the robot holds"),
+        ("/api/teleop/engage", None, "engaged", "engaged: the robot follows"),
+        ("/api/sim/reset", None, "paused", "simulation reset: robot and objects are home, paused"),
+        ("/api/robot/recover", {"confirm": True}, "paused", "recovered: engage to move"),
+        ("/api/robot/home", {"confirm": True}, "paused", "moving home"),
+    ]
+    for path, body, state, said in calls:
+        got_state, reason = reply(path, body)
+        assert (got_state, reason.startswith(said)) == (state, True), (path, body, reason)
