@@ -29,9 +29,11 @@ CSP_PAGE = (
     "img-src 'self' data: blob:; media-src 'self' blob:; connect-src 'self'; "
     f"font-src 'self' data:; worker-src 'self' blob:; {_COMMON}"
 )
-# viser's client is one HTML file with inline scripts, blob workers and WebAssembly (zstd).
+# viser's client is one HTML file with inline scripts, blob workers and WebAssembly (zstd, and a
+# sorter whose Emscripten embind glue calls `Function(...)`: 'unsafe-eval', as 'wasm-unsafe-eval'
+# covers compiling WebAssembly only). Inline scripts already run here; the other pages allow neither.
 CSP_DASHBOARD = (
-    "default-src 'self'; script-src 'self' 'unsafe-inline' 'wasm-unsafe-eval' blob:; "
+    "default-src 'self'; script-src 'self' 'unsafe-inline' 'unsafe-eval' blob:; "
     "style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; "
     "connect-src 'self' data: blob:; font-src 'self' data:; worker-src 'self' blob:; "
     f"{_COMMON}"

@@ -7,6 +7,7 @@ The screenshot test runs the whole app in this process (uvicorn in a thread, the
 
 from __future__ import annotations
 
+import logging
 import os
 import threading
 import time
@@ -19,6 +20,8 @@ import numpy as np
 import pytest
 
 from server.config import Settings
+from server.dashboard.dashboard import task_text
+from server.messages import TaskStatus
 from server.runtime import Runtime
 from server.session import TeleopState
 from tests.tools.dashboard_tab import HeadlessTab, missing
@@ -27,6 +30,8 @@ from tests.tools.launch import REPO, free_port, start_server
 ARTIFACTS = REPO / "artifacts" / "dashboard"
 VIEW_W, VIEW_H = 1024, 700
 SCENE_X = 600  # left of the GUI panel: only the 3-D view
+# Warnings viser 1.1's own bundle prints at every load (not ours to fix), matched by prefix.
+VISER_OWN_WARNINGS = ("warning: THREE.Clock: This module has been deprecated",)
 
 
 def _need_browser() -> None:
@@ -222,12 +227,85 @@ def test_gui_callbacks_drive_the_session_and_recording(app: _App) -> None:
     dash._update_episodes()
     assert "pick the cube" in dash._gui["episodes"].content
     # panda's task ("put the cube in the bowl") was not solved: the kept episode says so, and
-    # the status panel shows the task in progress.
+    # the status panel shows it waiting (nobody drives: the session is idle).
     assert episodes[-1]["success"] is False
     assert "| pick the cube | 0." in dash._gui["episodes"].content
     assert dash._gui["episodes"].content.rstrip().endswith("| no |")
     dash._update_panels()
-    assert "**Task** put the cube in the bowl — in progress" in dash._gui["status"].content
+    assert (
+        "**Task** put the cube in the bowl — waiting: nobody drives (teleop idle)"
+        in dash._gui["status"].content
+    )
+
+
+def test_task_progress_shows_only_while_someone_drives() -> None:
+    task = TaskStatus(
+        name="panda/cube_in_bowl",
+        language="put the cube in the bowl",
+        episode=0,
+        step=412,
+        success=False,
+        success_step=-1,
+        objects={},
+    )
+    assert task_text(task, "engaged") == "in progress (step 412)"
+    for state in ("idle", "paused", "estopped"):  # the step counter climbs; nobody attempts it
+        assert task_text(task, state) == f"waiting: nobody drives (teleop {state})"
+    solved = task.model_copy(update={"success": True, "success_step": 300})
+    assert task_text(solved, "idle") == task_text(solved, "engaged") == "**SUCCESS** at step 300"
+
+
+def test_plots_read_seconds_before_now(app: _App) -> None:
+    dash = app.runtime.dashboard
+    assert dash is not None
+    deadline = time.monotonic() + 10
+    while len(dash._plot_t) < 3:  # 2 points/s
+        assert time.monotonic() < deadline, "no plot points"
+        time.sleep(0.1)
+    for name in ("plot_rate", "plot_latency", "plot_ik"):
+        plot = dash._gui[name]
+        assert plot.scales["x"]["time"] is False  # uPlot's default reads the x values as dates
+        assert tuple(plot.scales["x"]["range"]) == (-30.0, 0.0)
+        t = np.asarray(plot.data[0])
+        assert t[-1] == 0.0 and -30.0 <= t.min() < 0.0 and np.all(np.diff(t) > 0)
+
+
+def test_a_rest_scale_change_moves_the_slider_without_a_warning(
+    app: _App, caplog: pytest.LogCaptureFixture
+) -> None:
+    dash = app.runtime.dashboard
+    assert dash is not None and dash.clients() == 0  # no dashboard open
+    auth = {"Authorization": f"Bearer {app.token}"}
+    before = app.runtime.session.scale
+    try:
+        with caplog.at_level(logging.WARNING, logger="server.dashboard"):
+            r = httpx.post(app.base + "/api/teleop/scale", json={"scale": 0.45}, headers=auth)
+            assert r.status_code == 200, r.text
+            deadline = time.monotonic() + 5
+            while abs(float(dash._gui["scale"].value) - 0.45) > 1e-6:  # panels at 4 Hz
+                assert time.monotonic() < deadline, "the slider did not follow REST"
+                time.sleep(0.05)
+        assert [r.getMessage() for r in caplog.records] == []
+        assert app.runtime.session.scale == pytest.approx(0.45)  # the echo changed nothing
+    finally:
+        httpx.post(app.base + "/api/teleop/scale", json={"scale": before}, headers=auth)
+
+
+def test_the_dashboard_page_logs_no_error_or_csp_violation(app: _App) -> None:
+    """Loaded through /dashboard/ with the server's CSP: nothing in the console but viser's own
+    info lines (every load used to log a CSP EvalError from the sorter's embind glue)."""
+    _need_browser()
+    dash = app.runtime.dashboard
+    assert dash is not None
+    with HeadlessTab(f"{app.base}/dashboard/?token={app.token}") as tab:
+        deadline = time.monotonic() + 10
+        while dash.clients() < 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert dash.clients() >= 1, "the page never connected"
+        tab.wait(2000)  # the scene and the plots arrive, the workers start
+        logged = tab.console()
+    unexpected = [line for line in logged if not line.startswith(VISER_OWN_WARNINGS)]
+    assert unexpected == [], unexpected
 
 
 # -- who gets in ---------------------------------------------------------------------------------------

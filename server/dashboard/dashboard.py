@@ -61,11 +61,14 @@ def _md(text: object) -> str:
 SUCCESS_CELL = {True: "yes", False: "no", None: "–"}
 
 
-def task_text(task: TaskStatus) -> str:
-    """The task's state in a few words: SUCCESS (at which step) or in progress."""
+def task_text(task: TaskStatus, teleop_state: str) -> str:
+    """The task's state in a few words: SUCCESS (at which step), in progress while someone
+    drives (the session engaged), else waiting: the scene's step counter climbs regardless."""
     if task.success:
         return f"**SUCCESS** at step {task.success_step}"
-    return f"in progress (step {task.step})"
+    if teleop_state == "engaged":
+        return f"in progress (step {task.step})"
+    return f"waiting: nobody drives (teleop {teleop_state})"
 
 
 class Dashboard:
@@ -306,11 +309,14 @@ class Dashboard:
         g["message"] = gui.add_markdown("")
         with gui.add_folder("Plots (last 30 s)"):
             empty = (np.zeros(1), np.zeros(1))
-            x = uplot.Series(label="t [s]")
+            x = uplot.Series(label="t − now [s]")
+            # Seconds before now, not Unix dates (uPlot's x scale is a time scale by default).
+            seconds = {"x": uplot.Scale(time=False, range=(-PLOT_WINDOW_S, 0.0))}
             g["plot_rate"] = gui.add_uplot(
                 data=empty,
                 series=(x, uplot.Series(label="input Hz", stroke="#2a7", width=2)),
                 title="input rate [Hz]",
+                scales=seconds,
                 aspect=2.5,
             )
             g["plot_latency"] = gui.add_uplot(
@@ -321,6 +327,7 @@ class Dashboard:
                     uplot.Series(label="p99", stroke="#c52", width=2),
                 ),
                 title="pipeline latency [ms]",
+                scales=seconds,
                 aspect=2.5,
             )
             g["plot_ik"] = gui.add_uplot(
@@ -331,6 +338,7 @@ class Dashboard:
                     uplot.Series(label="p99", stroke="#c52", width=2),
                 ),
                 title="IK solve [ms]",
+                scales=seconds,
                 aspect=2.5,
             )
         with gui.add_folder("Show"):
@@ -378,7 +386,10 @@ class Dashboard:
 
     def _runner(self, name: str) -> Callable[[Any], None]:
         def run(event: Any) -> None:
-            if getattr(event, "client_id", None) not in self.admitted:
+            client_id = getattr(event, "client_id", None)
+            if client_id is None:  # viser echoes the server's own assignment (the scale sync)
+                return
+            if client_id not in self.admitted:
                 log.warning("dashboard: ignored %s from a client that was not admitted", name)
                 return
             self.callbacks[name]()
@@ -438,7 +449,7 @@ class Dashboard:
         task = st.robot.task
         if task is not None:  # the setup's task and its success check (LIBERO, our scenes)
             what = _md(task.language or task.name)
-            lines.append(f"**Task** {what} — {task_text(task)}  ")
+            lines.append(f"**Task** {what} — {task_text(task, teleop.state)}  ")
         if self.recorder is None:
             lines.append("**Recording** not available on this server")
         elif rec.active:

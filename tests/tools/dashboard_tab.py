@@ -6,6 +6,7 @@ nothing is downloaded.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -69,6 +70,12 @@ class HeadlessTab:
         self._send(f"shot {path}")
         self._expect("shot")
         return path
+
+    def console(self) -> list[str]:
+        """Every console warning and error and uncaught page error so far ("error: …")."""
+        self._send("console")
+        logged: list[str] = json.loads(self._expect("console").split(" ", 1)[1])
+        return logged
 
     def wait(self, ms: int) -> None:
         self._send(f"wait {ms}")

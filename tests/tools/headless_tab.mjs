@@ -1,6 +1,8 @@
 // A headless Chromium tab on a dashboard URL (tests and the benchmark), driven over stdin:
 //   shot <path>   save a PNG screenshot, answer "shot <path>"
 //   wait <ms>     sleep, answer "waited"
+//   console       answer "console <JSON list>": every console warning and error and every
+//                 uncaught page error so far (e.g. a CSP violation), as "<type>: <text>"
 // It answers "ready" once the page's WebGL canvas is up, and closes at end of input.
 // Usage: node headless_tab.mjs <url> <chromium> [width] [height]
 import { createInterface } from "node:readline";
@@ -23,7 +25,14 @@ const browser = await chromium.launch({
   ],
 });
 const page = await browser.newPage({ viewport: { width: Number(width), height: Number(height) } });
-page.on("pageerror", (err) => console.error(`pageerror: ${err.message}`));
+const logged = [];
+page.on("console", (m) => {
+  if (m.type() === "error" || m.type() === "warning") logged.push(`${m.type()}: ${m.text()}`);
+});
+page.on("pageerror", (err) => {
+  logged.push(`pageerror: ${err.message}`);
+  console.error(`pageerror: ${err.message}`);
+});
 await page.goto(url, { waitUntil: "load", timeout: 60000 });
 await page.waitForSelector("canvas", { timeout: 60000 });
 console.log("ready");
@@ -33,6 +42,8 @@ for await (const line of createInterface({ input: process.stdin })) {
   if (cmd === "shot") {
     await page.screenshot({ path: arg });
     console.log(`shot ${arg}`);
+  } else if (cmd === "console") {
+    console.log(`console ${JSON.stringify(logged)}`);
   } else if (cmd === "wait") {
     await page.waitForTimeout(Number(arg));
     console.log("waited");
