@@ -23,7 +23,7 @@ from server.auth import new_token, require_token_middleware
 from server.config import Settings
 from server.dashboard.gate import dashboard_socket
 from server.dashboard.gate import router as dashboard_router
-from server.hardening import RequestLimits, SecurityHeaders
+from server.hardening import JsonBodies, RequestLimits, SecurityHeaders
 from server.recording.routes import router as recording_router
 from server.runtime import Runtime
 from server.session import SessionError
@@ -156,6 +156,7 @@ def create_app(
     app.state.twin = twin
     app.state.token = settings.token
     app.middleware("http")(require_token_middleware(settings.token))
+    app.add_middleware(JsonBodies)
     app.add_middleware(RequestLimits, body_timeout_s=settings.request_timeout)
     app.add_middleware(SecurityHeaders)  # outermost: on every response, errors included
 

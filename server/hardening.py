@@ -3,6 +3,8 @@
 - `TimedHttpProtocol` (uvicorn's httptools protocol): a connection must finish a request's headers
   within HEADER_TIMEOUT_S of opening (or of the request's first byte), else it is closed.
 - `RequestLimits` (ASGI): a request body must arrive within BODY_TIMEOUT_S, else 408.
+- `JsonBodies` (ASGI): an API body without a content type, or sent as a form (curl's `-d`
+  default), is read as the JSON it is.
 - `SecurityHeaders` (ASGI): nosniff, no framing (CSP frame-ancestors 'none' + X-Frame-Options),
   no referrer (the headset URL carries the token), a CSP per page, HSTS over TLS.
 """
@@ -167,6 +169,34 @@ def _timeout_response(seconds: float) -> Message:
             (b"connection", b"close"),
         ],
     }
+
+
+FORM = b"application/x-www-form-urlencoded"
+
+
+class JsonBodies:
+    """Every `/api/` body is JSON: one sent without a content type, or labelled a form (what
+    `curl -d '{...}'` sends without `-H 'Content-Type: application/json'`), is read as JSON, so
+    it parses instead of getting a 422 that names no header. Safe to accept: no endpoint takes a
+    form, and a state change needs the `Authorization` header, which a cross-site form cannot
+    send.
+    """
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if (
+            scope["type"] == "http"
+            and scope["method"] in ("POST", "PUT", "PATCH")
+            and scope["path"].startswith("/api/")
+        ):
+            headers = [(k, v) for k, v in scope["headers"] if k != b"content-type"]
+            given = [v for k, v in scope["headers"] if k == b"content-type"]
+            if not given or given[0].split(b";")[0].strip().lower() == FORM:
+                headers.append((b"content-type", b"application/json"))
+                scope = {**scope, "headers": headers}
+        await self.app(scope, receive, send)
 
 
 class SecurityHeaders:

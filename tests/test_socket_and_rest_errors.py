@@ -189,6 +189,35 @@ def test_rest_errors_are_json_with_code_and_message(server: RunningServer) -> No
     assert r.status_code == 409 and "show your hands" in r.json()["error"]["message"]
 
 
+def test_a_json_body_needs_no_content_type_header(server: RunningServer) -> None:
+    """What `curl -d '{"scale": 0.4}'` sends (a form content type), and no content type at all,
+    are read as the JSON they are; a form that is not JSON gets a 422 that says so."""
+
+    def post(body: bytes, content_type: str | None) -> httpx.Response:
+        headers = dict(server.auth)
+        if content_type is not None:
+            headers["Content-Type"] = content_type
+        return httpx.post(
+            server.base_url + "/api/teleop/scale", content=body, headers=headers, timeout=5
+        )
+
+    try:
+        for content_type, scale in [
+            ("application/x-www-form-urlencoded", 0.4),  # curl -d
+            ("Application/X-WWW-Form-Urlencoded; charset=utf-8", 0.45),
+            (None, 0.5),
+            ("application/json", 0.55),
+        ]:
+            r = post(json.dumps({"scale": scale}).encode(), content_type)
+            assert r.status_code == 200, (content_type, r.text)
+            assert server.status()["teleop"]["scale"] == scale
+        r = post(b"scale=0.7", "application/x-www-form-urlencoded")  # a real form: not JSON
+        assert r.status_code == 422 and "JSON" in r.json()["error"]["message"], r.text
+        assert server.status()["teleop"]["scale"] == 0.55
+    finally:
+        server.post("/api/teleop/scale", {"scale": 1.0})
+
+
 def test_estop_from_rest_holds_until_cleared(server: RunningServer) -> None:
     with HandStreamer(server.ws_url) as op:
         time.sleep(0.3)

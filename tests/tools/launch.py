@@ -70,11 +70,13 @@ def start_server(
     https: bool = False,
     timeout_s: float = 60.0,
     dashboard: bool = False,
+    cwd: Path = REPO,
 ) -> RunningServer:
     """Launch on 127.0.0.1 with `--no-dashboard` (plus `extra`), wait until /api/status answers.
 
     `dashboard=True` starts the dashboard instead, on another free port (`status()["dashboard"]`).
     The certificate (for https) goes under `workdir/config`, so a user's own is never touched.
+    `cwd`: where relative paths in `extra` (and the default `./data/<setup>`) are read.
     """
     port = free_port()
     token = new_token()
@@ -95,7 +97,7 @@ def start_server(
         args.append("--http")
     env = dict(os.environ, XDG_CONFIG_HOME=str(workdir / "config"))
     with log_path.open("wb") as log:
-        proc = subprocess.Popen(args, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, env=env)
+        proc = subprocess.Popen(args, cwd=cwd, stdout=log, stderr=subprocess.STDOUT, env=env)
     scheme = "https" if https else "http"
     server = RunningServer(
         base_url=f"{scheme}://127.0.0.1:{port}",
