@@ -18,7 +18,7 @@ import {
 } from "./hud_layout";
 import type { Side } from "./protocol";
 import { inputsLine } from "./controllers";
-import { connectionText, taskText, type ClientState } from "./state";
+import { connectionText, staleNotice, taskText, type ClientState } from "./state";
 
 const CANVAS_W = 1024;
 const CANVAS_H = Math.round((CANVAS_W * PANEL_HEIGHT_M) / PANEL_WIDTH_M);
@@ -37,6 +37,7 @@ export interface HudView {
 
 /** What the panel shows, as plain data (also what `window.xrteach.hud` exposes). */
 export function hudView(s: ClientState, nowMs: number, gestureProgress: number): HudView {
+  const stale = staleNotice(s, nowMs);
   const rec = s.recording ? `recording ep ${s.episodeIndex ?? "?"}: ${s.recordingFrames} frames` : "not recording";
   return {
     title: "xrteach",
@@ -50,7 +51,9 @@ export function hudView(s: ClientState, nowMs: number, gestureProgress: number):
       `latency p50 ${s.latencyP50.toFixed(1)} ms  p99 ${s.latencyP99.toFixed(1)} ms`,
       rec,
       inputsLine(s.inputs),
-      s.lastError && nowMs - s.lastError.atMs < 5000
+      stale !== null
+        ? `input stale at ${s.sendRateHz.toFixed(1)} frames/s: serve with --stale-after-ms 1000`
+        : s.lastError && nowMs - s.lastError.atMs < 5000
         ? `error ${s.lastError.code}: ${s.lastError.message}`
         : s.controllerAction && nowMs - s.controllerAction.atMs < CONFIRM_MS
           ? s.controllerAction.text

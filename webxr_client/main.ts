@@ -57,6 +57,9 @@ const params = new URLSearchParams(location.search);
 if (params.get("emulate") === "1") {
   installEmulator(params);
   document.body.classList.add("emulate");
+  // @iwer/devui's layers cover the window in XR: Enter/Exit and the page's message join the
+  // controls in the dock above them (style.css).
+  document.getElementById("dock")?.prepend(document.getElementById("enter-xr")!, document.getElementById("xr-message")!);
 }
 
 const state = initialState();
@@ -177,6 +180,7 @@ window.xrteach = {
 setInterval(() => {
   overlay.render(performance.now());
   enterButton.textContent = app.active ? "Exit XR" : mode === "immersive-vr" ? "Enter VR" : "Enter XR";
+  document.body.classList.toggle("in-xr", app.active);
 }, 100);
 const videoPanels = new VideoPanels();
 app.addLayer(videoPanels);

@@ -3,7 +3,7 @@
 import type { Actions } from "./actions";
 import { hudView } from "./hud";
 import type { ButtonId } from "./hud_layout";
-import { connectionText, type ClientState } from "./state";
+import { connectionText, staleNotice, type ClientState } from "./state";
 
 function el<T extends HTMLElement = HTMLElement>(id: string): T {
   const e = document.getElementById(id);
@@ -26,6 +26,7 @@ export class Overlay {
   private readonly recording = el("hud-recording");
   private readonly error = el("hud-error");
   private readonly message = el("xr-message");
+  private readonly stale = el("stale-notice");
   private readonly buttons: Record<ButtonId, HTMLButtonElement>;
 
   constructor(
@@ -54,6 +55,9 @@ export class Overlay {
     setText(this.recording, s.recording ? `recording episode ${s.episodeIndex ?? "?"}: ${s.recordingFrames} frames` : "off");
     setText(this.error, s.lastError ? `${s.lastError.code}: ${s.lastError.message}` : "");
     setText(this.message, s.message ?? "");
+    const stale = staleNotice(s, nowMs);
+    setText(this.stale, stale ?? "");
+    this.stale.hidden = stale === null;
     const labels = hudView(s, nowMs, 0).labels;
     for (const id of BUTTON_IDS) setText(this.buttons[id], labels[id]);
   }

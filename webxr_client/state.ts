@@ -31,6 +31,8 @@ export interface ClientState {
   role: Role | null;
   setup: string | null;
   teleop: TeleopState | "unknown";
+  /** Why the session is in its state (status `teleop.reason`), e.g. "input stale: …". */
+  reason: string;
   scale: number;
   precisionScale: number;
   /** What drives each operator side, as the server sees it (hand / controller, clutch, limit). */
@@ -81,6 +83,7 @@ export function initialState(): ClientState {
     role: null,
     setup: null,
     teleop: "unknown",
+    reason: "",
     scale: 1.0,
     precisionScale: PRECISION_SCALE,
     inputs: null,
@@ -115,6 +118,7 @@ export function initialState(): ClientState {
 
 function applyStatus(s: ClientState, st: ServerStatus, nowMs: number): void {
   s.teleop = st.teleop?.state ?? s.teleop;
+  s.reason = st.teleop?.reason ?? s.reason;
   s.scale = st.teleop?.scale ?? s.scale;
   s.precisionScale = st.teleop?.precision_scale ?? s.precisionScale;
   s.inputs = st.teleop?.inputs ?? null;
@@ -184,6 +188,33 @@ export function taskText(s: ClientState): string {
   if (!s.task) return "";
   const what = s.task.success ? `SUCCESS at step ${s.task.successStep}` : `in progress, step ${s.task.step}`;
   return `task: ${what} (${s.task.language})`;
+}
+
+/** How long a refused engage (`no_input`) keeps the stale-input notice up [ms]. */
+export const NO_INPUT_SHOW_MS = 10000;
+/** The server's pause reason when no tracked frame came within its `--stale-after-ms`. */
+export const STALE_REASON = "input stale";
+
+/**
+ * Why the robot stopped or would not engage when input went stale (the server paused, or refused
+ * an engage with `no_input`), with this page's measured frame rate and the flag that tunes the
+ * limit: a slow desktop (software rendering, a few XR frames a second) trips it. Null otherwise.
+ */
+export function staleNotice(s: ClientState, nowMs: number): string | null {
+  let what: string;
+  if (s.teleop === "paused" && s.reason.startsWith(STALE_REASON)) {
+    what = `Paused: ${s.reason}.`;
+  } else if (s.lastError?.code === "no_input" && nowMs - s.lastError.atMs < NO_INPUT_SHOW_MS && s.teleop !== "engaged") {
+    what = "Engage refused: no fresh tracked input.";
+  } else {
+    return null;
+  }
+  const rate = s.sendRateHz > 0 ? `${s.sendRateHz.toFixed(1)} frames/s` : "no frames yet";
+  const gap = s.frameGapMaxMs > 0 ? `, gaps up to ${s.frameGapMaxMs.toFixed(0)} ms` : "";
+  return (
+    `${what} This page renders ${rate}${gap}. If that is slower than the server's limit, ` +
+    "start the server with a longer one, e.g. --stale-after-ms 1000 (or XRTEACH_STALE_AFTER_MS=1000), then engage again."
+  );
 }
 
 /** One line for humans: what the connection is doing. */

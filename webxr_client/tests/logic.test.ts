@@ -7,7 +7,16 @@ import { GESTURE_HOLD_MS, GestureDetector } from "../gestures";
 import { buttonAt, localToUv, onDragBar, PANEL_HEIGHT_M, PANEL_WIDTH_M, PokeDetector } from "../hud_layout";
 import { hudView } from "../hud";
 import { JOINT, POSE_FLOATS, type ServerMessage, type ServerStatus } from "../protocol";
-import { applyMessage, connectionChanged, connectionText, handLook, initialState, taskText } from "../state";
+import {
+  applyMessage,
+  connectionChanged,
+  connectionText,
+  handLook,
+  initialState,
+  NO_INPUT_SHOW_MS,
+  staleNotice,
+  taskText,
+} from "../state";
 import { socketUrl } from "../transport";
 import { statusVector } from "./vectors";
 
@@ -160,6 +169,31 @@ test("the task's success from status robot.task shows on the HUD (green line), a
   applyMessage(s, status(undefined), 100);
   assert.equal(s.task, null);
   assert.equal(taskText(s), "");
+});
+
+test("stale input says so, with this page's frame rate and the flag that tunes the limit", () => {
+  const s = initialState();
+  const base = statusVector();
+  const teleop = (state: "engaged" | "paused" | "idle", reason: string): ServerMessage => ({
+    ...base,
+    teleop: { ...base.teleop, state, reason, operator_connected: true },
+  });
+  s.sendRateHz = 2.5;
+  s.frameGapMaxMs = 612;
+  applyMessage(s, teleop("engaged", "engaged"), 0);
+  assert.equal(staleNotice(s, 0), null);
+  applyMessage(s, teleop("paused", "input stale: no tracked hand or controller for 150 ms"), 10);
+  const notice = staleNotice(s, 10) ?? "";
+  assert.match(notice, /^Paused: input stale: no tracked hand or controller for 150 ms\./);
+  assert.match(notice, /renders 2\.5 frames\/s, gaps up to 612 ms/);
+  assert.match(notice, /--stale-after-ms 1000/);
+  assert.match(hudView(s, 10, 0).lines.join("|"), /input stale at 2\.5 frames\/s: serve with --stale-after-ms/);
+  applyMessage(s, teleop("paused", "paused from the REST API"), 20); // another pause: no notice
+  assert.equal(staleNotice(s, 20), null);
+  // An engage refused because no fresh frame came: the same hint, for a while.
+  applyMessage(s, { type: "error", code: "no_input", message: "no tracked hand …" }, 30);
+  assert.match(staleNotice(s, 40) ?? "", /^Engage refused: no fresh tracked input\..*--stale-after-ms/);
+  assert.equal(staleNotice(s, 30 + NO_INPUT_SHOW_MS), null);
 });
 
 test("backoff doubles from 250 ms to at most 4 s with ±20 % jitter", () => {
