@@ -42,7 +42,7 @@ PYTHON_CLIENT = re.compile(r"\b(httpx|requests|urllib\.request|websockets?|aioht
 # Anything in a block of another language that looks like it reaches a server.
 TALKS = re.compile(rf"\bcurl\s|\bfetch\(|new WebSocket\(|{re.escape(DOC_ADDRESS)}")
 FENCE = re.compile(r"^(?P<fence>```|~~~)\s*(?P<lang>[\w+-]*)[^\n]*$")
-BLOCK_TIMEOUT_S = 120.0
+BLOCK_TIMEOUT_S = 240.0  # a loaded 2-core machine: each `xrteach` start took up to 30 s
 
 
 @dataclass(frozen=True)
