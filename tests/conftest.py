@@ -69,6 +69,7 @@ SLOW_MODULES = frozenset(
         "test_crafted_files",
         "test_dashboard",
         "test_dexterous",
+        "test_docs",
         "test_faults",
         "test_franka",
         "test_franka_server",
