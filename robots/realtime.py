@@ -58,7 +58,7 @@ def name_new_threads(before: Collection[threading.Thread], name: str) -> None:
 
 def name_python_threads() -> None:
     """Give every Python thread but the main one its Python name in the OS: for those a library
-    started without it (aiortc's `video-decoder`, started once a peer has connected)."""
+    started without it (the video service sweeps once a viewer's peer is up)."""
     main = threading.main_thread()
     for thread in threading.enumerate():
         if thread is not main:
