@@ -21,6 +21,7 @@ from server import worker
 from server.api import router
 from server.auth import new_token, require_token_middleware
 from server.config import Settings
+from server.core.launch import CoreLaunch
 from server.dashboard.gate import dashboard_socket
 from server.dashboard.gate import router as dashboard_router
 from server.hardening import JsonBodies, RequestLimits, SecurityHeaders
@@ -28,7 +29,13 @@ from server.recording.routes import router as recording_router
 from server.runtime import Runtime
 from server.session import SessionError
 from server.twin.routes import router as twin_router
-from server.worker import OBSERVER_NICE, lower_priority, make_realtime, real_time_allowed
+from server.worker import (
+    OBSERVER_NICE,
+    make_realtime,
+    name_this_thread,
+    pool_thread_started,
+    real_time_allowed,
+)
 from server.ws import websocket_endpoint
 
 log = logging.getLogger(__name__)
@@ -85,16 +92,21 @@ def _make_twin(runtime: Runtime) -> Any:
 
 
 def create_app(
-    settings: Settings | None = None, runtime: Runtime | None = None, *, freeze_heap: bool = False
+    settings: Settings | None = None,
+    runtime: Runtime | None = None,
+    *,
+    freeze_heap: bool = False,
+    core: CoreLaunch | None = None,
 ) -> FastAPI:
     """The server. `freeze_heap`: once started, put what start-up made out of the garbage
     collector's reach (`server.worker.freeze_heap`); for a process that is only this server
-    (`xrteach serve`), not for one that hosts other things (a test runner)."""
+    (`xrteach serve`), not for one that hosts other things (a test runner). `core`: the control
+    core process, spawned before this module was imported (`xrteach serve`)."""
     settings = settings or Settings()
     if settings.token is None:  # safe by default: nobody moves the robot without the token
         settings = settings.model_copy(update={"token": new_token()})
     assert settings.token is not None
-    runtime = runtime or Runtime(settings)
+    runtime = runtime or Runtime(settings, core=core)
     twin = _make_twin(runtime)
 
     @asynccontextmanager
@@ -104,10 +116,11 @@ def create_app(
         asyncio.get_running_loop().set_default_executor(
             ThreadPoolExecutor(
                 thread_name_prefix="executor",
-                initializer=lower_priority,
+                initializer=pool_thread_started,
                 initargs=(OBSERVER_NICE,),
             )
         )
+        name_this_thread("xrteach")  # the loop's thread: so `ps -L`, `top -H` show it
         # The loop reads the operator's frames and e-stops: real time (below the core's control
         # thread), so a busy machine does not make it wait for a CPU (docs/architecture.md).
         priority = real_time_allowed(
