@@ -105,6 +105,11 @@ class Settings(BaseSettings):
     synthetic_camera_size: str = Field(
         "320x240", pattern=r"^\d{2,4}x\d{2,4}$", description="WIDTHxHEIGHT of synthetic cameras"
     )
+    synthetic_stereo: bool = Field(
+        False,
+        description="add a synthetic side-by-side stereo camera 'synthetic_stereo' (each eye "
+        "--synthetic-camera-size; tests, benchmarks)",
+    )
     # Camera feeds (docs/video.md): sim cameras of the setup and/or OpenCV devices, over WebRTC.
     cameras: str = Field(
         "scene",
@@ -116,6 +121,24 @@ class Settings(BaseSettings):
     )
     camera_size: str = Field(
         "640x480", pattern=r"^\d{2,4}x\d{2,4}$", description="WIDTHxHEIGHT of every camera"
+    )
+    # Stereo (docs/video.md, "Stereo"): frames are left | right, each eye --camera-size.
+    stereo_baseline: float = Field(
+        0.063,
+        gt=0.0,
+        le=1.0,
+        description="--cameras stereo: distance between the sim stereo camera's eyes [m]",
+    )
+    stereo_device: str = Field(
+        "",
+        description="a real side-by-side stereo camera through OpenCV (one frame = left|right): "
+        "name=index-or-path",
+    )
+    stereo_device_baseline: float = Field(
+        0.063, gt=0.0, le=1.0, description="the real stereo camera's baseline [m]"
+    )
+    stereo_device_fov: float = Field(
+        90.0, gt=10.0, lt=180.0, description="the real stereo camera's horizontal FOV per eye [deg]"
     )
     camera_fps: float = Field(30.0, gt=0, le=60, description="camera frame rate [frames/s]")
     camera_quality: Literal["fast", "full"] = Field(

@@ -452,6 +452,11 @@ class CameraLatency(Model):
     p95: float | None
 
 
+class StereoInfo(Model):
+    baseline_m: float
+    hfov_deg: float
+
+
 class VideoCamera(Model):
     kind: str
     size: list[int]
@@ -462,6 +467,7 @@ class VideoCamera(Model):
     viewers: int
     displayed_fps: list[float] | None = None  # while pages report video_stats
     latency_ms: CameraLatency | None = None
+    stereo: StereoInfo | None = None  # a side-by-side stereo camera (docs/video.md, "Stereo")
 
 
 class VideoStatus(Model):
@@ -550,9 +556,12 @@ class Pong(Message):
 class OfferCamera(Model):
     name: str
     mid: str
-    width: int
+    width: int  # of the frame: a side-by-side stereo frame is two eyes wide
     height: int
     kind: str
+    layout: Literal["mono", "side_by_side"] = "mono"  # side_by_side: left eye | right eye
+    baseline_m: float | None = None  # stereo: between the eyes' optical centres [m]
+    hfov_deg: float | None = None  # stereo: one eye's horizontal field of view [deg]
 
 
 class WebrtcOffer(Message):

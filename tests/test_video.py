@@ -282,6 +282,7 @@ async def test_page_reports_are_sanitized_and_summarized() -> None:
 
     class FakeCamera:
         name, width, height, kind = "scene", 64, 48, "sim"
+        stereo = None
 
         def __init__(self) -> None:
             from server.cameras import CameraStats

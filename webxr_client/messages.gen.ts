@@ -409,6 +409,9 @@ export interface OfferCamera {
   width: number;
   height: number;
   kind: string;
+  layout?: "mono" | "side_by_side";
+  baseline_m?: number | null;
+  hfov_deg?: number | null;
 }
 /**
  * This interface was referenced by `Messages`'s JSON-Schema
@@ -610,6 +613,15 @@ export interface VideoCamera {
   viewers: number;
   displayed_fps?: number[] | null;
   latency_ms?: CameraLatency | null;
+  stereo?: StereoInfo | null;
+}
+/**
+ * This interface was referenced by `Messages`'s JSON-Schema
+ * via the `definition` "StereoInfo".
+ */
+export interface StereoInfo {
+  baseline_m: number;
+  hfov_deg: number;
 }
 /**
  * The offer: one send-only video transceiver per camera; `mid` maps a track to a camera.

@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 
 from robots.base import RobotInfo
-from server.cameras.base import Camera, CameraFrame, CameraStats, ThreadCamera
+from server.cameras.base import Camera, CameraFrame, CameraStats, Stereo, ThreadCamera
 from server.cameras.opencv import OpenCVCamera
 from server.cameras.sim import SimCamera, SimRenderThread, build_sim_cameras
 from server.cameras.synthetic import SyntheticCamera
@@ -26,6 +26,7 @@ __all__ = [
     "OpenCVCamera",
     "SimCamera",
     "SimRenderThread",
+    "Stereo",
     "SyntheticCamera",
     "ThreadCamera",
     "build_cameras",
@@ -38,14 +39,26 @@ def parse_size(text: str) -> tuple[int, int]:
     return width, height
 
 
+STEREO = "stereo"  # --cameras stereo: the sim stereo pair of the head (else scene) camera
+
+
+def stereo_source(declared: tuple[str, ...]) -> str:
+    """The camera the sim stereo pair is made from: the setup's head camera, else its scene one."""
+    for name in ("head", "scene"):
+        if name in declared:
+            return name
+    raise ValueError(f"--cameras stereo needs a head or scene camera; this setup has {declared}")
+
+
 def selected_sim_cameras(setting: str, declared: tuple[str, ...]) -> list[str]:
+    """The names --cameras asks for (`stereo` among them when asked: it is not in `all`)."""
     text = setting.strip()
     if text in ("", "none"):
         return []
     if text == "all":
         return list(declared)
     names = [n for n in (p.strip() for p in text.split(",")) if n]
-    unknown = [n for n in names if n not in declared]
+    unknown = [n for n in names if n not in declared and n != STEREO]
     if unknown:
         raise ValueError(
             f"--cameras: {unknown} are not cameras of this setup; it has {list(declared)}"
@@ -74,15 +87,28 @@ def build_cameras(settings: Settings, robot: RobotInfo) -> dict[str, Camera]:
         cameras[name] = SyntheticCamera(
             name, width=synthetic_w, height=synthetic_h, fps=settings.fps
         )
+    if settings.synthetic_stereo:
+        cameras["synthetic_stereo"] = SyntheticCamera(
+            "synthetic_stereo",
+            width=2 * synthetic_w,
+            height=synthetic_h,
+            fps=settings.fps,
+            stereo=True,
+        )
     width, height = parse_size(settings.camera_size)
     names = selected_sim_cameras(settings.cameras, robot.spec.cameras)
-    if names:
+    stereo = None
+    if STEREO in names:
+        names.remove(STEREO)
+        source = stereo_source(robot.spec.cameras)
+        stereo = (STEREO, source, settings.stereo_baseline)
+    if names or stereo:
         sim = robot.sim
         if sim is None:
             log.warning(
                 "sim cameras %s need a simulation; --backend %s has none: stream real cameras "
                 "with --camera-devices (docs/video.md)",
-                names,
+                names + ([STEREO] if stereo else []),
                 robot.backend,
             )
         else:
@@ -95,6 +121,7 @@ def build_cameras(settings: Settings, robot: RobotInfo) -> dict[str, Camera]:
                 fps=settings.camera_fps,
                 quality=settings.camera_quality,
                 mesh_faces=settings.camera_mesh_faces,
+                stereo=stereo,
             ):
                 cameras[cam.name] = cam
     for name, device in parse_devices(settings.camera_devices):
@@ -102,5 +129,19 @@ def build_cameras(settings: Settings, robot: RobotInfo) -> dict[str, Camera]:
             raise ValueError(f"camera name {name!r} is used twice")
         cameras[name] = OpenCVCamera(
             name, device, width=width, height=height, fps=settings.camera_fps
+        )
+    devices = parse_devices(settings.stereo_device)
+    if len(devices) > 1:
+        raise ValueError("--stereo-device: one name=index-or-path")
+    for name, device in devices:
+        if name in cameras:
+            raise ValueError(f"camera name {name!r} is used twice")
+        cameras[name] = OpenCVCamera(
+            name,
+            device,
+            width=2 * width,
+            height=height,
+            fps=settings.camera_fps,
+            stereo=Stereo(settings.stereo_device_baseline, settings.stereo_device_fov),
         )
     return cameras

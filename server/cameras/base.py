@@ -18,7 +18,7 @@ import numpy.typing as npt
 from server.slots import LatestSlot
 from server.worker import Worker
 
-__all__ = ["STALE_AFTER_NS", "Camera", "CameraFrame", "CameraStats", "ThreadCamera"]
+__all__ = ["STALE_AFTER_NS", "Camera", "CameraFrame", "CameraStats", "Stereo", "ThreadCamera"]
 
 STALE_AFTER_NS = 1_000_000_000  # no frame for this long while wanted: "no signal"
 
@@ -27,6 +27,15 @@ STALE_AFTER_NS = 1_000_000_000  # no frame for this long while wanted: "no signa
 class CameraFrame:
     rgb: npt.NDArray[np.uint8]  # (height, width, 3), not written to after it is published
     t_capture_ns: int  # time.monotonic_ns() when captured
+
+
+@dataclass(frozen=True)
+class Stereo:
+    """A stereo camera: each frame is the left eye's image | the right eye's, side by side, both
+    of one instant (one capture time), each `width // 2` wide (docs/video.md, "Stereo")."""
+
+    baseline_m: float  # distance between the two eyes' optical centres [m]
+    hfov_deg: float  # horizontal field of view of one eye [deg]
 
 
 class CameraStats:
@@ -84,6 +93,7 @@ class Camera(Protocol):
     width: int  # [px]
     height: int  # [px]
     kind: str  # "synthetic", "sim" or "opencv": shown in the status
+    stereo: Stereo | None  # None: a mono camera; else its frames are left | right
     slot: LatestSlot[CameraFrame]  # the newest frame; video tracks wait on it
     stats: CameraStats
 
@@ -108,6 +118,7 @@ class ThreadCamera:
     """A `Camera` with its own thread `camera-<name>` running `_run(stop)`; always wanted."""
 
     kind = "thread"
+    stereo: Stereo | None = None
 
     def __init__(
         self, name: str, *, width: int, height: int, fps: float, join_timeout_s: float = 3.0

@@ -5,6 +5,10 @@ freshest frame (OpenCV's own buffer is set to one frame where the backend allows
 file in place of a device is read at `fps` and started again after its end. A device
 that fails to open, or stops delivering, gives one log line and the camera shows "no signal";
 the thread retries opening it every few seconds.
+
+A side-by-side stereo camera (`stereo`: the UVC stereo modules, ZED-style cameras) is one device
+delivering left | right in each frame; it is read the same way at its full width (2 eyes), so
+the two eyes of a frame are always of one exposure.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from server.cameras.base import CameraFrame, ThreadCamera
+from server.cameras.base import CameraFrame, Stereo, ThreadCamera
 from server.cameras.sim import RENDER_NICE
 from server.worker import lower_priority
 
@@ -30,10 +34,19 @@ class OpenCVCamera(ThreadCamera):
     kind = "opencv"
 
     def __init__(
-        self, name: str, device: int | str, *, width: int, height: int, fps: float
+        self,
+        name: str,
+        device: int | str,
+        *,
+        width: int,
+        height: int,
+        fps: float,
+        stereo: Stereo | None = None,
     ) -> None:
+        """`width` is the frame's: for a stereo camera both eyes (2 × one eye's width)."""
         super().__init__(name, width=width, height=height, fps=fps)
         self.device = device
+        self.stereo = stereo
 
     def _open(self) -> Any:
         import cv2  # optional dependency, imported only when a real camera is configured

@@ -5,6 +5,10 @@ model with cheap visual settings (no MSAA, no shadows, no reflections, no skybox
 private MjData. Each round it copies `qpos` from the physics thread (`qpos_snapshot()`, a short
 lock), runs kinematics only, and renders the cameras somebody read in the last second (a viewer's
 track or the recorder), so an idle server renders nothing.
+
+A stereo camera (`add_stereo`) is one MuJoCo camera rendered twice per round from the same
+MjData, its optical centre moved half the baseline to the left and to the right along its own x
+axis (parallel axes), the two images side by side in one frame with one capture time.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from collections.abc import Callable, Sequence
 import mujoco
 import numpy as np
 
-from server.cameras.base import CameraFrame, CameraStats
+from server.cameras.base import CameraFrame, CameraStats, Stereo
 from server.cameras.lod import LodReport, simplify_meshes
 from server.slots import LatestSlot
 from server.worker import Worker, lower_priority
@@ -37,10 +41,22 @@ class SimCamera:
 
     kind = "sim"
 
-    def __init__(self, name: str, renderer: SimRenderThread, *, width: int, height: int) -> None:
+    def __init__(
+        self,
+        name: str,
+        renderer: SimRenderThread,
+        *,
+        width: int,
+        height: int,
+        source: str | None = None,
+        stereo: Stereo | None = None,
+    ) -> None:
         self.name = name
-        self.width = width
+        self.width = width  # a stereo camera's frame is two eyes wide
         self.height = height
+        self.source = source or name  # the MuJoCo camera it renders
+        self.stereo = stereo
+        self.eye_width = width // 2 if stereo is not None else width
         self._renderer = renderer
         self.slot: LatestSlot[CameraFrame] = LatestSlot()
         self.stats = CameraStats()
@@ -97,6 +113,21 @@ class SimRenderThread:
         self.cameras.append(cam)
         return cam
 
+    def add_stereo(
+        self, name: str, source: str, *, width: int, height: int, baseline_m: float
+    ) -> SimCamera:
+        """A stereo pair of MuJoCo camera `source`, each eye `width`×`height`; its frames are
+        2·width wide (left | right)."""
+        cam_id = mujoco.mj_name2id(self._model_src, mujoco.mjtObj.mjOBJ_CAMERA, source)
+        if cam_id < 0:
+            raise ValueError(f"the scene has no camera named {source!r}")
+        fovy = float(self._model_src.cam_fovy[cam_id])
+        hfov = np.degrees(2 * np.arctan(np.tan(np.radians(fovy) / 2) * width / height))
+        stereo = Stereo(baseline_m=baseline_m, hfov_deg=round(float(hfov), 2))
+        cam = SimCamera(name, self, width=2 * width, height=height, source=source, stereo=stereo)
+        self.cameras.append(cam)
+        return cam
+
     def wake(self) -> None:
         if not self._wake.is_set():
             self._wake.set()
@@ -125,7 +156,7 @@ class SimRenderThread:
     ) -> mujoco.MjModel:
         """Our copy of the model, with the render settings (and simplified meshes)."""
         model = copy.copy(self._model_src)  # vis settings changed on our copy only
-        width = max(c.width for c in self.cameras)
+        width = max(c.eye_width for c in self.cameras)
         height = max(c.height for c in self.cameras)
         model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), width)
         model.vis.global_.offheight = max(int(model.vis.global_.offheight), height)
@@ -153,9 +184,9 @@ class SimRenderThread:
         data = mujoco.MjData(model)
         renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         for c in self.cameras:
-            size = (c.width, c.height)
+            size = (c.eye_width, c.height)
             if size not in renderers:
-                renderers[size] = mujoco.Renderer(model, height=c.height, width=c.width)
+                renderers[size] = mujoco.Renderer(model, height=c.height, width=c.eye_width)
         return data, renderers
 
     def _run(self, stop: threading.Event) -> None:
@@ -217,13 +248,14 @@ class SimRenderThread:
                     mujoco.mj_kinematics(model, data)
                     mujoco.mj_camlight(model, data)
                 for c in wanted:
-                    r = renderers[(c.width, c.height)]
+                    r = renderers[(c.eye_width, c.height)]
                     t0 = time.perf_counter()
-                    r.update_scene(data, camera=c.name)
-                    if self.quality == "fast":
-                        for f in flags:
-                            r.scene.flags[f] = 0
-                    rgb = r.render()
+                    if c.stereo is None:
+                        rgb = self._render(r, data, c.source, flags)
+                    else:
+                        rgb = self._render_pair(
+                            model, r, data, c.source, c.stereo.baseline_m, flags
+                        )
                     busy_s += time.perf_counter() - t0
                     renders += 1
                     self.rendered += 1
@@ -248,6 +280,42 @@ class SimRenderThread:
             for r in renderers.values():
                 r.close()
 
+    def _render(
+        self,
+        r: mujoco.Renderer,
+        data: mujoco.MjData,
+        camera: str | int,
+        flags: Sequence[mujoco.mjtRndFlag],
+    ) -> np.ndarray:
+        r.update_scene(data, camera=camera)
+        if self.quality == "fast":
+            for f in flags:
+                r.scene.flags[f] = 0
+        return r.render()
+
+    def _render_pair(
+        self,
+        model: mujoco.MjModel,
+        r: mujoco.Renderer,
+        data: mujoco.MjData,
+        camera: str,
+        baseline_m: float,
+        flags: Sequence[mujoco.mjtRndFlag],
+    ) -> np.ndarray:
+        """Left | right: the camera moved ∓ baseline/2 along its own x axis (MuJoCo cameras look
+        along -z with x to the right), same MjData, so both eyes show one physics state."""
+        cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        centre = data.cam_xpos[cam_id].copy()
+        right = data.cam_xmat[cam_id].reshape(3, 3)[:, 0]
+        eyes = []
+        try:
+            for side in (-0.5, 0.5):
+                data.cam_xpos[cam_id] = centre + side * baseline_m * right
+                eyes.append(self._render(r, data, cam_id, flags))
+        finally:
+            data.cam_xpos[cam_id] = centre
+        return np.concatenate(eyes, axis=1)
+
 
 def build_sim_cameras(
     model: mujoco.MjModel,
@@ -260,8 +328,17 @@ def build_sim_cameras(
     quality: str = "fast",
     always_on: bool = False,
     mesh_faces: int = 0,
+    stereo: tuple[str, str, float] | None = None,
 ) -> list[SimCamera]:
+    """`names` and, given `stereo` = (name, source camera, baseline [m]), a stereo pair; all
+    rendered by one new `SimRenderThread`."""
     thread = SimRenderThread(
         model, qpos, fps=fps, quality=quality, always_on=always_on, mesh_faces=mesh_faces
     )
-    return [thread.add(n, width=width, height=height) for n in names]
+    cameras = [thread.add(n, width=width, height=height) for n in names]
+    if stereo is not None:
+        name, source, baseline_m = stereo
+        cameras.append(
+            thread.add_stereo(name, source, width=width, height=height, baseline_m=baseline_m)
+        )
+    return cameras

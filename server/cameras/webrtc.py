@@ -5,7 +5,9 @@ send-only video transceiver per camera; the page answers. Each camera has ONE so
 reads the camera's latest-frame slot (frames the encoder is too slow for are dropped, never
 queued) and stamps the capture time into the picture (server/cameras/stamp.py); a `MediaRelay`
 fans it out to every peer (each peer still encodes its own copy). VP8 is preferred, H.264
-constrained baseline is offered too. A peer is closed when its socket closes, when its page stops
+constrained baseline is offered too. A stereo camera is one track like any other: its frames are
+left | right side by side (one picture, one encode, one capture time), so no viewer can get the
+two eyes of different instants. A peer is closed when its socket closes, when its page stops
 sending `video_stats` for `REAP_AFTER_S`, when ICE fails, and at shutdown.
 """
 
@@ -119,7 +121,9 @@ class CameraTrack(MediaStreamTrack):
         self._last_capture_ns = frame.t_capture_ns
         if self._t0_ns is None:
             self._t0_ns = frame.t_capture_ns
-        video = av.VideoFrame.from_ndarray(stamped(frame.rgb, frame.t_capture_ns), format="rgb24")
+        halves = 1 if self.camera.stereo is None else 2  # a stereo pair: a stamp in each eye
+        rgb = stamped(frame.rgb, frame.t_capture_ns, halves=halves)
+        video = av.VideoFrame.from_ndarray(rgb, format="rgb24")
         pts = (frame.t_capture_ns - self._t0_ns) * VIDEO_CLOCK_HZ // 1_000_000_000
         pts = max(pts, self._last_pts + 1)
         self._last_pts = pts
@@ -214,16 +218,7 @@ class VideoService:
         peer.last_seen = time.monotonic()
         return WebrtcOffer(
             sdp=sdp,
-            cameras=[
-                OfferCamera(
-                    name=name,
-                    mid=mid,
-                    width=self.cameras[name].width,
-                    height=self.cameras[name].height,
-                    kind=self.cameras[name].kind,
-                )
-                for mid, name in peer.cameras.items()
-            ],
+            cameras=[offer_camera(self.cameras[name], mid) for mid, name in peer.cameras.items()],
             ice_servers=self.ice_servers,
             server_ms=time.monotonic_ns() / 1e6,
         )
@@ -303,6 +298,11 @@ class VideoService:
                 **cam.stats.summary(wanted=cam.wanted(now)),
                 "viewers": self.viewers_of(name),
             }
+            if cam.stereo is not None:
+                entry["stereo"] = {
+                    "baseline_m": cam.stereo.baseline_m,
+                    "hfov_deg": cam.stereo.hfov_deg,
+                }
             reports = [p.report[name] for p in self.peers.values() if name in p.report]
             if reports:
                 entry["displayed_fps"] = [round(r.get("fps", 0.0), 1) for r in reports]
@@ -320,6 +320,21 @@ class VideoService:
             "viewer_codecs": [p.codec for p in self.peers.values() if p.answered],
             "reaped": self.reaped,
         }
+
+
+def offer_camera(camera: Camera, mid: str) -> OfferCamera:
+    """How the offer describes a camera's track (a stereo one: its layout, baseline and FOV)."""
+    stereo = camera.stereo
+    return OfferCamera(
+        name=camera.name,
+        mid=mid,
+        width=camera.width,
+        height=camera.height,
+        kind=camera.kind,
+        layout="mono" if stereo is None else "side_by_side",
+        baseline_m=None if stereo is None else stereo.baseline_m,
+        hfov_deg=None if stereo is None else stereo.hfov_deg,
+    )
 
 
 _SDP_CODEC = re.compile(r"a=rtpmap:\d+ ([A-Za-z0-9]+)/")

@@ -39,8 +39,11 @@ def percentile(values: list[float], q: float) -> float | None:
 
 
 class TrackStats:
-    def __init__(self, name: str) -> None:
+    def __init__(self, name: str, halves: int = 1) -> None:
         self.name = name
+        self.halves = halves  # 2: a side-by-side stereo track (a stamp in each eye's half)
+        self.pairs_checked = 0  # stereo: decoded frames whose two halves' stamps were compared
+        self.torn_pairs = 0  # … and differed (the eyes of two instants)
         self.times: list[float] = []  # decode times, monotonic [s]
         self.latency_ms: list[float] = []
         self.unstamped = 0
@@ -63,6 +66,8 @@ class TrackStats:
             "latency_p95_ms": percentile(self.latency_ms, 95),
             "unstamped": self.unstamped,
             "size": self.size,
+            "pairs_checked": self.pairs_checked,
+            "torn_pairs": self.torn_pairs,
             # The newest frame's pixel spread: a blank or black feed is ~0.
             "pixel_std": round(float(self.last.std()), 2) if self.last is not None else None,
         }
@@ -93,10 +98,14 @@ class Viewer:
                 if time.monotonic() - self._t_start < self.warmup_s:
                     continue  # the first second: connection set-up, first keyframe
                 stats.times.append(now_ns / 1e9)
-                stamp = read_stamp(rgb)
+                stamp = read_stamp(rgb, halves=stats.halves)
                 if stamp is None:
                     stats.unstamped += 1
                     continue
+                if stats.halves == 2:
+                    stats.pairs_checked += 1
+                    if read_stamp(rgb, half=1, halves=2) != stamp:
+                        stats.torn_pairs += 1
                 now_ms = now_ns // 1_000_000
                 stats.latency_ms.append(float(now_ms - unwrap_ms(stamp, now_ms)))
 
@@ -113,6 +122,10 @@ class Viewer:
                 elif msg.get("type") == "error":
                     raise RuntimeError(f"video_request refused: {msg}")
             names = {c["mid"]: c["name"] for c in self.offer["cameras"]}
+            halves = {
+                c["name"]: 2 if c.get("layout") == "side_by_side" else 1
+                for c in self.offer["cameras"]
+            }
             pc = self.pc = RTCPeerConnection(RTCConfiguration(iceServers=[]))
             consumers: list[asyncio.Task[None]] = []
 
@@ -120,7 +133,7 @@ class Viewer:
             def on_track(track: MediaStreamTrack) -> None:
                 mid = next((t.mid for t in pc.getTransceivers() if t.receiver.track is track), None)
                 name = names.get(str(mid), f"mid{mid}")
-                stats = self.tracks.setdefault(name, TrackStats(name))
+                stats = self.tracks.setdefault(name, TrackStats(name, halves.get(name, 1)))
                 consumers.append(asyncio.ensure_future(self._consume(track, stats)))
 
             await pc.setRemoteDescription(RTCSessionDescription(self.offer["sdp"], "offer"))
@@ -165,6 +178,10 @@ class Viewer:
         return {
             "cameras": {n: s.summary() for n, s in self.tracks.items()},
             "offered_codecs": offered_codecs(sdp),
+            "offer_cameras": [
+                {k: v for k, v in c.items() if k != "mid"}
+                for c in (self.offer or {}).get("cameras", [])
+            ],
             "offer_candidates": [ln for ln in sdp.splitlines() if ln.startswith("a=candidate")],
             "errors": self.errors,
         }
