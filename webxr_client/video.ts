@@ -31,6 +31,11 @@ export class Feed {
   readonly frameTimes: number[] = [];
   readonly latencies: number[] = [];
   serverState = "starting";
+  /** A side-by-side stereo feed (left eye | right eye in each frame). */
+  readonly stereo: boolean;
+  /** Stereo: decoded frames whose two halves' stamps were compared, and how many differed. */
+  pairsChecked = 0;
+  pairsTorn = 0;
   private readonly canvas = document.createElement("canvas");
   private readonly ctx: CanvasRenderingContext2D | null;
 
@@ -46,6 +51,7 @@ export class Feed {
     v.playsInline = true;
     v.style.width = "160px";
     this.video = v;
+    this.stereo = camera.layout === "side_by_side";
     this.ctx = this.canvas.getContext("2d", { willReadFrequently: true });
   }
 
@@ -79,7 +85,12 @@ export class Feed {
     for (let i = 0; i < Math.min(n, 10); i++) this.frameTimes.push(now);
     while (this.frameTimes.length > 0 && this.frameTimes[0]! < now - 3000) this.frameTimes.shift();
     const shown = meta.expectedDisplayTime ?? now;
-    const stamp = this.readStamp(meta.width, meta.height);
+    const stamp = this.readStamp(meta.width, meta.height, 0);
+    if (stamp !== null && this.stereo) {
+      // One picture carries both eyes: their stamps must be one capture time.
+      this.pairsChecked++;
+      if (this.readStamp(meta.width, meta.height, 1) !== stamp) this.pairsTorn++;
+    }
     if (stamp === null || !this.clock.ready) return;
     this.stamped++;
     const displayServerMs = this.clock.toServerMs(shown);
@@ -89,18 +100,19 @@ export class Feed {
     if (this.latencies.length > LATENCY_WINDOW) this.latencies.shift();
   }
 
-  /** The capture stamp in the bottom-left corner of the current frame. */
-  private readStamp(width: number, height: number): number | null {
+  /** The capture stamp in the bottom-left corner of the current frame (of a stereo frame's half). */
+  private readStamp(width: number, height: number, half: 0 | 1): number | null {
     const ctx = this.ctx;
     if (!ctx || !width || !height) return null;
-    const b = stampBlockSize(width);
+    const part = this.stereo ? Math.floor(width / 2) : width;
+    const b = stampBlockSize(part);
     const w = b * STAMP_BLOCKS;
     if (this.canvas.width !== w || this.canvas.height !== b) {
       this.canvas.width = w;
       this.canvas.height = b;
     }
     try {
-      ctx.drawImage(this.video, 0, height - b, w, b, 0, 0, w, b);
+      ctx.drawImage(this.video, half * part, height - b, w, b, 0, 0, w, b);
       return readStamp(ctx.getImageData(0, 0, w, b).data, b);
     } catch {
       return null;

@@ -93,3 +93,20 @@ export function rateHz(times: readonly number[], nowMs: number, windowMs = 2000)
   if (nowMs - last > 1000) return (n * 1000) / windowMs; // the feed stalled: decays to 0
   return ((n - 1) * 1000) / Math.max(last - first, 1);
 }
+
+/**
+ * Stereo panels (docs/video.md, "Stereo"): the width [m] at which a panel `distanceM` away covers
+ * the camera's horizontal field of view `hfovDeg` (one eye), so the picture has its true angular size.
+ */
+export function fovMatchedWidth(distanceM: number, hfovDeg: number): number {
+  return 2 * distanceM * Math.tan((Math.min(170, Math.max(1, hfovDeg)) * Math.PI) / 360);
+}
+
+/**
+ * How a side-by-side stereo feed is shown, from the widths [px] of the views being rendered:
+ * `stereo` (each eye its half) when there are two views to split it between, else `mono` (the
+ * left eye's half in every view: the emulator's single view, a browser without per-eye views).
+ */
+export function stereoMode(viewWidths: readonly number[]): "stereo" | "mono" {
+  return viewWidths.filter((w) => w > 0).length >= 2 ? "stereo" : "mono";
+}

@@ -342,8 +342,13 @@ export class XrApp {
     const progress = Math.max(this.gestures.progress("toggle_engage", now), this.gestures.progress("toggle_precision", now));
     this.hud.draw(hudView(this.state, now, progress), now);
     this.updateTwin();
-    for (const layer of this.layers) layer.update?.(now, this.headPos, this.headQuat, (source) => this.rayOf(source, frame));
+    const viewWidths = this.renderer.xr.getCamera().cameras.map((c) => c.viewport.z);
+    for (const layer of this.layers) {
+      layer.setViews?.(viewWidths);
+      layer.update?.(now, this.headPos, this.headQuat, (source) => this.rayOf(source, frame));
+    }
     this.renderer.render(this.scene, this.camera);
+    for (const layer of this.layers) layer.afterRender?.(this.renderer);
     this.windowWorkMaxMs = Math.max(this.windowWorkMaxMs, performance.now() - now);
   }
 

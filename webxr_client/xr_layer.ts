@@ -11,6 +11,10 @@ export interface XrLayer {
   selectEnd?(source: XRInputSource): void;
   /** Every XR frame, before rendering. */
   update?(nowMs: number, headPos: THREE.Vector3, headQuat: THREE.Quaternion, rayOf: (source: XRInputSource) => RayPose | null): void;
+  /** Every XR frame, before `update`: the widths [px] of the views about to be rendered. */
+  setViews?(viewWidths: readonly number[]): void;
+  /** Every XR frame, right after rendering (its framebuffer still bound). */
+  afterRender?(renderer: THREE.WebGLRenderer): void;
   /** The session ended. */
   reset?(): void;
 }

@@ -5,6 +5,7 @@ import assert from "node:assert/strict";
 
 import {
   ClockSync,
+  fovMatchedWidth,
   percentile,
   rateHz,
   readStamp,
@@ -12,6 +13,7 @@ import {
   STAMP_BITS,
   STAMP_BLOCKS,
   STAMP_MODULUS,
+  stereoMode,
   unwrapStamp,
 } from "../video_stamp";
 
@@ -64,4 +66,15 @@ test("percentile and rate", () => {
   const times = Array.from({ length: 61 }, (_, i) => 1000 + i * (1000 / 30));
   assert.ok(Math.abs(rateHz(times, 3000) - 30) < 0.5);
   assert.ok(rateHz(times, 9000) === 0);
+});
+
+test("stereo panels: FOV-matched width and when a feed can be split", () => {
+  // 90° at 1 m covers 2 m; the panda scene camera's 57.8° at 1 m: 1.105 m
+  assert.ok(Math.abs(fovMatchedWidth(1, 90) - 2) < 1e-9);
+  assert.ok(Math.abs(fovMatchedWidth(1, 57.8) - 1.105) < 0.001);
+  assert.ok(Math.abs(fovMatchedWidth(2, 57.8) - 2 * fovMatchedWidth(1, 57.8)) < 1e-9);
+  assert.equal(stereoMode([240, 240]), "stereo");
+  assert.equal(stereoMode([480, 0]), "mono"); // IWER without stereo: the right view is 0 px wide
+  assert.equal(stereoMode([480]), "mono");
+  assert.equal(stereoMode([]), "mono");
 });
