@@ -8,6 +8,11 @@
   viewers (tests/tools/video_probe.py). Run inside a loopback-only network namespace (`unshare -n`),
   so all traffic stays on 127.0.0.1. Latency = capture stamp → decoded in the viewer (same
   machine, same monotonic clock). The viewers decode on this machine too, which a headset would not.
+- `stereo`: the sim stereo pair (docs/video.md, "Stereo") against mono at the same per-eye size:
+  the render thread alone rendering 2 × 640×480 pairs, then a fresh server per layout
+  (`--cameras scene` / `--cameras stereo`, 640×480 per eye, 30 fps, the arm driven) with one
+  viewer: received fps, capture→decode p50/p95, the torn pairs the viewer saw, and the server
+  process's CPU while watched (the added CPU is stereo's minus mono's).
 """
 
 from __future__ import annotations
@@ -51,8 +56,9 @@ def _child(mode: str, arg: str) -> dict[str, Any]:
     return result
 
 
-def render_rate(size: str, seconds: float = RENDER_S) -> dict[str, Any]:
-    """(child process) frames/s of the render thread on the scene camera."""
+def render_rate(size: str, seconds: float = RENDER_S, stereo: bool = False) -> dict[str, Any]:
+    """(child process) frames/s of the render thread on the scene camera (or its stereo pair:
+    pairs/s, `size` per eye)."""
     from robots.base import DriverRequest
     from robots.registry import get_setup
     from server.cameras import SimRenderThread, parse_size
@@ -61,7 +67,10 @@ def render_rate(size: str, seconds: float = RENDER_S) -> dict[str, Any]:
     robot: Any = get_setup("panda").default_robot(DriverRequest(host=""))
     thread = SimRenderThread(robot.model, robot.qpos_snapshot, fps=200.0, always_on=True)
     thread.reuse_still = False
-    cam = thread.add("scene", width=width, height=height)
+    if stereo:
+        cam = thread.add_stereo("stereo", "scene", width=width, height=height, baseline_m=0.063)
+    else:
+        cam = thread.add("scene", width=width, height=height)
     thread.start()
     deadline = time.monotonic() + 20
     while cam.latest() is None and time.monotonic() < deadline:
@@ -153,6 +162,59 @@ def _viewers_phase(n: int, seconds: float) -> dict[str, Any]:
     return out
 
 
+def _layout_phase(camera: str, seconds: float) -> dict[str, Any]:
+    """One viewer of `camera` (scene or stereo) at 640×480 per eye, 30 fps, the arm driven."""
+    from tests.tools.video_probe import in_loopback_netns
+
+    prefix = in_loopback_netns()
+    if prefix is None:
+        return {"skipped": "needs a loopback-only network namespace (unshare -n as root)"}
+    args = ["--seconds", str(seconds), "--viewers", "1", "--drive"]
+    args += ["--cameras", camera, "--camera-size", "640x480", "--camera-fps", "30"]
+    proc = subprocess.run(
+        [*prefix, sys.executable, "-m", "tests.tools.video_probe", *args],
+        cwd=REPO,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    if proc.returncode != 0:
+        return {"error": proc.stderr[-3000:]}
+    r = json.loads(proc.stdout.strip().splitlines()[-1])
+    got = r["viewers"][0]["cameras"].get(camera) or {}
+    return {
+        "size": got.get("size"),
+        "fps_received": got.get("fps"),
+        "latency_p50_ms": got.get("latency_p50_ms"),
+        "latency_p95_ms": got.get("latency_p95_ms"),
+        "torn_pairs": got.get("torn_pairs"),
+        "pairs_checked": got.get("pairs_checked"),
+        "source_fps": r["status"]["video"]["cameras"][camera]["fps"],
+        "server_cpu_percent": r["server_cpu_percent"],
+    }
+
+
+def stereo(phase_s: float = PHASE_S) -> dict[str, Any]:
+    """Stereo against mono at 640×480 per eye: render rate, then streamed to one viewer."""
+    out: dict[str, Any] = {"render_pairs": _child("--render-stereo", "640x480")}
+    mono = out["mono"] = _layout_phase("scene", phase_s)
+    pair = out["stereo"] = _layout_phase("stereo", phase_s)
+    if "latency_p95_ms" in mono and "latency_p95_ms" in pair:
+        p95_m, p95_s = mono["latency_p95_ms"], pair["latency_p95_ms"]
+        out["added_p95_ms"] = None if None in (p95_m, p95_s) else round(p95_s - p95_m, 1)
+        out["added_server_cpu_percent"] = round(
+            pair["server_cpu_percent"] - mono["server_cpu_percent"], 1
+        )
+        out["goals"] = {
+            "stereo_fps>=30": (pair["fps_received"] or 0) >= 30,
+            "stereo_p95_within_10ms_of_mono": out["added_p95_ms"] is not None
+            and out["added_p95_ms"] <= 10,
+            "no_torn_pairs": pair["torn_pairs"] == 0,
+        }
+    return out
+
+
 def run(phase_s: float = PHASE_S) -> dict[str, Any]:
     results: dict[str, Any] = {"phase_s": phase_s}
     results["render"] = {size: _child("--render", size) for size in ("640x480", "320x240")}
@@ -175,6 +237,7 @@ def run(phase_s: float = PHASE_S) -> dict[str, Any]:
         if "pipeline_ms" in phase:
             goals[f"pipeline_p99<=2ms_with_{n}_viewers"] = phase["pipeline_ms"]["p99"] <= 2.0
             goals[f"control_misses_with_{n}_viewers"] = phase["deadline_misses"]
+    results["stereo"] = stereo(phase_s)
     results["goals"] = goals
     return results
 
@@ -182,7 +245,11 @@ def run(phase_s: float = PHASE_S) -> dict[str, Any]:
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "--render":
         print(json.dumps(render_rate(sys.argv[2])))
+    elif len(sys.argv) == 3 and sys.argv[1] == "--render-stereo":
+        print(json.dumps(render_rate(sys.argv[2], stereo=True)))
     elif len(sys.argv) == 3 and sys.argv[1] == "--encode":
         print(json.dumps(encode_cost()))
+    elif len(sys.argv) == 2 and sys.argv[1] == "--stereo":  # the stereo phases alone
+        print(json.dumps(stereo(), indent=1))
     else:
         print(json.dumps(run(), indent=1))

@@ -248,6 +248,25 @@ def _video_rows(r: dict[str, Any]) -> list[str]:
                 f"| {n} viewer(s): control period, pipeline | {_pp(p['control_period_ms'])}; "
                 f"{_pp(p['pipeline_ms'])}; {p['deadline_misses']} missed |"
             )
+    st = r.get("stereo", {})
+    if "render_pairs" in st:
+        v = st["render_pairs"]
+        rows.append(
+            f"| sim stereo render 2 × 640×480 | {v['fps']:.1f} pairs/s ({v['render_ms']:.1f} ms) |"
+        )
+    for layout in ("mono", "stereo"):
+        v = st.get(layout, {})
+        if v.get("latency_p95_ms") is not None:
+            rows.append(
+                f"| {layout} 640×480/eye, 1 viewer, arm moving | {v['fps_received']:.0f} fps, "
+                f"capture → decode p50 {v['latency_p50_ms']:.0f} / p95 {v['latency_p95_ms']:.0f} ms, "
+                f"server {v['server_cpu_percent']:.0f} % CPU |"
+            )
+    if st.get("added_p95_ms") is not None:
+        rows.append(
+            f"| stereo − mono | p95 {st['added_p95_ms']:+.0f} ms, server CPU "
+            f"{st['added_server_cpu_percent']:+.0f} % (goal ≥ 30 fps, p95 within 10 ms) |"
+        )
     return rows
 
 

@@ -14,6 +14,7 @@ import argparse
 import asyncio
 import contextlib
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -187,6 +188,12 @@ class Viewer:
         }
 
 
+def process_cpu_s(pid: int) -> float:
+    """User + system CPU time of a process so far [s] (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def in_loopback_netns() -> list[str] | None:
     """The command prefix that runs a program in a new network namespace with only `lo` up
     (tests/tools/netns.py), or None when this machine cannot make one (root or user
@@ -260,8 +267,13 @@ async def _watch(args: argparse.Namespace, server_args: list[str]) -> dict[str, 
                 await asyncio.sleep(max(0.5, args.seconds - 1.0))
                 return await asyncio.to_thread(server.status)
 
+            cpu0, t0 = process_cpu_s(server.process.pid), time.monotonic()
             *_, status = await asyncio.gather(
                 *(v.run(args.seconds) for v in viewers), status_while_watched()
+            )
+            # The server's CPU while watched (all its threads; the viewers are other processes).
+            result["server_cpu_percent"] = round(
+                100 * (process_cpu_s(server.process.pid) - cpu0) / (time.monotonic() - t0), 1
             )
             result["viewers"] = [v.summary() for v in viewers]
             result["status"] = status
