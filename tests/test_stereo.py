@@ -212,3 +212,19 @@ def test_stereo_pairs_stream_as_one_track_and_never_tear() -> None:
     assert 50 < offered["hfov_deg"] < 70  # the panda scene camera: fovy 45°, 4:3
     status = result["status"]["video"]["cameras"]["stereo"]
     assert status["stereo"]["baseline_m"] == 0.063 and status["state"] == "ok"
+
+
+def test_every_setup_with_a_simulation_has_the_stereo_pair_s_source_camera() -> None:
+    """`--cameras stereo` on every setup: its head (else scene) camera is in the scene model."""
+    from robots.registry import setup_names
+
+    checked = []
+    for name in setup_names():
+        setup = get_setup(name)
+        if setup.make_sim is None:  # LIBERO's scene comes from its worker (docs/libero.md)
+            continue
+        source = stereo_source(setup.spec.cameras)
+        model = setup.make_sim().model
+        assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, source) >= 0, (name, source)
+        checked.append(name)
+    assert len(checked) >= 5, checked
