@@ -85,11 +85,11 @@ export class Feed {
     for (let i = 0; i < Math.min(n, 10); i++) this.frameTimes.push(now);
     while (this.frameTimes.length > 0 && this.frameTimes[0]! < now - 3000) this.frameTimes.shift();
     const shown = meta.expectedDisplayTime ?? now;
-    const stamp = this.readStamp(meta.width, meta.height, 0);
+    const [stamp, right] = this.readStamps(meta.width, meta.height);
     if (stamp !== null && this.stereo) {
       // One picture carries both eyes: their stamps must be one capture time.
       this.pairsChecked++;
-      if (this.readStamp(meta.width, meta.height, 1) !== stamp) this.pairsTorn++;
+      if (right !== stamp) this.pairsTorn++;
     }
     if (stamp === null || !this.clock.ready) return;
     this.stamped++;
@@ -100,22 +100,28 @@ export class Feed {
     if (this.latencies.length > LATENCY_WINDOW) this.latencies.shift();
   }
 
-  /** The capture stamp in the bottom-left corner of the current frame (of a stereo frame's half). */
-  private readStamp(width: number, height: number, half: 0 | 1): number | null {
+  /**
+   * The capture stamp in the bottom-left corner of the current frame, and of its right half for a
+   * stereo frame (null when mono). One drawImage of the bottom rows: both from one frame.
+   */
+  private readStamps(width: number, height: number): [number | null, number | null] {
     const ctx = this.ctx;
-    if (!ctx || !width || !height) return null;
+    if (!ctx || !width || !height) return [null, null];
     const part = this.stereo ? Math.floor(width / 2) : width;
     const b = stampBlockSize(part);
-    const w = b * STAMP_BLOCKS;
+    const strip = b * STAMP_BLOCKS;
+    const w = this.stereo ? width : strip;
     if (this.canvas.width !== w || this.canvas.height !== b) {
       this.canvas.width = w;
       this.canvas.height = b;
     }
     try {
-      ctx.drawImage(this.video, half * part, height - b, w, b, 0, 0, w, b);
-      return readStamp(ctx.getImageData(0, 0, w, b).data, b);
+      ctx.drawImage(this.video, 0, height - b, w, b, 0, 0, w, b);
+      const left = readStamp(ctx.getImageData(0, 0, strip, b).data, b);
+      const right = this.stereo ? readStamp(ctx.getImageData(part, 0, strip, b).data, b) : null;
+      return [left, right];
     } catch {
-      return null;
+      return [null, null];
     }
   }
 

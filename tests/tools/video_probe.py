@@ -256,8 +256,9 @@ async def _watch(args: argparse.Namespace, server_args: list[str]) -> dict[str, 
     use_loopback_only()
     with tempfile.TemporaryDirectory() as tmp:
         server = start_server(Path(tmp), "--webrtc-loopback", *server_args)
-        operator = Operator(server).start() if args.drive else None
-        try:
+        operator: Operator | None = None
+        try:  # the server is stopped whatever fails, the operator's start too
+            operator = Operator(server).start() if args.drive else None
             result: dict[str, Any] = {}
             if operator is not None:
                 await asyncio.sleep(1.0)
