@@ -271,6 +271,7 @@ export class VideoClient {
   }
 
   private ticks = 0;
+  private lastReportMs = -Infinity;
 
   /** 4 Hz: clock pings (a burst first, then every 5 s) and, every second, the stats report. */
   private tick(): void {
@@ -280,8 +281,11 @@ export class VideoClient {
       this.pings++;
       this.send({ type: "ping", t_ms: performance.now() });
     }
-    if (this.ticks % 4 !== 0) return;
+    // By time, not by tick count: a busy page's timers run late (one a second on a loaded
+    // machine), and every 4th tick then reached the server only every 4+ s (reaped at 6 s).
     const now = performance.now();
+    if (now - this.lastReportMs < REPORT_EVERY_MS - 50) return;
+    this.lastReportMs = now;
     const cameras: Record<string, VideoStatsCamera> = {};
     for (const [name, feed] of this.feeds) {
       const p50 = feed.latencyP50();

@@ -15,7 +15,7 @@ import { INSIDE, testInNetns } from "./netns.mjs";
 const NAME = "synthetic_stereo";
 
 if (!INSIDE) {
-  testInNetns("each eye sees its half of a stereo feed (in a loopback-only namespace)", import.meta.url, 150000);
+  testInNetns("each eye sees its half of a stereo feed (in a loopback-only namespace)", import.meta.url, 210000);
 } else {
   const session = browserSession({
     env: {
@@ -34,7 +34,20 @@ if (!INSIDE) {
   });
 
   const panel = () => session.page.evaluate((name) => window.xrteachVideo.panels().find((p) => p.name === name), NAME);
-  const probe = () => session.page.evaluate((name) => window.xrteachVideo.probeViews(name), NAME);
+  /** The pixel at the panel's centre in each view of the next rendered frame, once it has `views`
+   * views with a panel that shows frames (a loaded machine can make the page reconnect its video). */
+  const probe = (views) =>
+    waitFor(
+      `${views} view(s) showing the panel`,
+      async () => {
+        const p = await panel();
+        if (!p || p.noSignal) return null;
+        const samples = await session.page.evaluate((name) => window.xrteachVideo.probeViews(name), NAME);
+        return samples.length === views ? samples : null;
+      },
+      20000,
+      200,
+    );
   const red = ([r, g, b]) => r > 150 && g < 90 && b < 90;
   const blue = ([r, g, b]) => b > 150 && r < 90 && g < 90;
 
@@ -64,7 +77,7 @@ if (!INSIDE) {
     );
   }
 
-  test("the left view samples the left half, the right view the right half, of one pair", { timeout: 120000 }, async () => {
+  test("the left view samples the left half, the right view the right half, of one pair", { timeout: 180000 }, async () => {
     try {
       await session.page.goto(`${session.server.base}/?emulate=1&devui=0&token=${TOKEN}`);
       await waitFor("the socket to open", () => session.page.evaluate(() => window.xrteach?.hud.connected));
@@ -85,17 +98,16 @@ if (!INSIDE) {
 
       // IWER's default single view: mono, the left eye's half.
       assert.equal(first.mode, "mono");
-      const mono = await probe();
+      assert.equal(await session.page.evaluate(() => window.xrteach.state.xr.active), true);
+      const mono = await probe(1);
       console.log(`mono: ${JSON.stringify(mono)}`);
-      assert.equal(mono.length, 1, JSON.stringify(mono));
       assert.ok(red(mono[0].rgba), `the single view shows ${mono[0].rgba}, not the left eye's red`);
 
       // IWER's stereo option: two views, each eye its half.
       await session.page.evaluate(() => (window.xrteachEmulator.device.stereoEnabled = true));
-      await waitFor("the panel in stereo", async () => (await panel())?.mode === "stereo", 5000);
-      const views = await probe();
+      await waitFor("the panel in stereo", async () => (await panel())?.mode === "stereo", 15000);
+      const views = await probe(2);
       console.log(`stereo: ${JSON.stringify(views)}`);
-      assert.equal(views.length, 2, JSON.stringify(views));
       const [left, right] = [...views].sort((a, b) => a.viewport[0] - b.viewport[0]);
       assert.equal(left.view, 0);
       assert.ok(red(left.rgba), `the left view shows ${left.rgba} at the panel centre, not the left half's red`);
@@ -106,7 +118,7 @@ if (!INSIDE) {
       const stamped = await waitFor("pairs checked", async () => {
         const p = await panel();
         return p && p.pairsChecked >= 20 ? p : null;
-      }, 10000);
+      }, 20000);
       assert.equal(stamped.pairsTorn, 0, `${stamped.pairsTorn} of ${stamped.pairsChecked} frames had two stamps`);
 
       // Placement: 1 m ahead, as wide as the camera's 60° (2·1·tan 30° = 1.155 m).
