@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import httpx
 import numpy as np
 import websockets
 from aiortc import RTCConfiguration, RTCPeerConnection, RTCSessionDescription
@@ -222,14 +223,21 @@ class Operator:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="probe-operator", daemon=True)
 
-    def start(self) -> Operator:
-        deadline = time.monotonic() + 10
-        while self.server.post("/api/teleop/engage").status_code != 200:
+    def start(self, timeout_s: float = 30.0) -> Operator:
+        deadline = time.monotonic() + timeout_s
+        while not self._engage():
             if time.monotonic() > deadline:
+                self.streamer.stop()
                 raise RuntimeError("could not engage the operator")
             time.sleep(0.1)
         self._thread.start()
         return self
+
+    def _engage(self) -> bool:
+        try:  # a loaded machine can answer later than the client's timeout: ask again
+            return bool(self.server.post("/api/teleop/engage").status_code == 200)
+        except httpx.TimeoutException:
+            return False
 
     def _run(self) -> None:
         center = self.streamer.right_wrist.copy()
