@@ -209,9 +209,10 @@ def test_stereo_pairs_stream_as_one_track_and_never_tear() -> None:
     assert got["pairs_checked"] == got["frames"] and got["torn_pairs"] == 0, detail
     (offered,) = viewer["offer_cameras"]
     assert offered["layout"] == "side_by_side" and offered["baseline_m"] == 0.063
-    assert 50 < offered["hfov_deg"] < 70  # the panda scene camera: fovy 45°, 4:3
+    assert offered["hfov_deg"] == pytest.approx(69.5, abs=0.1)  # panda scene camera: fovy 55°, 4:3
     status = result["status"]["video"]["cameras"]["stereo"]
-    assert status["stereo"]["baseline_m"] == 0.063 and status["state"] == "ok"
+    assert status["stereo"]["baseline_m"] == 0.063 and status["size"] == [640, 240]
+    assert status["frames"] > 30
 
 
 def test_every_setup_with_a_simulation_has_the_stereo_pair_s_source_camera() -> None:

@@ -69,10 +69,10 @@ test("percentile and rate", () => {
 });
 
 test("stereo panels: FOV-matched width and when a feed can be split", () => {
-  // 90° at 1 m covers 2 m; the panda scene camera's 57.8° at 1 m: 1.105 m
+  // 90° at 1 m covers 2 m; the panda scene camera's 69.5° (fovy 55°, 4:3) at 1 m: 1.387 m
   assert.ok(Math.abs(fovMatchedWidth(1, 90) - 2) < 1e-9);
-  assert.ok(Math.abs(fovMatchedWidth(1, 57.8) - 1.105) < 0.001);
-  assert.ok(Math.abs(fovMatchedWidth(2, 57.8) - 2 * fovMatchedWidth(1, 57.8)) < 1e-9);
+  assert.ok(Math.abs(fovMatchedWidth(1, 69.5) - 1.387) < 0.001);
+  assert.ok(Math.abs(fovMatchedWidth(2, 69.5) - 2 * fovMatchedWidth(1, 69.5)) < 1e-9);
   assert.equal(stereoMode([240, 240]), "stereo");
   assert.equal(stereoMode([480, 0]), "mono"); // IWER without stereo: the right view is 0 px wide
   assert.equal(stereoMode([480]), "mono");
