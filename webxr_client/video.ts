@@ -31,6 +31,11 @@ export class Feed {
   readonly frameTimes: number[] = [];
   readonly latencies: number[] = [];
   serverState = "starting";
+  /** A side-by-side stereo feed (left eye | right eye in each frame). */
+  readonly stereo: boolean;
+  /** Stereo: decoded frames whose two halves' stamps were compared, and how many differed. */
+  pairsChecked = 0;
+  pairsTorn = 0;
   private readonly canvas = document.createElement("canvas");
   private readonly ctx: CanvasRenderingContext2D | null;
 
@@ -46,6 +51,7 @@ export class Feed {
     v.playsInline = true;
     v.style.width = "160px";
     this.video = v;
+    this.stereo = camera.layout === "side_by_side";
     this.ctx = this.canvas.getContext("2d", { willReadFrequently: true });
   }
 
@@ -79,7 +85,12 @@ export class Feed {
     for (let i = 0; i < Math.min(n, 10); i++) this.frameTimes.push(now);
     while (this.frameTimes.length > 0 && this.frameTimes[0]! < now - 3000) this.frameTimes.shift();
     const shown = meta.expectedDisplayTime ?? now;
-    const stamp = this.readStamp(meta.width, meta.height);
+    const [stamp, right] = this.readStamps(meta.width, meta.height);
+    if (stamp !== null && this.stereo) {
+      // One picture carries both eyes: their stamps must be one capture time.
+      this.pairsChecked++;
+      if (right !== stamp) this.pairsTorn++;
+    }
     if (stamp === null || !this.clock.ready) return;
     this.stamped++;
     const displayServerMs = this.clock.toServerMs(shown);
@@ -89,21 +100,28 @@ export class Feed {
     if (this.latencies.length > LATENCY_WINDOW) this.latencies.shift();
   }
 
-  /** The capture stamp in the bottom-left corner of the current frame. */
-  private readStamp(width: number, height: number): number | null {
+  /**
+   * The capture stamp in the bottom-left corner of the current frame, and of its right half for a
+   * stereo frame (null when mono). One drawImage of the bottom rows: both from one frame.
+   */
+  private readStamps(width: number, height: number): [number | null, number | null] {
     const ctx = this.ctx;
-    if (!ctx || !width || !height) return null;
-    const b = stampBlockSize(width);
-    const w = b * STAMP_BLOCKS;
+    if (!ctx || !width || !height) return [null, null];
+    const part = this.stereo ? Math.floor(width / 2) : width;
+    const b = stampBlockSize(part);
+    const strip = b * STAMP_BLOCKS;
+    const w = this.stereo ? width : strip;
     if (this.canvas.width !== w || this.canvas.height !== b) {
       this.canvas.width = w;
       this.canvas.height = b;
     }
     try {
       ctx.drawImage(this.video, 0, height - b, w, b, 0, 0, w, b);
-      return readStamp(ctx.getImageData(0, 0, w, b).data, b);
+      const left = readStamp(ctx.getImageData(0, 0, strip, b).data, b);
+      const right = this.stereo ? readStamp(ctx.getImageData(part, 0, strip, b).data, b) : null;
+      return [left, right];
     } catch {
-      return null;
+      return [null, null];
     }
   }
 
@@ -253,6 +271,7 @@ export class VideoClient {
   }
 
   private ticks = 0;
+  private lastReportMs = -Infinity;
 
   /** 4 Hz: clock pings (a burst first, then every 5 s) and, every second, the stats report. */
   private tick(): void {
@@ -262,8 +281,11 @@ export class VideoClient {
       this.pings++;
       this.send({ type: "ping", t_ms: performance.now() });
     }
-    if (this.ticks % 4 !== 0) return;
+    // By time, not by tick count: a busy page's timers run late (one a second on a loaded
+    // machine), and every 4th tick then reached the server only every 4+ s (reaped at 6 s).
     const now = performance.now();
+    if (now - this.lastReportMs < REPORT_EVERY_MS - 50) return;
+    this.lastReportMs = now;
     const cameras: Record<string, VideoStatsCamera> = {};
     for (const [name, feed] of this.feeds) {
       const p50 = feed.latencyP50();

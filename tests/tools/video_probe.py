@@ -14,6 +14,7 @@ import argparse
 import asyncio
 import contextlib
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -23,6 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import httpx
 import numpy as np
 import websockets
 from aiortc import RTCConfiguration, RTCPeerConnection, RTCSessionDescription
@@ -39,8 +41,11 @@ def percentile(values: list[float], q: float) -> float | None:
 
 
 class TrackStats:
-    def __init__(self, name: str) -> None:
+    def __init__(self, name: str, halves: int = 1) -> None:
         self.name = name
+        self.halves = halves  # 2: a side-by-side stereo track (a stamp in each eye's half)
+        self.pairs_checked = 0  # stereo: decoded frames whose two halves' stamps were compared
+        self.torn_pairs = 0  # … and differed (the eyes of two instants)
         self.times: list[float] = []  # decode times, monotonic [s]
         self.latency_ms: list[float] = []
         self.unstamped = 0
@@ -63,6 +68,8 @@ class TrackStats:
             "latency_p95_ms": percentile(self.latency_ms, 95),
             "unstamped": self.unstamped,
             "size": self.size,
+            "pairs_checked": self.pairs_checked,
+            "torn_pairs": self.torn_pairs,
             # The newest frame's pixel spread: a blank or black feed is ~0.
             "pixel_std": round(float(self.last.std()), 2) if self.last is not None else None,
         }
@@ -93,10 +100,14 @@ class Viewer:
                 if time.monotonic() - self._t_start < self.warmup_s:
                     continue  # the first second: connection set-up, first keyframe
                 stats.times.append(now_ns / 1e9)
-                stamp = read_stamp(rgb)
+                stamp = read_stamp(rgb, halves=stats.halves)
                 if stamp is None:
                     stats.unstamped += 1
                     continue
+                if stats.halves == 2:
+                    stats.pairs_checked += 1
+                    if read_stamp(rgb, half=1, halves=2) != stamp:
+                        stats.torn_pairs += 1
                 now_ms = now_ns // 1_000_000
                 stats.latency_ms.append(float(now_ms - unwrap_ms(stamp, now_ms)))
 
@@ -113,6 +124,10 @@ class Viewer:
                 elif msg.get("type") == "error":
                     raise RuntimeError(f"video_request refused: {msg}")
             names = {c["mid"]: c["name"] for c in self.offer["cameras"]}
+            halves = {
+                c["name"]: 2 if c.get("layout") == "side_by_side" else 1
+                for c in self.offer["cameras"]
+            }
             pc = self.pc = RTCPeerConnection(RTCConfiguration(iceServers=[]))
             consumers: list[asyncio.Task[None]] = []
 
@@ -120,7 +135,7 @@ class Viewer:
             def on_track(track: MediaStreamTrack) -> None:
                 mid = next((t.mid for t in pc.getTransceivers() if t.receiver.track is track), None)
                 name = names.get(str(mid), f"mid{mid}")
-                stats = self.tracks.setdefault(name, TrackStats(name))
+                stats = self.tracks.setdefault(name, TrackStats(name, halves.get(name, 1)))
                 consumers.append(asyncio.ensure_future(self._consume(track, stats)))
 
             await pc.setRemoteDescription(RTCSessionDescription(self.offer["sdp"], "offer"))
@@ -165,9 +180,19 @@ class Viewer:
         return {
             "cameras": {n: s.summary() for n, s in self.tracks.items()},
             "offered_codecs": offered_codecs(sdp),
+            "offer_cameras": [
+                {k: v for k, v in c.items() if k != "mid"}
+                for c in (self.offer or {}).get("cameras", [])
+            ],
             "offer_candidates": [ln for ln in sdp.splitlines() if ln.startswith("a=candidate")],
             "errors": self.errors,
         }
+
+
+def process_cpu_s(pid: int) -> float:
+    """User + system CPU time of a process so far [s] (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def in_loopback_netns() -> list[str] | None:
@@ -198,14 +223,21 @@ class Operator:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="probe-operator", daemon=True)
 
-    def start(self) -> Operator:
-        deadline = time.monotonic() + 10
-        while self.server.post("/api/teleop/engage").status_code != 200:
+    def start(self, timeout_s: float = 30.0) -> Operator:
+        deadline = time.monotonic() + timeout_s
+        while not self._engage():
             if time.monotonic() > deadline:
+                self.streamer.stop()
                 raise RuntimeError("could not engage the operator")
             time.sleep(0.1)
         self._thread.start()
         return self
+
+    def _engage(self) -> bool:
+        try:  # a loaded machine can answer later than the client's timeout: ask again
+            return bool(self.server.post("/api/teleop/engage").status_code == 200)
+        except httpx.TimeoutException:
+            return False
 
     def _run(self) -> None:
         center = self.streamer.right_wrist.copy()
@@ -232,8 +264,9 @@ async def _watch(args: argparse.Namespace, server_args: list[str]) -> dict[str, 
     use_loopback_only()
     with tempfile.TemporaryDirectory() as tmp:
         server = start_server(Path(tmp), "--webrtc-loopback", *server_args)
-        operator = Operator(server).start() if args.drive else None
-        try:
+        operator: Operator | None = None
+        try:  # the server is stopped whatever fails, the operator's start too
+            operator = Operator(server).start() if args.drive else None
             result: dict[str, Any] = {}
             if operator is not None:
                 await asyncio.sleep(1.0)
@@ -251,8 +284,13 @@ async def _watch(args: argparse.Namespace, server_args: list[str]) -> dict[str, 
                 }
                 return status
 
+            cpu0, t0 = process_cpu_s(server.process.pid), time.monotonic()
             *_, status = await asyncio.gather(
                 *(v.run(args.seconds) for v in viewers), status_while_watched()
+            )
+            # The server's CPU while watched (all its threads; the viewers are other processes).
+            result["server_cpu_percent"] = round(
+                100 * (process_cpu_s(server.process.pid) - cpu0) / (time.monotonic() - t0), 1
             )
             result["viewers"] = [v.summary() for v in viewers]
             result["status"] = status
