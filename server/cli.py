@@ -7,36 +7,49 @@ import errno
 import io
 import logging
 import os
+import signal
 import socket
 import sys
 import typing
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from types import FrameType
+from typing import TYPE_CHECKING, Any
 
 from pydantic import ValidationError
 
-from server.config import Settings
+from server.config import Settings, default_text, env_name
+
+if TYPE_CHECKING:
+    from robots.spec import RobotSpec
+
+log = logging.getLogger("server.cli")
+
+
+def _default_note(name: str, is_bool: bool) -> str:
+    """The help's last words: the default, or the XRTEACH_ variable in force and the default."""
+    env = env_name(name)
+    value = os.environ.get(env)
+    if value is not None:
+        shown = "***" if name == "token" else value  # a secret stays out of the help
+        return f" [{env}={shown} in force; default: {default_text(name)}]"
+    return "" if is_bool else f" [default: {default_text(name)}]"
 
 
 def _add_settings_flags(parser: argparse.ArgumentParser) -> None:
-    """One flag per Settings field (`--no-dashboard` for `no_dashboard`), defaults from env."""
+    """One flag per Settings field (`--no-dashboard` for `no_dashboard`); the values left as
+    None are the XRTEACH_ variables' or the defaults (`_settings_from_args`)."""
     for name, field in Settings.model_fields.items():
         flag = "--" + name.replace("_", "-")
-        help_text = field.description or ""
-        if field.annotation is bool:
+        is_bool = field.annotation is bool
+        help_text = (field.description or "").replace("%", "%%") + _default_note(name, is_bool)
+        if is_bool:
             parser.add_argument(flag, dest=name, action="store_true", default=None, help=help_text)
             continue
         choices = None
         if typing.get_origin(field.annotation) is typing.Literal:
             choices = list(typing.get_args(field.annotation))
-        parser.add_argument(
-            flag,
-            dest=name,
-            default=None,
-            choices=choices,
-            help=f"{help_text} (default: {field.default})",
-        )
+        parser.add_argument(flag, dest=name, default=None, choices=choices, help=help_text)
 
 
 def _settings_from_args(args: argparse.Namespace) -> Settings:
@@ -68,13 +81,75 @@ def _qr(text: str) -> str:
     return out.getvalue()
 
 
-def banner(settings: Settings, lan: list[str]) -> str:
+def _given_flags(settings: Settings, given: set[str]) -> str:
+    """The settings given by flag or XRTEACH_ variable, as flags (`--port 9000 --http`)."""
+    parts = []
+    for name in Settings.model_fields:
+        if name not in given:
+            continue
+        flag = "--" + name.replace("_", "-")
+        value = getattr(settings, name)
+        if isinstance(value, bool):
+            parts.append(flag if value else f"{flag}=false")
+        elif name == "token":
+            parts.append(f"{flag} ***")
+        else:
+            parts.append(f"{flag} {value if str(value) else repr('')}")
+    return " ".join(parts) or "none (all defaults)"
+
+
+def summary(
+    settings: Settings,
+    *,
+    backend: str,
+    task: str = "",
+    cert_dir: Path | None = None,
+    cameras: Sequence[str] = (),
+    given: set[str] | None = None,
+) -> list[str]:
+    """The start-up summary: what is served and where, each value as resolved."""
+    bind = settings.bind_host()
+    where = {"0.0.0.0": "all IPv4 interfaces", "::": "all interfaces"}.get(bind, "this address")
+    lines = [
+        f"xrteach — serving robot setup '{settings.robot}' ({backend}"
+        + (f", task {task})" if task else ")"),
+        f"  listening     {settings.scheme()}://{bind}:{settings.port} ({where})",
+        "  certificate   "
+        + (f"{cert_dir} (self-signed)" if cert_dir is not None else "none (plain HTTP, --http)"),
+        f"  dataset       {settings.dataset_dir().resolve()}: {settings.fps} samples/s, "
+        f"camera video recorded as {settings.video_codec} (--video-codec)",
+    ]
+    if cameras:
+        lines.append(
+            f"  cameras       {', '.join(cameras)} at {settings.camera_size}, "
+            f"{settings.camera_fps:g} frames/s; streamed to the headset as {settings.stream_codec} "
+            "(--stream-codec)"
+        )
+    else:
+        lines.append("  cameras       none (nothing streamed to the headset or recorded as video)")
+    lines.append(f"  given         {_given_flags(settings, given or set())}")
+    return lines
+
+
+def banner(
+    settings: Settings,
+    lan: list[str],
+    *,
+    backend: str = "sim",
+    task: str = "",
+    cert_dir: Path | None = None,
+    cameras: Sequence[str] = (),
+    given: set[str] | None = None,
+) -> str:
     scheme = settings.scheme()
     port = settings.port
     bind = settings.bind_host()
-    lines = ["", f"xrteach — serving robot setup '{settings.robot}'", ""]
-    shown = {**settings.model_dump(), "token": "***"}  # the token is in the URLs below only
-    lines.append("settings: " + ", ".join(f"{k}={v}" for k, v in shown.items()))
+    lines = [
+        "",
+        *summary(
+            settings, backend=backend, task=task, cert_dir=cert_dir, cameras=cameras, given=given
+        ),
+    ]
     lines.append("")
     query = f"?token={settings.token}" if settings.token else ""
     urls: list[str] = []
@@ -154,7 +229,50 @@ def _redact_tokens_in_logs() -> None:
                 handler.addFilter(_REDACT)
 
 
+def _fail(message: str) -> int:
+    """A start-up error: one line with the fix; its traceback only at --log-level debug."""
+    log.debug("start-up failed: %s", message, exc_info=sys.exc_info()[0] is not None)
+    print(f"xrteach: {message}", file=sys.stderr)
+    return 2
+
+
+def _make_server(config: Any) -> Any:
+    """uvicorn's server, stopped in order by SIGINT or SIGTERM, at once by a second one."""
+    import uvicorn
+
+    class Server(uvicorn.Server):
+        # uvicorn raises a caught signal again once it has stopped (a KeyboardInterrupt
+        # traceback for SIGINT): the stop it asked for is done, so this server just returns.
+        def handle_exit(self, sig: int, frame: FrameType | None) -> None:
+            name = signal.Signals(sig).name
+            if self.should_exit:
+                # The core halts the robot when its pipes close, and exits (server/core/child.py).
+                print(
+                    f"xrteach: {name} again: exiting at once, an episode being recorded is cut "
+                    "(the next start recovers it, docs/recording.md)",
+                    file=sys.stderr,
+                    flush=True,
+                )
+                os._exit(128 + sig)
+            log.info(
+                "%s: stopping: the robot is held, an episode being recorded is kept "
+                "(again: at once)",
+                name,
+            )
+            self.should_exit = True
+
+    return Server(config)
+
+
 def serve(args: argparse.Namespace) -> int:
+    try:
+        return _serve(args)
+    except KeyboardInterrupt:  # Ctrl-C before the server runs: the core exits with us
+        print("xrteach: interrupted while starting", file=sys.stderr)
+        return 130
+
+
+def _serve(args: argparse.Namespace) -> int:
     try:
         settings = _settings_from_args(args)
     except ValidationError as exc:
@@ -162,6 +280,8 @@ def serve(args: argparse.Namespace) -> int:
             flag = "--" + "-".join(str(p) for p in err["loc"]).replace("_", "-")
             print(f"xrteach: {flag}: {err['msg']}", file=sys.stderr)
         return 2
+    given = {k for k, v in vars(args).items() if k in Settings.model_fields and v is not None}
+    given |= {k for k in Settings.model_fields if env_name(k) in os.environ}
     logging.basicConfig(
         level=settings.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
@@ -171,40 +291,43 @@ def serve(args: argparse.Namespace) -> int:
     try:
         setup = get_setup(settings.robot)
     except UnknownSetup as exc:
-        print(f"xrteach: --robot: {exc}", file=sys.stderr)
-        return 2
-    if setup.backend_for(settings.backend) is None:
-        print(
-            f"xrteach: --backend: setup {settings.robot!r} can be driven by "
-            f"{', '.join(setup.backends)}, not {settings.backend!r} (see `xrteach robots`)",
-            file=sys.stderr,
+        return _fail(f"--robot: {exc}")
+    backend = setup.backend_for(settings.backend)
+    if backend is None:
+        return _fail(
+            f"--backend: setup {settings.robot!r} can be driven by "
+            f"{', '.join(setup.backends)}, not {settings.backend!r} (see `xrteach robots`)"
         )
-        return 2
+    task = ""
     if setup.make_sim is not None:  # our scenes' tasks (libero's worker resolves its own)
         from robots.registry import UnknownTask
 
-        if settings.task.strip() and setup.backend_for(settings.backend) != "sim":
-            print(
-                f"xrteach: --task: the {settings.backend} backend has no success checks; "
-                "--task picks a task of the simulation (--backend sim)",
-                file=sys.stderr,
+        if settings.task.strip() and backend != "sim":
+            return _fail(
+                f"--task: the {settings.backend} backend has no success checks; "
+                "--task picks a task of the simulation (--backend sim)"
             )
-            return 2
         try:
-            setup.task(settings.task)
+            scene_task = setup.task(settings.task)
         except UnknownTask as exc:
-            print(f"xrteach: --task: {exc}", file=sys.stderr)
-            return 2
+            return _fail(f"--task: {exc}")
+        task = scene_task.name if scene_task is not None else ""
+    else:
+        task = settings.task or settings.libero_task
+    from server.cameras import parse_devices, selected_sim_cameras
+
+    try:  # before anything starts: these fail as one line, not from inside the runtime
+        cameras = selected_sim_cameras(settings.cameras, setup.spec.cameras)
+        cameras += [name for name, _device in parse_devices(settings.camera_devices)]
+    except ValueError as exc:
+        return _fail(str(exc))
+    cameras += [f"synthetic{i}" for i in range(settings.synthetic_cameras)]
     host = settings.bind_host()
     if not _port_free(host, settings.port):
-        print(
-            f"xrteach: port {settings.port} on {host} is already in use: "
-            "choose another with --port (or XRTEACH_PORT)",
-            file=sys.stderr,
+        return _fail(
+            f"port {settings.port} on {host} is already in use: "
+            "choose another with --port (or XRTEACH_PORT)"
         )
-        return 2
-
-    import uvicorn
 
     from robots.base import RobotUnavailable
     from robots.menagerie import ModelUnavailable
@@ -214,26 +337,36 @@ def serve(args: argparse.Namespace) -> int:
 
     lan = lan_addresses()
     ssl: dict[str, Any] = {}
+    cert_dir: Path | None = None
     if not settings.http:
-        cert_dir = settings.cert_dir or config_dir()
-        cert, key = ensure_certificate(Path(cert_dir), lan)
+        cert_dir = Path(settings.cert_dir or config_dir()).resolve()
+        cert, key = ensure_certificate(cert_dir, lan)
         ssl = {"ssl_certfile": str(cert), "ssl_keyfile": str(key)}
     if settings.token is None:
         from server.auth import new_token
 
         settings = settings.model_copy(update={"token": new_token()})
+    app = None
     try:
         app = create_app(settings, freeze_heap=True)
         # A driver connects here, before anything is served: no half-started server.
         app.state.runtime.connect()
     except (ModelUnavailable, RobotUnavailable) as exc:
-        print(f"xrteach: {exc}", file=sys.stderr)
-        return 2
+        code = _fail(str(exc))
+        if app is not None:
+            app.state.runtime.stop()  # the core process, told in order
+        return code
     from server.terminal import HELP, watch_terminal
 
-    print(banner(settings, lan), flush=True)
+    print(
+        banner(settings, lan, backend=backend, task=task, cert_dir=cert_dir, cameras=cameras,
+               given=given),
+        flush=True,
+    )  # fmt: skip
     if watch_terminal(app.state.runtime.session) is not None:
         print(HELP, flush=True)
+    import uvicorn
+
     config = uvicorn.Config(
         app,
         host=host,
@@ -247,11 +380,34 @@ def serve(args: argparse.Namespace) -> int:
         # closes connections that do not finish their headers in time
         http=type("Timed", (TimedHttpProtocol,), {"header_timeout_s": settings.request_timeout}),
         timeout_keep_alive=5,
+        # a stop waits this long for open requests and sockets, then closes them
+        timeout_graceful_shutdown=1,
         **ssl,
     )
     _redact_tokens_in_logs()  # after uvicorn.Config: it installs its log handlers
-    uvicorn.Server(config).run()
-    return 0
+    server = _make_server(config)
+    server.run()
+    return 0 if server.started else 1
+
+
+def end_effectors(spec: RobotSpec) -> str:
+    """What `xrteach robots` says a setup moves: "7-DoF arm + gripper", "2 × (7-DoF arm +
+    gripper)", "7-DoF arm + 16-DoF hand"."""
+    hands = {h.arm or h.name: h for h in spec.hands}
+    parts = []
+    for arm in spec.arms:
+        hand = hands.get(arm.name)
+        tool = (
+            f"{len(hand.joint_names)}-DoF hand"
+            if hand is not None
+            else "gripper"
+            if arm.gripper is not None
+            else "no gripper"
+        )
+        parts.append(f"{len(arm.joint_names)}-DoF arm + {tool}")
+    if len(parts) > 1 and len(set(parts)) == 1:
+        return f"{len(parts)} × ({parts[0]})"
+    return ", ".join(parts)
 
 
 def robots_cmd(_: argparse.Namespace) -> int:
@@ -260,15 +416,11 @@ def robots_cmd(_: argparse.Namespace) -> int:
     for name in setup_names():
         setup = get_setup(name)
         spec = setup.spec
-        dof = len(spec.arm_joint_names)
-        grippers = len(spec.gripper_names)
         cams = ", ".join(spec.cameras) or "none"
-        hands = "".join(f" + {len(h.joint_names)}-DoF hand" for h in spec.hands)
-        backends = ", ".join(get_setup(name).backends)
+        backends = ", ".join(setup.backends)
         print(
-            f"{name:16s} {dof} arm DoF{hands} + {grippers} gripper(s), "
-            f"{spec.control_rate_hz:.0f} Hz, cameras: {cams}, backends: {backends} — "
-            f"{spec.description}"
+            f"{name:16s} {end_effectors(spec)}, {spec.control_rate_hz:.0f} Hz, cameras: {cams}, "
+            f"backends: {backends} — {spec.description}"
         )
         for line in setup.task_lines():
             print(line)
@@ -277,22 +429,45 @@ def robots_cmd(_: argparse.Namespace) -> int:
     return 0
 
 
+def needs_command(parser: argparse.ArgumentParser) -> Callable[[argparse.Namespace], int]:
+    """What a command with subcommands does when none is given: say which there are."""
+
+    def missing(_: argparse.Namespace) -> int:
+        print(parser.format_help(), file=sys.stderr)
+        print(f"{parser.prog}: which command? one of those listed above", file=sys.stderr)
+        return 2
+
+    return missing
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     # Headless rendering by default, set before anything imports MuJoCo or PyOpenGL; PyOpenGL
     # must agree with MuJoCo, or the GL context fails with "no platform library".
     gl = os.environ.setdefault("MUJOCO_GL", "egl")
     if gl in ("egl", "osmesa"):
         os.environ.setdefault("PYOPENGL_PLATFORM", gl)
-    parser = argparse.ArgumentParser(prog="xrteach", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    p_serve = sub.add_parser("serve", help="run the teleoperation server")
+    parser = argparse.ArgumentParser(
+        prog="xrteach",
+        description="Teleoperate a robot from a WebXR headset's hand tracking and record "
+        "LeRobot datasets. `xrteach COMMAND --help` shows a command's options.",
+    )
+    sub = parser.add_subparsers(title="commands", metavar="COMMAND")
+    parser.set_defaults(func=needs_command(parser))
+    p_serve = sub.add_parser(
+        "serve",
+        help="run the teleoperation server",
+        usage="xrteach serve [options]",
+        description="Serve the headset page, the REST API and the dashboard, and drive the "
+        "robot setup. Each option is also an XRTEACH_<NAME> environment variable (the option "
+        "wins); docs/configuration.md says more of each.",
+    )
     _add_settings_flags(p_serve)
     p_serve.set_defaults(func=serve)
-    p_robots = sub.add_parser("robots", help="list the robot setups")
+    p_robots = sub.add_parser("robots", help="list the robot setups, their tasks and backends")
     p_robots.set_defaults(func=robots_cmd)
     from server.recording.commands import add_commands
 
-    add_commands(sub)  # episodes list|check, replay
+    add_commands(sub, needs_command)  # episodes list|check|export, replay
     args = parser.parse_args(argv)
     result: int = args.func(args)
     return result

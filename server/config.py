@@ -18,6 +18,38 @@ LIBERO_DEFAULTS: dict[str, object] = {
 }
 
 
+# The default `--help` and docs/configuration.md show where it is not a plain value.
+DEFAULT_TEXT: dict[str, str] = {
+    "robot_host": "none",
+    "task": "the setup's first",
+    "libero_task": "none",
+    "host": "all interfaces (127.0.0.1 with --http)",
+    "token": "a new random one each start",
+    "cert_dir": "$XDG_CONFIG_HOME/xrteach (~/.config/xrteach)",
+    "dataset": "./data/<setup>",
+    "camera_devices": "none",
+    "ice_servers": "none (same LAN)",
+    "dashboard_port": "0 (any free one)",
+}
+
+
+def default_text(name: str) -> str:
+    """A setting's default as `--help` and docs/configuration.md show it: `off`, `8443`,
+    `30 (libero: 20)`, or the words of `DEFAULT_TEXT`."""
+    text = DEFAULT_TEXT.get(name)
+    if text is None:
+        value = Settings.model_fields[name].default
+        text = "off" if value is False else str(value)
+    if name in LIBERO_DEFAULTS:
+        text += f" (libero: {LIBERO_DEFAULTS[name]})"
+    return text
+
+
+def env_name(name: str) -> str:
+    """The environment variable of setting `name`: XRTEACH_PORT for `port`."""
+    return "XRTEACH_" + name.upper()
+
+
 class Settings(BaseSettings):
     """Everything `xrteach serve` can be told. Printed at start-up."""
 
@@ -82,22 +114,18 @@ class Settings(BaseSettings):
     task: str = Field(
         "",
         description="the setup's task: a name `xrteach robots` lists (allegro/peg_lift), or for "
-        "--robot libero SUITE/INDEX or its language; empty: the setup's default",
+        "--robot libero SUITE/INDEX or its language",
     )
     libero_task: str = Field("", description="older spelling of --task for --robot libero")
-    host: str | None = Field(
-        None, description="interface to bind; default all interfaces (localhost only with --http)"
-    )
-    token: str | None = Field(
-        None, description="access token for /ws and mutating REST calls (default: a new one)"
-    )
+    host: str | None = Field(None, description="interface to bind")
+    token: str | None = Field(None, description="access token for /ws and mutating REST calls")
     port: int = Field(8443, ge=1, le=65535, description="HTTPS (or HTTP) port")
     http: bool = Field(False, description="plain HTTP (for `adb reverse` to localhost)")
     cert_dir: Path | None = Field(None, description="where the self-signed certificate is kept")
-    dataset: Path | None = Field(None, description="dataset folder (default ./data/<setup>)")
+    dataset: Path | None = Field(None, description="dataset folder the recorder writes")
     fps: int = Field(30, ge=1, le=120, description="recording rate of the dataset [samples/s]")
     video_codec: Literal["h264", "av1"] = Field(
-        "h264", description="camera video codec (h264 plays everywhere; av1 is smaller)"
+        "h264", description="the recording's video codec (h264 plays everywhere; av1 is smaller)"
     )
     synthetic_cameras: int = Field(
         0, ge=0, le=8, description="add N synthetic test-pattern cameras (tests, benchmarks)"
@@ -129,11 +157,9 @@ class Settings(BaseSettings):
         "cameras (0 = as they are; software GL pays per triangle)",
     )
     stream_codec: Literal["vp8", "h264"] = Field(
-        "vp8", description="preferred WebRTC codec (the other is offered too; H.264 baseline)"
+        "vp8", description="the headset stream's preferred WebRTC codec (the other is offered too)"
     )
-    ice_servers: str = Field(
-        "", description="comma-separated STUN/TURN URLs for WebRTC (default none: same LAN)"
-    )
+    ice_servers: str = Field("", description="comma-separated STUN/TURN URLs for WebRTC")
     webrtc_loopback: bool = Field(
         False, description="WebRTC on 127.0.0.1 only (tests: loopback-only ICE candidates)"
     )
@@ -142,7 +168,7 @@ class Settings(BaseSettings):
         0,
         ge=0,
         le=65535,
-        description="viser's private loopback port (0: any free one); browsers use /dashboard/",
+        description="viser's private loopback port; browsers use /dashboard/",
     )
     scale: float = Field(1.0, gt=0.0, le=2.0, description="initial motion scale")
     precision_scale: float = Field(0.3, gt=0.0, le=2.0, description="scale of precision mode")
@@ -164,7 +190,10 @@ class Settings(BaseSettings):
     request_timeout: float = Field(
         10.0, gt=0, le=300, description="seconds a client has for a request's headers, and its body"
     )
-    log_level: Literal["debug", "info", "warning", "error"] = "info"
+    log_level: Literal["debug", "info", "warning", "error"] = Field(
+        "info",
+        description="debug also logs every HTTP request and the tracebacks behind start-up errors",
+    )
 
     @model_validator(mode="after")
     def _setup_defaults(self) -> Settings:

@@ -24,7 +24,7 @@ from server.core.local import SWITCH_INTERVAL_S, LocalCore
 from server.messages import Role, Status, StatusMessage, dump_json
 from server.protocol import PROTOCOL_VERSION
 from server.recording import Recorder, VideoOptions
-from server.session import SessionControls
+from server.session import SessionControls, SessionError
 from server.slots import LatestSlot
 
 log = logging.getLogger(__name__)
@@ -106,7 +106,11 @@ class Runtime:
         if not self._running:
             self.core.stop()  # a core process started at construction exits with the server
             return
-        self.session.pause("server shutting down")
+        try:  # first: nothing moves while the rest stops
+            held = f"teleop {self.session.pause('server shutting down').value}, the robot held"
+        except SessionError as exc:  # the core is gone or hung: nothing here to hold
+            held = exc.message
+        log.info("stopping: %s", held)
         self.recorder.close()  # an episode being recorded is kept
         for camera in self.cameras.values():
             camera.stop()

@@ -2,7 +2,9 @@
 
 Started by `ProcessCore` (server/core/process.py) with multiprocessing's spawn. It exits when
 told to stop or when the server goes away (its pipes close): either way the robot is halted
-and stopped first.
+and stopped first. It ignores SIGINT and SIGTERM: a terminal's Ctrl-C, `timeout` and systemd
+signal the whole process group, and the stop is the server's to run in order (robot held,
+recording kept, then this process told to stop); its workers (LIBERO's) inherit that.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import dataclasses
 import json
 import logging
 import os
+import signal
 import threading
 import time
 from collections.abc import Callable
@@ -21,6 +24,9 @@ from typing import Any
 
 import mujoco
 
+from robots.base import RecoverFailed, RobotUnavailable
+from robots.menagerie import ModelUnavailable
+from robots.registry import UnknownBackend
 from server.auth import redact
 from server.config import Settings
 from server.control import ControlSnapshot
@@ -78,6 +84,23 @@ SLOW_OPS: dict[str, Op] = {
 }
 
 
+# Errors whose message says what to fix: the server's caller reports them (`xrteach serve`
+# prints one line, REST replies carry it); a traceback only at --log-level debug.
+_EXPECTED = (ModelUnavailable, RobotUnavailable, RecoverFailed, UnknownBackend)
+
+
+def _ignore_group_signals() -> None:
+    """SIGINT and SIGTERM ignored from here on, and by every process this one starts.
+
+    `ProcessCore` starts this process with both blocked, so one sent to the group while it
+    was starting waits, pending; ignoring them discards it, then they are unblocked.
+    """
+    stop_signals = {signal.SIGINT, signal.SIGTERM}
+    for sig in stop_signals:
+        signal.signal(sig, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, stop_signals)
+
+
 def _serve(conn: Connection, ops: dict[str, Op], core: LocalCore) -> str:
     """Answer requests until `stop` or the server is gone; returns why it ended."""
     while True:
@@ -93,7 +116,9 @@ def _serve(conn: Connection, ops: dict[str, Op], core: LocalCore) -> str:
             reply: dict[str, Any] = {"id": rid, "ok": True, "value": op(core, **request["args"])}
         except Exception as exc:  # every failure is a reply; the core stays up
             reply = {"id": rid, "ok": False, "error": error_reply(exc)}
-            if not isinstance(exc, SessionError):
+            if isinstance(exc, _EXPECTED):
+                log.debug("core request %r: %s", request.get("op"), exc, exc_info=True)
+            elif not isinstance(exc, SessionError):
                 log.warning("core request failed: %s", exc, exc_info=True)
         reply["session"] = list(core.session.versioned())
         try:
@@ -129,6 +154,7 @@ def core_main(
     slow: Connection,
     wake: Connection,
 ) -> None:
+    _ignore_group_signals()  # first: the threads started below inherit the mask
     settings = Settings.model_validate_json(settings_json)
     threading.current_thread().name = "xrteach-core"  # `ps` shows the process so, not "python"
     name_native_thread(threading.current_thread())

@@ -12,17 +12,23 @@ Between them (docs/architecture.md):
 If the core process dies, the server stays up and reports it: the robot's health is a fault
 (`core_exited`), teleop shows paused, engage is refused; a real robot stops itself when its
 driver's connection drops (docs/real-robots.md).
+The core ignores SIGINT and SIGTERM (a terminal's Ctrl-C and `timeout` signal the whole process
+group): the server stops it, in order, after holding the robot and closing the recording.
 """
 
 from __future__ import annotations
 
+import atexit
+import contextlib
 import dataclasses
 import itertools
 import json
 import logging
 import multiprocessing as mp
+import signal
 import threading
 import time
+from collections.abc import Iterator
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
@@ -215,6 +221,18 @@ class RemoteSim:
         self._core.reset_sim()
 
 
+@contextlib.contextmanager
+def _stop_signals_blocked() -> Iterator[None]:
+    """SIGINT and SIGTERM held back in this thread while it starts the core, which inherits the
+    mask and ignores them before it unblocks them (child.py): one sent to the process group in
+    the meantime reaches the server when this ends, and never the core."""
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 class ProcessCore:
     """The server's handle on the core process (started at construction, driven by `start`)."""
 
@@ -252,7 +270,9 @@ class ProcessCore:
             daemon=True,
         )
         t0 = time.monotonic()
-        self.process.start()
+        with _stop_signals_blocked():
+            self.process.start()
+        atexit.register(self._stop_at_exit)  # before multiprocessing's own (which would wait)
         for conn in (fast_child, slow_child, wake_r):
             conn.close()
         self.fast = _Channel(fast_parent, FAST_TIMEOUT_S)
@@ -329,6 +349,7 @@ class ProcessCore:
         self.scheduling = str(self.slow.call("start").get("value"))
 
     def stop(self) -> None:
+        atexit.unregister(self._stop_at_exit)
         self._stopping = True
         if self.process.is_alive():
             try:
@@ -341,6 +362,19 @@ class ProcessCore:
             self.process.kill()
             self.process.join(2.0)
         self._wake.close()
+
+    def _stop_at_exit(self) -> None:
+        """The server exits without `stop` (a start-up error, an uncaught exception): closing
+        the pipes tells the core, which halts the robot and exits (it ignores SIGTERM, so
+        multiprocessing's `terminate` at exit would leave it running and the server waiting)."""
+        self._stopping = True
+        if self.process.is_alive():
+            for conn in (self.fast.conn, self.slow.conn, self._wake):
+                conn.close()
+            self.process.join(5.0)
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join(2.0)
 
     def info(self) -> dict[str, object]:
         return {

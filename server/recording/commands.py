@@ -15,10 +15,14 @@ from server.text import printable
 _YES_NO = {True: "yes", False: "no", None: "-"}  # a success flag in a terminal line
 
 
-def add_commands(sub: Any) -> None:
-    """Register the subcommands on the `xrteach` parser's subparsers."""
-    p_eps = sub.add_parser("episodes", help="list or check the episodes of a dataset")
-    eps_sub = p_eps.add_subparsers(dest="episodes_command", required=True)
+def add_commands(
+    sub: Any, needs_command: Callable[[argparse.ArgumentParser], Callable[..., int]]
+) -> None:
+    """Register the subcommands on the `xrteach` parser's subparsers; `needs_command` makes
+    what `xrteach episodes` alone does (server/cli.py)."""
+    p_eps = sub.add_parser("episodes", help="list, check or export the episodes of a dataset")
+    p_eps.set_defaults(func=needs_command(p_eps))
+    eps_sub = p_eps.add_subparsers(title="commands", metavar="COMMAND")
     p_list = eps_sub.add_parser("list", help="one line per episode: index, length, task")
     p_list.add_argument("dataset", type=Path, help="dataset folder (e.g. data/panda)")
     p_list.add_argument("--json", action="store_true", help="print JSON instead of a table")
@@ -49,7 +53,9 @@ def add_commands(sub: Any) -> None:
     p_export.add_argument("--json", action="store_true", help="print the report as JSON")
     p_export.set_defaults(func=episodes_export)
     p_replay = sub.add_parser(
-        "replay", help="replay an episode's actions in the sim and report the tracking error"
+        "replay",
+        help="replay an episode in the sim and report the tracking error",
+        description="Replay an episode's actions in the sim and report the tracking error.",
     )
     p_replay.add_argument("dataset", type=Path, help="dataset folder (e.g. data/panda)")
     p_replay.add_argument("--episode", type=int, required=True, help="episode index")

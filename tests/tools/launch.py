@@ -70,10 +70,13 @@ def start_server(
     https: bool = False,
     timeout_s: float = 60.0,
     dashboard: bool = False,
+    new_session: bool = False,
 ) -> RunningServer:
     """Launch on 127.0.0.1 with `--no-dashboard` (plus `extra`), wait until /api/status answers.
 
     `dashboard=True` starts the dashboard instead, on another free port (`status()["dashboard"]`).
+    `new_session=True`: the server leads a process group of its own (`os.killpg` reaches it, its
+    core and workers, as a terminal's Ctrl-C would).
     The certificate (for https) goes under `workdir/config`, so a user's own is never touched.
     """
     port = free_port()
@@ -95,7 +98,14 @@ def start_server(
         args.append("--http")
     env = dict(os.environ, XDG_CONFIG_HOME=str(workdir / "config"))
     with log_path.open("wb") as log:
-        proc = subprocess.Popen(args, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, env=env)
+        proc = subprocess.Popen(
+            args,
+            cwd=REPO,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            env=env,
+            start_new_session=new_session,
+        )
     scheme = "https" if https else "http"
     server = RunningServer(
         base_url=f"{scheme}://127.0.0.1:{port}",
