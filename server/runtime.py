@@ -112,9 +112,17 @@ class Runtime:
             held = exc.message
         log.info("stopping: %s", held)
         self.recorder.close()  # an episode being recorded is kept
-        for camera in self.cameras.values():
-            camera.stop()
+        # The cameras (a render in progress ends first) and the core (LIBERO's worker exits)
+        # stop side by side: neither waits for the other, and a user for both at once.
+        cameras = [
+            threading.Thread(target=camera.stop, name=f"stop-{name}")
+            for name, camera in self.cameras.items()
+        ]
+        for thread in cameras:
+            thread.start()
         self.core.stop()
+        for thread in cameras:
+            thread.join()
         self._running = False
         log.info("control loop and robot stopped")
 

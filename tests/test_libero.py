@@ -202,6 +202,7 @@ def server(workdir: Path) -> Iterator[RunningServer]:
         "--robot", "libero", "--libero-task", DRAWER_TASK, *LOADED_MACHINE,
         "--cameras", "all",  # both recorded, at libero's default size
         timeout_s=180,
+        new_session=True,  # its own process group: the last test stops it as Ctrl-C would
     )  # fmt: skip
     yield srv
     srv.stop()
@@ -500,3 +501,27 @@ def test_both_libero_cameras_stream_over_webrtc_while_an_operator_drives() -> No
     assert status["video"]["cameras"]["scene"]["viewers"] == 1
     control = result["telemetry"]["control"]
     assert control["ticks"] > 0 and control["frames_commanded"] > 0
+
+
+def test_ctrl_c_to_the_group_stops_server_core_and_worker(server: RunningServer) -> None:
+    """The last of the module's server: SIGINT to its whole process group, as a terminal's
+    Ctrl-C sends it, reaches the core and the LIBERO worker too; they ignore it and the server
+    stops them in order (tests/test_stop.py: every signal, both ways, a recording kept)."""
+    core_pid = int(server.status()["control"]["core"]["pid"])
+    (worker_pid,) = _worker_pids(server)
+    deadline = time.monotonic() + 180  # serving as a user sees it: the cameras' frames flow
+    while time.monotonic() < deadline:
+        cameras = server.status()["video"]["cameras"]
+        if all(cam["state"] != "starting" for cam in cameras.values()):
+            break
+        time.sleep(0.5)
+    t0 = time.monotonic()
+    os.killpg(server.process.pid, signal.SIGINT)
+    code = server.process.wait(timeout=60)
+    took = time.monotonic() - t0
+    log = server.log()
+    assert code == 0 and "Traceback" not in log and " ERROR " not in log, log[-3000:]
+    assert took <= 3.0, f"stopped in {took:.2f} s\n{log[-3000:]}"
+    for pid in (core_pid, worker_pid):
+        status = Path(f"/proc/{pid}/status")
+        assert not status.exists() or "zombie" in status.read_text(), f"{pid} outlived the server"

@@ -21,8 +21,9 @@ from tests.conftest import REPO, RunningServer, start_server
 from tests.tools.launch import engaged_operator, free_port
 
 STOP_WITHIN_S = 3.0  # longer, and a user at the terminal wonders whether it heard them
-# The operator stays engaged on a loaded machine (its frames late, not stopped).
-SERVER_ARGS = ("--stale-after-ms", "1000")
+# The operator stays engaged on a loaded machine (its frames late, not stopped: at load 32 on
+# two cores they came over 1 s apart).
+SERVER_ARGS = ("--stale-after-ms", "3000")
 
 
 def _gone(pid: int) -> bool:
@@ -99,10 +100,55 @@ def test_a_second_ctrl_c_stops_at_once_and_the_core_halts_itself(tmp_path: Path)
         took = time.monotonic() - t0
     log = srv.log()
     assert "SIGINT again: exiting at once" in log, log[-3000:]
-    assert code == 128 + signal.SIGINT and took < 1.0, (code, took, log[-3000:])
+    # At once: no commit, no core stop waited for (the handler runs when the main thread is
+    # between two Python instructions: at load 32, 2 s into a commit's C code).
+    assert code == 128 + signal.SIGINT and took < STOP_WITHIN_S, (code, took, log[-3000:])
     assert "Traceback" not in log, log[-3000:]
     # Its pipes closed: the core halts the robot and exits by itself.
     assert _wait_gone(core_pid, 10.0), "the control core outlived its server"
+
+
+def _core_child(pid: int) -> int | None:
+    """The control core among `pid`'s children (multiprocessing's spawn, not its tracker)."""
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        for child in (task / "children").read_text().split():
+            cmdline = Path(f"/proc/{child}/cmdline").read_bytes()
+            if b"spawn_main" in cmdline:
+                return int(child)
+    return None
+
+
+def test_ctrl_c_while_the_core_boots_stops_both_without_a_traceback(tmp_path: Path) -> None:
+    """The core ignores SIGINT from its first instruction on, and is started with it blocked
+    until then: a Ctrl-C while it imports and builds the robot reaches only the server."""
+    log_path = tmp_path / "server.log"
+    args = [sys.executable, "-m", "server.cli", "serve", "--http", "--no-dashboard"]
+    args += ["--port", str(free_port()), "--cameras", "none", "--dataset", str(tmp_path / "ds")]
+    with log_path.open("wb") as log:
+        proc = subprocess.Popen(
+            args, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+            env={**os.environ, "XDG_CONFIG_HOME": str(tmp_path)},
+        )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 60
+        core = None
+        while core is None and time.monotonic() < deadline and proc.poll() is None:
+            core = _core_child(proc.pid)
+            time.sleep(0.02)
+        assert core is not None, log_path.read_text()
+        time.sleep(0.3)  # inside its imports
+        t0 = time.monotonic()
+        os.killpg(proc.pid, signal.SIGINT)
+        code = proc.wait(timeout=30)
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    out = log_path.read_text()
+    assert code == 128 + signal.SIGINT and "xrteach: interrupted while starting" in out, out
+    assert "Traceback" not in out, out
+    assert took <= STOP_WITHIN_S, f"stopped in {took:.2f} s\n{out}"
+    assert _wait_gone(core, 2.0), "the control core outlived its server"
 
 
 # -- start-up errors ---------------------------------------------------------------------------

@@ -298,7 +298,11 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     finally:
         sock.close()
-    return 0
+    # Told to stop: nothing left to write. Skipping the interpreter's teardown (robosuite's
+    # renderer, MuJoCo, EGL: seconds on a busy machine) keeps a server's stop within what a
+    # user waits for.
+    sys.stdout.flush()
+    os._exit(0)
 
 
 if __name__ == "__main__":

@@ -154,7 +154,7 @@ def core_main(
     slow: Connection,
     wake: Connection,
 ) -> None:
-    _ignore_group_signals()  # first: the threads started below inherit the mask
+    _ignore_group_signals()  # first: no Ctrl-C may land in the set-up below
     settings = Settings.model_validate_json(settings_json)
     threading.current_thread().name = "xrteach-core"  # `ps` shows the process so, not "python"
     name_native_thread(threading.current_thread())
@@ -172,7 +172,11 @@ def core_main(
         log.info("the control core keeps its priority (nice %d not allowed: %s)", CORE_NICE, exc)
     rt_priority = real_time_allowed(settings.rt_priority, inherited_nice)
     layout = Layout(**layout_fields)
-    block = SharedBlock(Path(block_path), layout.size, create=False)
+    try:
+        block = SharedBlock(Path(block_path), layout.size, create=False)
+    except FileNotFoundError:  # the server gave up on this start (a Ctrl-C) and removed it
+        log.info("control core stopping: the server went away while it started")
+        return
     telemetry = Telemetry(buffer=block.buf[layout.telemetry : layout.size])
     holder: list[LocalCore] = []
 
@@ -186,7 +190,8 @@ def core_main(
     try:
         core = LocalCore(settings, frames=frames, telemetry=telemetry)
     except Exception as exc:  # RobotUnavailable, UnknownBackend, a bad model: say so, exit
-        slow.send_bytes(json.dumps({"ok": False, "error": error_reply(exc)}).encode())
+        with contextlib.suppress(OSError):  # the server may be gone already
+            slow.send_bytes(json.dumps({"ok": False, "error": error_reply(exc)}).encode())
         return
     core.rt_priority = rt_priority
     holder.append(core)
@@ -218,7 +223,12 @@ def core_main(
         before_ms,
     )
     ready = {"ok": True, "backend": core.backend, "sim_model": sim is not None}
-    slow.send_bytes(json.dumps(ready).encode())
+    try:
+        slow.send_bytes(json.dumps(ready).encode())
+    except OSError:  # the server went away while this started (a Ctrl-C during its start-up)
+        log.info("control core stopping: the server went away while it started")
+        core.stop()
+        return
 
     def serve_fast() -> None:  # e-stops must not wait for the CPU either
         make_realtime(rt_priority)

@@ -29,6 +29,7 @@ import signal
 import threading
 import time
 from collections.abc import Iterator
+from multiprocessing import resource_tracker
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
@@ -226,6 +227,9 @@ def _stop_signals_blocked() -> Iterator[None]:
     """SIGINT and SIGTERM held back in this thread while it starts the core, which inherits the
     mask and ignores them before it unblocks them (child.py): one sent to the process group in
     the meantime reaches the server when this ends, and never the core."""
+    # multiprocessing's resource tracker, started by the first spawn, unblocks both once it
+    # runs: started first, so the core is spawned with them still blocked.
+    resource_tracker.ensure_running()
     old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     try:
         yield
@@ -245,6 +249,7 @@ class ProcessCore:
         self.exit_code: int | None = None
         self.scheduling: str | None = None  # the control thread's, once started
         self._stopping = False
+        self._ready = False  # the core said it is up
         layout = Layout.make()
         block = SharedBlock.create("core", layout.size)
         self._block = block
@@ -272,16 +277,17 @@ class ProcessCore:
         t0 = time.monotonic()
         with _stop_signals_blocked():
             self.process.start()
-        atexit.register(self._stop_at_exit)  # before multiprocessing's own (which would wait)
         for conn in (fast_child, slow_child, wake_r):
             conn.close()
         self.fast = _Channel(fast_parent, FAST_TIMEOUT_S)
         self.slow = _Channel(slow_parent, SLOW_TIMEOUT_S)
         self._wake = wake_w
+        atexit.register(self._stop_at_exit)  # runs before multiprocessing's (which would wait)
         try:
             ready = self._wait_ready(slow_parent)
         finally:
             block.unlink()  # mapped by both now (or the core is gone): no name left behind
+        self._ready = True
         self.backend = str(ready["backend"])
         self.sim: RemoteSim | None = None
         if ready.get("sim_model"):
@@ -366,9 +372,10 @@ class ProcessCore:
     def _stop_at_exit(self) -> None:
         """The server exits without `stop` (a start-up error, an uncaught exception): closing
         the pipes tells the core, which halts the robot and exits (it ignores SIGTERM, so
-        multiprocessing's `terminate` at exit would leave it running and the server waiting)."""
+        multiprocessing's `terminate` at exit would leave it running and the server waiting).
+        A core still starting has moved nothing: it is killed."""
         self._stopping = True
-        if self.process.is_alive():
+        if self.process.is_alive() and self._ready:
             for conn in (self.fast.conn, self.slow.conn, self._wake):
                 conn.close()
             self.process.join(5.0)
