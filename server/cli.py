@@ -318,10 +318,13 @@ def _serve(args: argparse.Namespace) -> int:
 
     try:  # before anything starts: these fail as one line, not from inside the runtime
         cameras = selected_sim_cameras(settings.cameras, setup.spec.cameras)
+        if setup.make_sim is not None and backend != "sim":
+            cameras = []  # a real robot has no scene to render (the runtime warns)
         cameras += [name for name, _device in parse_devices(settings.camera_devices)]
     except ValueError as exc:
         return _fail(str(exc))
-    cameras += [f"synthetic{i}" for i in range(settings.synthetic_cameras)]
+    size = settings.synthetic_camera_size
+    cameras += [f"synthetic{i} ({size})" for i in range(settings.synthetic_cameras)]
     host = settings.bind_host()
     if not _port_free(host, settings.port):
         return _fail(

@@ -158,6 +158,15 @@ def test_serve_help_shows_each_default_once_and_the_variable_in_force(tmp_path: 
     assert "secret-token" not in r.stdout and "[XRTEACH_TOKEN=*** in force;" in r.stdout
 
 
+def test_every_commands_help_shows_a_default_at_most_once_and_never_none(tmp_path: Path) -> None:
+    for command in (["robots"], ["episodes", "list"], ["episodes", "check"],
+                    ["episodes", "export"], ["replay"]):  # fmt: skip
+        r = run_cli(*command, "--help", tmp=tmp_path)
+        assert r.returncode == 0 and r.stdout.startswith("usage: xrteach " + " ".join(command))
+        for flag, text in _help_entries(r.stdout).items():
+            assert text.count("default") <= 1 and "None" not in text, (command, flag, text)
+
+
 def test_the_configuration_page_lists_every_setting_with_its_variable_and_default() -> None:
     from server.config import Settings, default_text, env_name
 
