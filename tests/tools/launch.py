@@ -70,6 +70,7 @@ def start_server(
     https: bool = False,
     timeout_s: float = 60.0,
     dashboard: bool = False,
+    cwd: Path = REPO,
     new_session: bool = False,
 ) -> RunningServer:
     """Launch on 127.0.0.1 with `--no-dashboard` (plus `extra`), wait until /api/status answers.
@@ -78,6 +79,7 @@ def start_server(
     `new_session=True`: the server leads a process group of its own (`os.killpg` reaches it, its
     core and workers, as a terminal's Ctrl-C would).
     The certificate (for https) goes under `workdir/config`, so a user's own is never touched.
+    `cwd`: where relative paths in `extra` (and the default `./data/<setup>`) are read.
     """
     port = free_port()
     token = new_token()
@@ -100,7 +102,7 @@ def start_server(
     with log_path.open("wb") as log:
         proc = subprocess.Popen(
             args,
-            cwd=REPO,
+            cwd=cwd,
             stdout=log,
             stderr=subprocess.STDOUT,
             env=env,
