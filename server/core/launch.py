@@ -10,9 +10,13 @@ here: the shared block, the pipes and the settings.
 from __future__ import annotations
 
 import atexit
+import contextlib
 import dataclasses
 import multiprocessing as mp
+import signal
 import time
+from collections.abc import Iterator
+from multiprocessing import resource_tracker
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
 from pathlib import Path
@@ -58,6 +62,21 @@ class CoreLaunch:
     started_s: float  # time.monotonic() at spawn
 
 
+@contextlib.contextmanager
+def _stop_signals_blocked() -> Iterator[None]:
+    """SIGINT and SIGTERM held back in this thread while it starts the core, which inherits the
+    mask and ignores them before it unblocks them (child.py): one sent to the process group in
+    the meantime reaches the server when this ends, and never the core."""
+    # multiprocessing's resource tracker, started by the first spawn, unblocks both once it
+    # runs: started first, so the core is spawned with them still blocked.
+    resource_tracker.ensure_running()
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 def _core_entry(*args: Any) -> None:
     """The spawned process's target, so that the server never imports the core's modules."""
     from server.core.child import core_main
@@ -93,7 +112,12 @@ def spawn_core(settings: Settings) -> CoreLaunch:
         daemon=True,
     )
     started = time.monotonic()
-    process.start()
+    with _stop_signals_blocked():
+        process.start()
+    # It ignores SIGTERM (child.py), so multiprocessing's `terminate` at exit would wait for it:
+    # a server that exits before `ProcessCore` took it over (or after, once that has closed its
+    # pipes and waited) kills what is left.
+    atexit.register(_kill_if_alive, process)
     for conn in (fast_child, slow_child, wake_r):
         conn.close()
     return CoreLaunch(
@@ -107,3 +131,9 @@ def spawn_core(settings: Settings) -> CoreLaunch:
         wake=wake_w,
         started_s=started,
     )
+
+
+def _kill_if_alive(process: BaseProcess) -> None:
+    if process.is_alive():
+        process.kill()
+        process.join(2.0)

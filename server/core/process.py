@@ -12,10 +12,13 @@ Between them (docs/architecture.md):
 If the core process dies, the server stays up and reports it: the robot's health is a fault
 (`core_exited`), teleop shows paused, engage is refused; a real robot stops itself when its
 driver's connection drops (docs/real-robots.md).
+The core ignores SIGINT and SIGTERM (a terminal's Ctrl-C and `timeout` signal the whole process
+group): the server stops it, in order, after holding the robot and closing the recording.
 """
 
 from __future__ import annotations
 
+import atexit
 import dataclasses
 import itertools
 import json
@@ -210,6 +213,7 @@ class ProcessCore:
         self.exit_code: int | None = None
         self.scheduling: str | None = None  # the control thread's, once started
         self._stopping = False
+        self._ready = False  # the core said it is up
         if launch is None:
             launch = spawn_core(settings)
         elif launch.settings_json != settings.model_dump_json():
@@ -223,10 +227,12 @@ class ProcessCore:
         self.fast = _Channel(launch.fast, FAST_TIMEOUT_S)
         self.slow = _Channel(launch.slow, SLOW_TIMEOUT_S)
         self._wake = launch.wake
+        atexit.register(self._stop_at_exit)  # runs before multiprocessing's (which would wait)
         try:
             ready = self._wait_ready(launch.slow)
         finally:
             block.unlink()  # mapped by both now (or the core is gone): no name left behind
+        self._ready = True
         self.backend = str(ready["backend"])
         self.sim: RemoteSim | None = None
         if ready.get("sim_model"):
@@ -294,6 +300,7 @@ class ProcessCore:
         self.scheduling = str(self.slow.call("start").get("value"))
 
     def stop(self) -> None:
+        atexit.unregister(self._stop_at_exit)
         self._stopping = True
         if self.process.is_alive():
             try:
@@ -306,6 +313,20 @@ class ProcessCore:
             self.process.kill()
             self.process.join(2.0)
         self._wake.close()
+
+    def _stop_at_exit(self) -> None:
+        """The server exits without `stop` (a start-up error, an uncaught exception): closing
+        the pipes tells the core, which halts the robot and exits (it ignores SIGTERM, so
+        multiprocessing's `terminate` at exit would leave it running and the server waiting).
+        A core still starting has moved nothing: it is killed."""
+        self._stopping = True
+        if self.process.is_alive() and self._ready:
+            for conn in (self.fast.conn, self.slow.conn, self._wake):
+                conn.close()
+            self.process.join(5.0)
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join(2.0)
 
     def info(self) -> dict[str, object]:
         return {
