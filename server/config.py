@@ -36,6 +36,7 @@ DEFAULT_TEXT: dict[str, str] = {
     "cert_dir": "$XDG_CONFIG_HOME/xrteach (~/.config/xrteach)",
     "dataset": "./data/<setup>",
     "camera_devices": "none",
+    "stereo_device": "none",
     "ice_servers": "none (same LAN)",
     "dashboard_port": "0 (any free one)",
 }
