@@ -10,7 +10,8 @@ import numpy as np
 import numpy.typing as npt
 
 from retarget import qp
-from retarget.dexterous import FingerTargets, FingertipTasks
+from retarget.dexterous import FingerTargets
+from retarget.finger_tasks import FingertipTasks
 from retarget.transforms import mat_to_quat
 from robots.spec import ArmSpec, HandSpec
 

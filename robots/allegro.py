@@ -62,7 +62,7 @@ def hand_spec() -> mujoco.MjSpec:
             name=f"{body_name}_site", pos=list(pos), size=[0.004, 0, 0], rgba=[0.1, 0.8, 0.2, 1]
         )
         # On the capsule's axis behind the pad: pads that touch face each other when their
-        # cores are two radii apart (retarget/dexterous.py uses `<tip>_core` when present).
+        # cores are two radii apart (retarget/finger_tasks.py uses `<tip>_core` when present).
         body.add_site(name=f"{body_name}_core", pos=[0.0, 0.0, pos[2]], size=[0.002, 0, 0])
     for body in spec.bodies:
         if body.name != "world":
@@ -111,7 +111,7 @@ def make_hand(arm: str | None) -> HandSpec:
             (finger, tuple(f"{PREFIX}{f}j{i}" for i in (1, 2, 3)))
             for finger, f in (("index", "ff"), ("middle", "mf"), ("ring", "rf"))
         ),
-        # Thumb vs each finger is guarded by retarget/dexterous.py (limits with hysteresis).
+        # Thumb vs each finger is guarded by retarget/finger_tasks.py (limits with hysteresis).
         self_collision_pairs=(
             ((f"{PREFIX}palm",), tuple(f"{PREFIX}th_{b}" for b in ("medial", "distal", "tip"))),
         ),
