@@ -186,6 +186,28 @@ def _dex_goal_rows(goals: dict[str, Any]) -> list[str]:
             f"{max(r['max_step_rad'] for r in rest) * 1e3:.1f}, "
             f"{sum(r['chatter_frames'] for r in rest)} |"
         )
+    family = {name: g for name, g in goals.items() if "family" in g}
+    if family:
+        rows += [
+            "",
+            "Over the pose family (issue 26; held-out seeds: hand scale 0.85–1.15, curl noise, "
+            "wrist ±20°), and the fist on the simulated robot (measured joints):",
+            "",
+            "| setup | operators | held fist: max step [mrad] (≤ 2), chatter frames | "
+            "fist: least closure (≥ 0.6) | thumb clear of the hand [mm] (≥ 0) | "
+            "thumb–finger gap [mm] (−1…3) | deepest penetration [mm] (≤ 0.5) | "
+            "simulated fist: max step [mrad] (≤ 2), ticks > 2 mrad |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for name, g in family.items():
+            f, sim = g["family"], g.get("sim_fist", {})
+            rows.append(
+                f"| `{name}` | {len(f['seeds'])} | {f['fist_max_step_rad'] * 1e3:.2f}, "
+                f"{f['fist_chatter_frames']} | {f['fist_min_closure']:.2f} | "
+                f"{f['fist_thumb_clearance_mm']:.1f} | {f['gap_mm'][0]:.1f} … {f['gap_mm'][1]:.1f} | "
+                f"{f['penetration_mm']:.2f} | "
+                f"{sim.get('max_step_rad', float('nan')) * 1e3:.2f}, {sim.get('chatter_ticks')} |"
+            )
     return rows
 
 

@@ -93,7 +93,9 @@ class FingertipTasks:
                 _body_geoms(model, thumb),
                 _body_geoms(model, finger_bodies(model, hand, finger)[:n]),
             )
-            self.guard_limits[finger] = self._limit(model, [pair], hand.collision_recovery)
+            self.guard_limits[finger] = self._limit(
+                model, [pair], hand.collision_recovery, hand.collision_restore
+            )
         self.fixed_limits = (
             [
                 self._limit(
@@ -123,6 +125,7 @@ class FingertipTasks:
         model: mujoco.MjModel,
         pairs: list[tuple[list[int], list[int]]],
         recovery: float = 0.0,
+        restore: float = 0.0,
     ) -> NearCollisionLimit:
         d = self.hand.self_collision_distance
         return NearCollisionLimit(
@@ -132,6 +135,7 @@ class FingertipTasks:
             minimum_distance_from_collisions=d,
             collision_detection_distance=d + DETECTION_MARGIN,
             recovery=recovery,
+            restore=restore,
         )
 
     @property

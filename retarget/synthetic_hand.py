@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 import numpy.typing as npt
 
@@ -52,6 +54,7 @@ _FINGER_ROWS = {
 _THUMB_ROWS = (1, 2, 3, 4)
 # Flexion [rad] at full curl for the MCP, PIP and DIP joints (a loose fist).
 _CURL_ANGLES = (1.3, 1.5, 0.9)
+MAX_CURL = 1.2  # a tight fist: 1.56 / 1.8 / 1.08 rad
 
 
 def _rot_x(a: float) -> Array:
@@ -76,16 +79,20 @@ def synthetic_hand(
     side: str = "right",
     curl: float = 0.0,
     pinch_with: str = "index",
+    scale: float = 1.0,
+    curls: Mapping[str, float] | None = None,
 ) -> Array:
     """(25, 7) joint poses `px py pz qw qx qy qz`.
 
-    `curl` 0 (open) … 1 (loose fist) bends index to pinky; `pinch` 0 (open) … 1 brings the thumb
-    tip and the `pinch_with` fingertip to 5 mm apart (opposition when it is not the index).
+    `curl` 0 (open) … 1 (loose fist) bends index to pinky; `curls` overrides it per finger and
+    may reach `MAX_CURL` (a tighter fist). `pinch` 0 (open) … 1 brings the thumb tip and the
+    `pinch_with` fingertip to 5 mm apart (opposition when it is not the index). `scale` sizes
+    the whole hand (1: a 19 cm wrist → middle-tip hand).
     """
-    offsets = _RIGHT_HAND_OFFSETS.copy()
-    c = float(np.clip(curl, 0.0, 1.0))
-    if c > 0.0:
-        for rows in _FINGER_ROWS.values():
+    offsets = _RIGHT_HAND_OFFSETS * float(scale)
+    for finger, rows in _FINGER_ROWS.items():
+        c = float(np.clip((curls or {}).get(finger, np.clip(curl, 0.0, 1.0)), 0.0, MAX_CURL))
+        if c > 0.0:
             _flex_chain(offsets, rows, tuple(c * a for a in _CURL_ANGLES))
     if side == "left":
         offsets[:, 0] *= -1.0

@@ -90,6 +90,9 @@ def match_hand_options(parent: mujoco.MjSpec) -> None:
     parent.option.impratio = 10.0
 
 
+_THUMB_LINKS = tuple(f"{PREFIX}th_{b}" for b in ("medial", "distal", "tip"))
+
+
 def make_hand(arm: str | None) -> HandSpec:
     return HandSpec(
         name="right",
@@ -111,10 +114,16 @@ def make_hand(arm: str | None) -> HandSpec:
             (finger, tuple(f"{PREFIX}{f}j{i}" for i in (1, 2, 3)))
             for finger, f in (("index", "ff"), ("middle", "mf"), ("ring", "rf"))
         ),
-        # Thumb vs each finger is guarded by retarget/finger_tasks.py (limits with hysteresis).
+        # Thumb vs each finger's last three links is guarded by retarget/finger_tasks.py (limits
+        # with hysteresis); vs the palm and the proximal links always: in a fist the thumb's
+        # targets lie across the index finger's proximal link, which the IK put the thumb
+        # 20–23 mm through, and the simulated hand, held apart by contact, chattered there
+        # (up to 48 mrad a tick).
         self_collision_pairs=(
-            ((f"{PREFIX}palm",), tuple(f"{PREFIX}th_{b}" for b in ("medial", "distal", "tip"))),
+            ((f"{PREFIX}palm",), _THUMB_LINKS),
+            (tuple(f"{PREFIX}{f}_proximal" for f in ("ff", "mf", "rf")), _THUMB_LINKS),
         ),
+        collision_restore=0.0005,
     )
 
 

@@ -75,6 +75,15 @@ class HandSpec:
     # pinch comes out of 0.84 mm of overlap, but the simulated thumb–index pinch
     # (tests/test_setups.py) then ends with the tip sites 24 mm apart instead of 15 (side on).
     collision_recovery: float = 0.0
+    # [m] per IK step: a guarded thumb–finger pair within `self_collision_distance` must come
+    # back out by collision_gain × the shortfall, at most this much (0: it may only not close
+    # further, to first order). A first-order row does not see a distance whose closest points
+    # jump: the Allegro's near-parallel tip capsules (a large operator's index pinch, the tips
+    # side by side) closed 0.5–0.7 mm in steps whose row said 0 and stayed 0.3–0.6 mm inside.
+    # The Allegro 0.5 mm (the pose family's pinches end 2.0–2.7 mm apart, never inside).
+    # Not for the always-on pairs: a held fist's thumb pressed on the index's proximal box then
+    # alternated 44 mrad a step between the two sides of that distance's kink.
+    collision_restore: float = 0.0
     # Halve an IK step that drives a guarded thumb–finger pair > 0.5 mm into each other (see
     # ArmIK._integrate_guarded). Off for LEAP: its thumb slides past the index's boxes in a
     # fist → pinch and the halved steps took 2 s to settle instead of < 1 s.

@@ -67,6 +67,11 @@ def test_bound_is_a_distance_per_step() -> None:
     assert collision_step_bound(-0.004, 0.002, 0.5, 0.0) == 0.0
     assert collision_step_bound(-0.004, 0.002, 0.5, 0.001) == pytest.approx(-0.001)
     assert collision_step_bound(-0.001, 0.002, 0.5, 0.005) == pytest.approx(-0.0005)
+    # HandSpec.collision_restore: within d_min, back out by gain × the shortfall, ≤ restore.
+    assert collision_step_bound(0.001, 0.002, 0.5, 0.0, 0.0005) == pytest.approx(-0.0005)
+    assert collision_step_bound(0.0016, 0.002, 0.5, 0.0, 0.0005) == pytest.approx(-0.0002)
+    assert collision_step_bound(-0.004, 0.002, 0.5, 0.001, 0.0005) == pytest.approx(-0.001)
+    assert collision_step_bound(0.003, 0.002, 0.5, 0.0, 0.0005) == pytest.approx(0.0005)
 
 
 def test_far_pairs_get_no_row() -> None:

@@ -45,8 +45,12 @@ class HandCollisions(mink.Limit):
             raise ValueError("HandCollisions joins limits of one gain and distances only")
         if len({x.recovery for x in guarded.values()}) > 1 or any(x.recovery for x in fixed):
             raise ValueError("HandCollisions: one recovery for the guarded pairs, none for fixed")
+        if len({x.restore for x in guarded.values()}) > 1 or any(x.restore for x in fixed):
+            raise ValueError("HandCollisions: one restore for the guarded pairs, none for fixed")
         # [m] per step for the guarded pairs (HandSpec.collision_recovery).
         self.recovery = next(iter(guarded.values())).recovery if guarded else 0.0
+        # [m] per step for the guarded pairs (HandSpec.collision_restore).
+        self.restore = next(iter(guarded.values())).restore if guarded else 0.0
         first = every[0] if every else None
         self.gain = first.gain if first else 0.85
         self.min_dist = first.minimum_distance_from_collisions if first else 0.0
@@ -119,6 +123,10 @@ class HandCollisions(mink.Limit):
             di = float(dist[i])
             # As NearCollisionLimit: −n·J Δq ≤ gain·(d − d_min) (n·J reversed when inside).
             rows[r] = -row if di >= 0 else row
-            recovery = self.recovery if i >= self._n_fixed else 0.0  # guarded pairs only
-            bounds[r] = collision_step_bound(di, self.min_dist, self.gain, recovery)
+            if i >= self._n_fixed:  # recovery and restore: guarded pairs only
+                bounds[r] = collision_step_bound(
+                    di, self.min_dist, self.gain, self.recovery, self.restore
+                )
+            else:
+                bounds[r] = collision_step_bound(di, self.min_dist, self.gain, 0.0)
         return mink.Constraint(G=rows, h=bounds + self.relaxation)

@@ -11,15 +11,21 @@ from mink.limits.collision_avoidance_limit import compute_contact_normal_jacobia
 Array = npt.NDArray[np.float64]
 
 
-def collision_step_bound(dist: float, min_dist: float, gain: float, recovery: float) -> float:
+def collision_step_bound(
+    dist: float, min_dist: float, gain: float, recovery: float, restore: float = 0.0
+) -> float:
     """A collision row's h [m] (`NearCollisionLimit`, `HandCollisions`): the pair may close by
     gain·(d − d_min) this step beyond d_min, not at all within it, and, found inside each other
-    (d < 0) with `recovery` > 0, must come apart by min(gain·depth, recovery)."""
+    (d < 0) with `recovery` > 0, must come apart by min(gain·depth, recovery). With `restore`
+    > 0 a pair within d_min must come back out by min(gain·(d_min − d), restore): it settles at
+    d_min even where its distance has kinks the first-order row does not see (the Allegro's
+    near-parallel tip capsules, whose closest points jump from one end to the other)."""
     if dist > min_dist:
         return gain * (dist - min_dist)
+    h = max(gain * (dist - min_dist), -restore) if restore > 0.0 else 0.0
     if dist < 0.0 and recovery > 0.0:
-        return max(gain * dist, -recovery)
-    return 0.0
+        h = min(h, max(gain * dist, -recovery))
+    return h
 
 
 class NearCollisionLimit(mink.CollisionAvoidanceLimit):
@@ -35,11 +41,15 @@ class NearCollisionLimit(mink.CollisionAvoidanceLimit):
 
     `recovery` [m per step] (HandSpec.collision_recovery): a pair found interpenetrating is asked
     apart by gain × its depth this step, at most `recovery`; 0: it may not go deeper (to first
-    order), as in mink."""
+    order), as in mink. `restore` [m per step] (HandSpec.collision_restore): a pair within d_min
+    is asked back out to it (`collision_step_bound`)."""
 
-    def __init__(self, *args: object, recovery: float = 0.0, **kwargs: object) -> None:
+    def __init__(
+        self, *args: object, recovery: float = 0.0, restore: float = 0.0, **kwargs: object
+    ) -> None:
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
         self.recovery = recovery
+        self.restore = restore
 
     def compute_qp_inequalities(
         self, configuration: mink.Configuration, dt: float
@@ -56,7 +66,11 @@ class NearCollisionLimit(mink.CollisionAvoidanceLimit):
                 model, data, geom1, geom2, self._fromto, self._normal, self._jac1, self._jac2
             )
             h = collision_step_bound(
-                dist, self.minimum_distance_from_collisions, self.gain, self.recovery
+                dist,
+                self.minimum_distance_from_collisions,
+                self.gain,
+                self.recovery,
+                self.restore,
             )
             bounds.append(h + self.bound_relaxation)
             rows.append((-1.0 if dist >= 0 else 1.0) * row)
