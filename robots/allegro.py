@@ -123,7 +123,6 @@ def make_hand(arm: str | None) -> HandSpec:
             ((f"{PREFIX}palm",), _THUMB_LINKS),
             (tuple(f"{PREFIX}{f}_proximal" for f in ("ff", "mf", "rf")), _THUMB_LINKS),
         ),
-        collision_restore=0.0005,
     )
 
 

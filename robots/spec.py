@@ -80,9 +80,11 @@ class HandSpec:
     # further, to first order). A first-order row does not see a distance whose closest points
     # jump: the Allegro's near-parallel tip capsules (a large operator's index pinch, the tips
     # side by side) closed 0.5–0.7 mm in steps whose row said 0 and stayed 0.3–0.6 mm inside.
-    # The Allegro 0.5 mm (the pose family's pinches end 2.0–2.7 mm apart, never inside).
-    # Not for the always-on pairs: a held fist's thumb pressed on the index's proximal box then
-    # alternated 44 mrad a step between the two sides of that distance's kink.
+    # Off for the Allegro: at 0.5 mm the pose family's pinches end 2.0–2.7 mm apart, never
+    # inside (0.35–0.43 mm without), but the simulated thumb–index pinch (tests/test_setups.py)
+    # of `franka-allegro` and `kinova-allegro` then ends with the tip sites 25.5 mm apart
+    # instead of < 16 (side on), as the collision recovery did. Never for the always-on pairs:
+    # a held fist's thumb on the index's proximal box alternated 44 mrad a step across the kink.
     collision_restore: float = 0.0
     # Halve an IK step that drives a guarded thumb–finger pair > 0.5 mm into each other (see
     # ArmIK._integrate_guarded). Off for LEAP: its thumb slides past the index's boxes in a
