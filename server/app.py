@@ -117,6 +117,7 @@ def create_app(
         runtime.event_loop_scheduling = make_realtime(priority)
         log.info("event loop: %s", runtime.event_loop_scheduling)
         runtime.start()
+        heartbeat = asyncio.create_task(runtime.hearing.run())
         if twin is not None:
             twin.start()
         dashboard = None
@@ -134,6 +135,7 @@ def create_app(
                 )
             yield
         finally:
+            heartbeat.cancel()
             if dashboard is not None:
                 runtime.dashboard = None
                 dashboard.stop()

@@ -211,6 +211,7 @@ def serve(args: argparse.Namespace) -> int:
     from server.app import create_app
     from server.hardening import TimedHttpProtocol
     from server.tls import config_dir, ensure_certificate, lan_addresses
+    from server.ws import ReadStampedProtocol
 
     lan = lan_addresses()
     ssl: dict[str, Any] = {}
@@ -239,6 +240,7 @@ def serve(args: argparse.Namespace) -> int:
         host=host,
         port=settings.port,
         log_level=settings.log_level,
+        ws=ReadStampedProtocol,  # each message stamped at its socket read (server/ws.py)
         ws_max_size=2 * 1024 * 1024,
         ws_ping_interval=5.0,
         ws_ping_timeout=10.0,

@@ -45,11 +45,21 @@ MAX_FRAME_RATE_FACTOR = 4
 
 @dataclass(frozen=True)
 class ReceivedFrame:
-    """A validated frame with the server's monotonic timestamps [ns]."""
+    """A validated frame with the server's monotonic timestamps [ns] (docs/architecture.md).
+
+    `t_recv_ns` is the socket read that brought it (the earliest the server knew of it: the
+    watchdog's and the pipeline's start); then the event loop handed it to the socket's handler
+    (`t_woke_ns`), it was decoded and validated (`t_decoded_ns`) and handed to the core
+    (`t_posted_ns`); 0 means "same as the stage before". `sender_gap_ns`: the longest gap
+    between the operator's own frame timestamps since the frame handed over before this one.
+    """
 
     frame: HandFrame
     t_recv_ns: int
     t_decoded_ns: int
+    t_woke_ns: int = 0
+    t_posted_ns: int = 0
+    sender_gap_ns: int = 0
 
 
 class FrameSource(Protocol):

@@ -155,6 +155,15 @@ def _check_controller_values(name: str, values: npt.NDArray[np.float32]) -> None
         )
 
 
+def peek_t_ms(data: bytes) -> float | None:
+    """The sender's `t_ms` of what looks like a frame (its magic), unvalidated otherwise; None
+    when it is not one or the time is not finite. For following the sender's clock only."""
+    if len(data) < HEADER.size or data[:4] != MAGIC:
+        return None
+    t_ms = float(HEADER.unpack_from(data, 0)[2])
+    return t_ms if np.isfinite(t_ms) else None
+
+
 def decode_frame(data: bytes, newest_seq: int | None = None) -> HandFrame:
     """Decode and validate one binary frame; raises FrameError naming what is wrong.
 

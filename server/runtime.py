@@ -49,6 +49,9 @@ class Runtime:
         self.spec = self.core.spec
         self.session: SessionControls = self.core.session
         self.telemetry = self.core.telemetry
+        # Beaten by the event loop (app lifespan): how far this server has read its sockets, so a
+        # loop that stalled is not taken for an operator gone silent (server/hearing.py).
+        self.hearing = self.core.hearing
         # Observers' view of the newest frame (the recorder's raw hand stream, the dashboard).
         self.frames: LatestSlot[ReceivedFrame] = (
             self.core.frames if isinstance(self.core, LocalCore) else LatestSlot()  # type: ignore[assignment]
@@ -143,7 +146,8 @@ class Runtime:
             self._expire_locked(time.monotonic_ns() if now_ns is None else now_ns)
 
     def _expire_locked(self, now_ns: int) -> None:
-        idle_ns = now_ns - self._operator_seen_ns
+        heard = self.hearing.heard_ns()  # idle while listening, as the watchdog judges it
+        idle_ns = (now_ns if heard is None else min(now_ns, heard)) - self._operator_seen_ns
         if self._operator is not None and idle_ns > self.session.stale_after_ns:
             log.info("operator lease of connection %d released: idle", self._operator)
             self._operator = None

@@ -61,6 +61,10 @@ class SessionControls(Protocol):
 
 MIN_SCALE = 0.05
 MAX_SCALE = 2.0
+# However long the server itself could not read (its event loop stalled or frozen: `hearing`),
+# input older than this pauses: the robot has held still that long, and a server that deaf is
+# not one to follow the operator with (docs/safety.md, "stale input").
+DEAF_LIMIT_NS = 500_000_000
 
 
 class Session:
@@ -73,7 +77,12 @@ class Session:
         self._anchor_epoch = 0  # bumped at every (re-)engage and scale change: re-anchor
         self.reason = "waiting for the operator to engage"
         self.operator_connected = False
-        self._last_input_ns = 0  # newest valid (tracked-hand) frame
+        self._last_input_ns = 0  # newest valid (tracked-hand) frame, read from the socket at
+        # The longest gap the operator's own frames showed (their timestamps) in a batch the
+        # server read late: a silence that fell while the server could not listen.
+        self._sender_gap_ns = 0
+        # How far the server has listened (server/hearing.py); None: this process's clock.
+        self.heard_ns: Callable[[], int | None] = lambda: None
         # Asked at every engage: a reason the robot cannot move now (a fault), or None.
         self.engage_blocker: Callable[[], SessionError | None] = lambda: None
         # Called (outside the lock) at every e-stop: stop the motion on the robot itself.
@@ -128,7 +137,7 @@ class Session:
             blocked = self.engage_blocker()
             if blocked is not None:
                 raise blocked
-            if not self.operator_connected or now - self._last_input_ns > self.stale_after_ns:
+            if not self.operator_connected or self.silence_ns(now) > self.stale_after_ns:
                 raise SessionError(
                     "no_input",
                     "no tracked hand or controller from the operator in the last "
@@ -136,6 +145,7 @@ class Session:
                     "hands (or hold the controllers)",
                 )
             self._anchor_epoch += 1
+            self._sender_gap_ns = 0
             self._set(TeleopState.ENGAGED, "engaged")
             return self._state
 
@@ -195,9 +205,19 @@ class Session:
             if not connected and self._state is TeleopState.ENGAGED:
                 self._set(TeleopState.PAUSED, "operator disconnected")
 
-    def input_seen(self, t_ns: int) -> None:
-        """A frame with the driving hand tracked arrived (socket thread)."""
-        self._last_input_ns = t_ns
+    def input_seen(self, t_ns: int, sender_gap_ns: int = 0) -> None:
+        """A frame with the driving hand tracked was read from the socket at `t_ns`; the
+        operator's own timestamps showed a gap of `sender_gap_ns` before it (socket thread)."""
+        self._last_input_ns = max(self._last_input_ns, t_ns)
+        if sender_gap_ns > self.stale_after_ns and self._state is TeleopState.ENGAGED:
+            self._sender_gap_ns = max(self._sender_gap_ns, sender_gap_ns)
+
+    def silence_ns(self, now_ns: int) -> int:
+        """How long the server has listened without a tracked frame: up to `now_ns`, or up to
+        where it could hear (`heard_ns`) when its event loop was behind."""
+        heard = self.heard_ns()
+        until = now_ns if heard is None else min(now_ns, heard)
+        return max(0, until - self._last_input_ns)
 
     def watchdog(self, now_ns: int, hand_tracked: bool) -> None:
         """Pause when the engaged operator's hand is lost or input went stale (control loop)."""
@@ -206,11 +226,26 @@ class Session:
         with self._lock:
             if self._state is not TeleopState.ENGAGED:
                 return
-            if now_ns - self._last_input_ns > self.stale_after_ns:
+            silence = self.silence_ns(now_ns)
+            if silence > self.stale_after_ns:
                 self._set(
                     TeleopState.PAUSED,
-                    "input stale: no tracked hand or controller for "
-                    f"{self.stale_after_ns / 1e6:.0f} ms",
+                    f"input stale: no tracked hand or controller for {silence / 1e6:.0f} ms "
+                    f"(the limit is {self.stale_after_ns / 1e6:.0f} ms)",
+                )
+            elif self._sender_gap_ns:
+                self._set(
+                    TeleopState.PAUSED,
+                    "input stale: the operator's frames stopped for "
+                    f"{self._sender_gap_ns / 1e6:.0f} ms by their own timestamps (read late, "
+                    "in one batch, by a busy server)",
+                )
+            elif now_ns - self._last_input_ns > DEAF_LIMIT_NS:
+                self._set(
+                    TeleopState.PAUSED,
+                    "input stale: the server could not read the operator's socket for "
+                    f"{(now_ns - self._last_input_ns) / 1e6:.0f} ms (frozen or overloaded: "
+                    "see the server log)",
                 )
             elif not hand_tracked:
                 self._set(

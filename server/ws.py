@@ -12,6 +12,7 @@ from typing import Any
 from fastapi import WebSocket, WebSocketDisconnect
 from pydantic import BaseModel
 from starlette.websockets import WebSocketState
+from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
 
 from server.auth import origin_allowed, token_matches
 from server.cameras.webrtc import VideoError
@@ -45,6 +46,7 @@ from server.protocol import (
     PROTOCOL_VERSION,
     FrameError,
     decode_frame,
+    peek_t_ms,
 )
 from server.runtime import Runtime
 from server.session import SessionError
@@ -66,6 +68,9 @@ MIN_FRAME_GAP_NS = 1_000_000
 # beat against the producer and halve the rate.
 POSE_POLL_S = 1 / 120
 
+# The key under which a received message carries its socket read's time.monotonic_ns().
+READ_NS = "xrteach.read_ns"
+
 _conn_ids = itertools.count(1)
 TRACKED_INPUT = FLAG_LEFT_HAND | FLAG_RIGHT_HAND | FLAG_LEFT_CONTROLLER | FLAG_RIGHT_CONTROLLER
 
@@ -78,6 +83,35 @@ OPERATOR_ONLY = frozenset(
     {"engage", "pause", "scale", "estop_clear", "robot_home", "robot_recover"}
     | {"record_start", "record_stop"}
 )
+
+
+class _StampingQueue(asyncio.Queue[Any]):
+    """The protocol's queue of ASGI events: each received message gets its read's time."""
+
+    def __init__(self, protocol: ReadStampedProtocol) -> None:
+        super().__init__()
+        self._protocol = protocol
+
+    def put_nowait(self, item: Any) -> None:
+        if item.get("type") == "websocket.receive":
+            item[READ_NS] = self._protocol.read_ns
+        super().put_nowait(item)
+
+
+class ReadStampedProtocol(WebSocketsSansIOProtocol):
+    """uvicorn's WebSocket protocol, with each message stamped at the socket read that brought
+    it (`READ_NS`): the earliest the server knew of a frame. The handler runs later (the event
+    loop hands the message on), and under load much later; the watchdog and the pipeline
+    latency start at the read (docs/architecture.md, "Timestamps")."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.read_ns = 0
+        self.queue = _StampingQueue(self)
+
+    def data_received(self, data: bytes) -> None:
+        self.read_ns = time.monotonic_ns()  # the messages parsed from `data` came in this read
+        super().data_received(data)
 
 
 def role(runtime: Runtime, conn_id: int) -> Role:
@@ -96,6 +130,10 @@ class Connection:
         self.id = next(_conn_ids)
         self.newest_seq: int | None = None
         self.last_accepted_ns = 0
+        # The operator's own clock: its newest frame time [ms], and the longest gap between
+        # its frames since the last one handed to the core (a silence in a late-read batch).
+        self.sent_ms: float | None = None
+        self.sender_gap_ms = 0.0
         self.bad_since_ns: int | None = None  # start of the current run of rejected input
         self.bad_last_ns = 0
         self.bad_count = 0
@@ -151,8 +189,20 @@ class Connection:
         self.bad_since_ns = None
 
     # -- binary ------------------------------------------------------------------------------------
-    async def on_bytes(self, data: bytes) -> None:
-        t_recv = time.monotonic_ns()
+    def note_sent(self, data: bytes) -> None:
+        """Follow the sender's frame timestamps, skipped frames too: after a stall of this
+        server, a gap between them is a silence the server could not hear."""
+        t_ms = peek_t_ms(data)
+        if t_ms is None:
+            return
+        if self.sent_ms is not None and t_ms > self.sent_ms:
+            self.sender_gap_ms = max(self.sender_gap_ms, t_ms - self.sent_ms)
+        if self.sent_ms is None or t_ms > self.sent_ms:
+            self.sent_ms = t_ms
+
+    async def on_bytes(self, data: bytes, t_read: int | None = None) -> None:
+        t_woke = time.monotonic_ns()
+        t_recv = t_read or t_woke  # the socket read, where the server stamps it
         runtime = self.runtime
         runtime.expire_idle_operator(t_recv)
         if runtime.has_operator() and not runtime.is_operator(self.id):
@@ -161,7 +211,8 @@ class Connection:
                 "not_operator", "another client is the operator; frames from this one are ignored"
             )
             return
-        if t_recv - self.last_accepted_ns < MIN_FRAME_GAP_NS:
+        self.note_sent(data)
+        if t_woke - self.last_accepted_ns < MIN_FRAME_GAP_NS:  # this loop's CPU: its own clock
             runtime.telemetry.frame_skipped()
             return
         try:
@@ -170,7 +221,7 @@ class Connection:
             await self.rejected(exc.code, exc.message, t_recv)
             return
         self.newest_seq = frame.seq
-        self.last_accepted_ns = t_recv
+        self.last_accepted_ns = t_woke
         self.accepted()
         # The lease goes to a valid frame with a tracked hand or controller (validated above,
         # never before); the holder renews it with every valid frame.
@@ -182,7 +233,12 @@ class Connection:
                 "not_operator", "another client is the operator; frames from this one are ignored"
             )
             return
-        runtime.submit_frame(ReceivedFrame(frame, t_recv, time.monotonic_ns()))
+        gap_ns, self.sender_gap_ms = int(self.sender_gap_ms * 1e6), 0.0
+        runtime.submit_frame(
+            ReceivedFrame(
+                frame, t_recv, time.monotonic_ns(), t_woke_ns=t_woke, sender_gap_ns=gap_ns
+            )
+        )
 
     # -- text ----------------------------------------------------------------------------------------
     async def on_text(self, text: str) -> None:
@@ -362,7 +418,7 @@ async def websocket_endpoint(ws: WebSocket) -> None:
             if message["type"] == "websocket.disconnect":
                 break
             if message.get("bytes") is not None:
-                await conn.on_bytes(message["bytes"])
+                await conn.on_bytes(message["bytes"], message.get(READ_NS))
             elif message.get("text") is not None:
                 await conn.on_text(message["text"])
             # A queued message is returned without yielding to the event loop: yield here, or a

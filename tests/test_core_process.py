@@ -245,6 +245,73 @@ def test_the_core_ticks_and_its_watchdog_pauses_while_the_server_is_frozen(
         operator.stop()
 
 
+def _freeze(server: RunningServer, seconds: float) -> None:
+    """The whole server process (its event loop, sockets, REST) stopped for `seconds`."""
+    os.kill(server.process.pid, signal.SIGSTOP)
+    try:
+        time.sleep(seconds)
+    finally:
+        os.kill(server.process.pid, signal.SIGCONT)
+
+
+def _wait_paused(server: RunningServer, timeout_s: float = 2.0) -> str:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        teleop = server.status()["teleop"]
+        if teleop["state"] == "paused":
+            return str(teleop["reason"])
+        time.sleep(0.01)
+    raise AssertionError(f"not paused within {timeout_s} s: {server.status()['teleop']}")
+
+
+def test_a_stalled_server_does_not_pause_a_steady_operator_and_a_real_silence_does(
+    server: RunningServer,
+) -> None:
+    """Staleness is judged on what the server could hear (server/hearing.py): frames that wait
+    in the socket buffer while the event loop is stopped are not a silence, however long the
+    stop (under the 500 ms deaf limit); a silence while it listens pauses within one tick."""
+    from server.hearing import HEARTBEAT_S
+
+    server.post("/api/estop/clear")
+    operator = engaged_operator(server)
+    try:
+        rate = float(server.status()["control"]["rate_hz"])
+        time.sleep(0.3)
+        for stop_s in (0.1, 0.1, 0.3):  # the last: twice the stale window
+            _freeze(server, stop_s)
+            time.sleep(0.3)
+            teleop = server.status()["teleop"]
+            assert teleop["state"] == "engaged", (stop_s, teleop["reason"])
+            assert teleop["operator_connected"]  # nor did the lease expire
+
+        operator.sending = False  # a real silence, the server listening
+        reason = _wait_paused(server)
+        found = re.search(r"no tracked hand or controller for (\d+) ms", reason)
+        assert found, reason
+        silence_ms = int(found.group(1))  # measured by the core at the tick that paused
+        assert 150 < silence_ms <= 150 + 1000 / rate + 1000 * HEARTBEAT_S + 1, reason
+
+        # Silent while the server is stopped, and sending again before it runs: the batch it
+        # reads late shows the operator's own 250 ms gap, and that pauses.
+        operator.sending = True
+        while server.post("/api/teleop/engage").status_code != 200:
+            time.sleep(0.02)
+        time.sleep(0.2)
+        os.kill(server.process.pid, signal.SIGSTOP)
+        try:
+            time.sleep(0.06)
+            operator.sending = False
+            time.sleep(0.25)
+            operator.sending = True
+            time.sleep(0.06)
+        finally:
+            os.kill(server.process.pid, signal.SIGCONT)
+        reason = _wait_paused(server)
+        assert "by their own timestamps" in reason, reason
+    finally:
+        operator.stop()
+
+
 def test_estop_latency_is_measured(server: RunningServer) -> None:
     operator = engaged_operator(server)
     try:

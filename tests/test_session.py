@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from server.session import Session, SessionError, TeleopState
+from server.hearing import Hearing
+from server.session import DEAF_LIMIT_NS, Session, SessionError, TeleopState
 
 MS = 1_000_000
 
@@ -74,6 +75,59 @@ def test_watchdog_pauses_on_stale_input_and_on_lost_hand() -> None:
     s.engage(1_000 * MS)
     s.watchdog(1_010 * MS, hand_tracked=False)
     assert s.state is TeleopState.PAUSED and "tracking lost" in s.reason
+
+
+def test_a_silence_counts_only_while_the_server_could_hear() -> None:
+    """The event loop stalled at 1 000 ms (its heartbeat stops): the frames wait in the socket
+    buffer; the watchdog does not take that for a silent operator. Once the loop runs again
+    with nothing read, the silence counts from the last frame, the stall included."""
+    s, hearing = live_session(), Hearing()
+    s.heard_ns = hearing.heard_ns
+    hearing.beat(996 * MS)
+    hearing.beat(1_000 * MS)  # heard up to 996 ms; then nothing: the loop is stalled
+    s.engage(1_000 * MS)
+    s.watchdog(1_300 * MS, hand_tracked=True)
+    assert s.state is TeleopState.ENGAGED  # 300 ms after the last frame, the server deaf
+    s.input_seen(1_310 * MS)  # the loop runs: the backlog is read, the newest frame posted
+    hearing.beat(1_310 * MS)
+    hearing.beat(1_314 * MS)
+    s.watchdog(1_320 * MS, hand_tracked=True)
+    assert s.state is TeleopState.ENGAGED
+    hearing.beat(1_460 * MS)  # listening, and nothing came: 150 ms of real silence
+    hearing.beat(1_465 * MS)
+    s.watchdog(1_465 * MS, hand_tracked=True)
+    assert s.state is TeleopState.ENGAGED  # heard up to 1 460 ms: 150 ms, not more
+    hearing.beat(1_469 * MS)
+    s.watchdog(1_470 * MS, hand_tracked=True)
+    assert s.state is TeleopState.PAUSED
+    assert s.reason == "input stale: no tracked hand or controller for 155 ms (the limit is 150 ms)"
+
+
+def test_a_server_deaf_past_the_limit_pauses_and_a_gap_in_the_senders_clock_pauses() -> None:
+    s, hearing = live_session(), Hearing()
+    s.heard_ns = hearing.heard_ns
+    hearing.beat(999 * MS)
+    hearing.beat(1_000 * MS)  # and never again: the server is frozen
+    s.engage(1_000 * MS)
+    s.watchdog(1_000 * MS + DEAF_LIMIT_NS, hand_tracked=True)
+    assert s.state is TeleopState.ENGAGED
+    s.watchdog(1_001 * MS + DEAF_LIMIT_NS, hand_tracked=True)
+    assert s.state is TeleopState.PAUSED and "could not read" in s.reason
+
+    # Read in one batch after a stall, the operator's own timestamps show a 200 ms silence:
+    # that pauses as a silence the server heard would have (a gap at the window does not).
+    s = live_session()
+    s.engage(1_000 * MS)
+    s.input_seen(1_010 * MS, sender_gap_ns=150 * MS)
+    s.watchdog(1_011 * MS, hand_tracked=True)
+    assert s.state is TeleopState.ENGAGED
+    s.input_seen(1_020 * MS, sender_gap_ns=200 * MS)
+    s.watchdog(1_021 * MS, hand_tracked=True)
+    assert s.state is TeleopState.PAUSED and "200 ms by their own timestamps" in s.reason
+    s.input_seen(1_030 * MS)
+    s.engage(1_030 * MS)  # a new engage forgets the old gap
+    s.watchdog(1_031 * MS, hand_tracked=True)
+    assert s.state is TeleopState.ENGAGED
 
 
 def test_disconnect_pauses() -> None:

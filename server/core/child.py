@@ -28,6 +28,7 @@ from server.core import wire
 from server.core.local import LocalCore
 from server.core.process import SNAPSHOT_BYTES, Layout, error_reply
 from server.core.shm import FRAME_SLOT_BYTES, SeqSlot, SharedBlock, SharedFrames
+from server.hearing import Hearing
 from server.session import SessionError
 from server.telemetry import Telemetry
 from server.worker import (
@@ -150,9 +151,9 @@ def core_main(
     telemetry = Telemetry(buffer=block.buf[layout.telemetry : layout.size])
     holder: list[LocalCore] = []
 
-    def input_seen(t_ns: int) -> None:
+    def input_seen(t_ns: int, sender_gap_ns: int) -> None:
         if holder:
-            holder[0].session.input_seen(t_ns)
+            holder[0].session.input_seen(t_ns, sender_gap_ns)
 
     frames = SharedFrames(
         SeqSlot(block.buf, layout.frames, FRAME_SLOT_BYTES), wake.fileno(), input_seen
@@ -163,6 +164,8 @@ def core_main(
         slow.send_bytes(json.dumps({"ok": False, "error": error_reply(exc)}).encode())
         return
     core.rt_priority = rt_priority
+    hearing = Hearing(block.buf[layout.hearing : layout.hearing + Hearing.BYTES])
+    core.session.heard_ns = hearing.heard_ns  # the server's event loop beats it
     holder.append(core)
     sim = core.sim
     if sim is not None:

@@ -6,14 +6,17 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import sys
+import time
 
 from robots.base import DriverRequest, RecoverFailed, Robot, SimAccess
 from robots.registry import UnknownBackend, get_setup
 from robots.spec import RobotSpec
 from server.config import Settings
 from server.control import ControlLoop, ControlSnapshot, FrameSource, ReceivedFrame
+from server.hearing import Hearing
 from server.inputs import has_driving_input
 from server.session import Session, SessionError, TeleopState
 from server.slots import LatestSlot
@@ -63,6 +66,9 @@ class LocalCore:
         self.session.on_estop.append(self.robot.halt)
         self.telemetry = telemetry if telemetry is not None else Telemetry()
         self.session.on_estopped = self.telemetry.estopped
+        # The server's event loop beats it when one runs (server/hearing.py); else no effect.
+        self.hearing = Hearing()
+        self.session.heard_ns = self.hearing.heard_ns
         self.frames: FrameSource = frames if frames is not None else LatestSlot[ReceivedFrame]()
         self.control = ControlLoop(self.robot, self.session, self.frames, self.telemetry, settings)
         self.driving_hands = tuple(sorted({arm.hand for arm in self.spec.arms}))
@@ -107,8 +113,9 @@ class LocalCore:
 
     def submit_frame(self, received: ReceivedFrame) -> None:
         """A validated operator frame (called on the event loop; only cheap work here)."""
+        received = dataclasses.replace(received, t_posted_ns=time.monotonic_ns())
         if has_driving_input(received.frame, self.driving_hands):  # a hand or a controller
-            self.session.input_seen(received.t_recv_ns)
+            self.session.input_seen(received.t_recv_ns, received.sender_gap_ns)
         self.frames.put(received)  # type: ignore[attr-defined]  # a LatestSlot in this mode
 
     # -- the robot: home, recover, sim reset (REST, HUD and dashboard alike) ----------------------

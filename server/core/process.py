@@ -37,6 +37,7 @@ from server.config import Settings
 from server.control import ControlSnapshot, ReceivedFrame
 from server.core import wire
 from server.core.shm import FRAME_SLOT_BYTES, FramePoster, SeqSlot, SharedBlock
+from server.hearing import Hearing
 from server.inputs import has_driving_input
 from server.session import SessionError, TeleopState
 from server.telemetry import Telemetry
@@ -55,6 +56,7 @@ class Layout:
 
     frames: int
     snapshot: int
+    hearing: int
     telemetry: int
     size: int
 
@@ -62,9 +64,9 @@ class Layout:
     def make(cls) -> Layout:
         frames = 0
         snapshot = frames + SeqSlot.bytes_needed(FRAME_SLOT_BYTES)
-        telemetry = snapshot + SeqSlot.bytes_needed(SNAPSHOT_BYTES)
-        telemetry = (telemetry + 63) // 64 * 64
-        return cls(frames, snapshot, telemetry, telemetry + Telemetry.shared_bytes())
+        hearing = (snapshot + SeqSlot.bytes_needed(SNAPSHOT_BYTES) + 63) // 64 * 64
+        telemetry = hearing + 64
+        return cls(frames, snapshot, hearing, telemetry, telemetry + Telemetry.shared_bytes())
 
 
 # -- errors across the pipe -------------------------------------------------------------------
@@ -270,6 +272,8 @@ class ProcessCore:
             finally:
                 model_path.unlink(missing_ok=True)
         self.telemetry = Telemetry(buffer=block.buf[layout.telemetry : layout.size])
+        # The event loop's heartbeat: how far the server has read its sockets (the watchdog's)
+        self.hearing = Hearing(block.buf[layout.hearing : layout.hearing + Hearing.BYTES])
         self.session = RemoteSession(self, settings.stale_after_ms)
         self._frames = FramePoster(
             SeqSlot(block.buf, layout.frames, FRAME_SLOT_BYTES), self._wake.fileno()

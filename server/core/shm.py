@@ -12,6 +12,7 @@ is the core's side of it, with the wake-up pipe the server pokes at every frame.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import mmap
 import os
 import select
@@ -116,8 +117,9 @@ class SeqSlot:
         return None, last_version
 
 
-# A frame in the slot: seq, flags, t_recv, t_decoded, driving (int64) · t_ms · the poses (float64).
-_FRAME_HEAD = struct.Struct("<qqqqqd")
+# A frame in the slot: seq, flags, driving, t_recv, t_woke, t_decoded, t_posted, sender gap
+# (int64) · t_ms · the poses (float64).
+_FRAME_HEAD = struct.Struct("<qqqqqqqqd")
 _SECTIONS: tuple[tuple[str, tuple[int, ...]], ...] = (
     ("head", (7,)),
     ("left_hand", (25, 7)),
@@ -130,9 +132,17 @@ FRAME_SLOT_BYTES = _FRAME_HEAD.size + 8 * _FLOATS
 
 
 def pack_frame(received: ReceivedFrame, driving: bool) -> bytes:
-    f = received.frame
+    f, r = received.frame, received
     head = _FRAME_HEAD.pack(
-        f.seq, f.flags, received.t_recv_ns, received.t_decoded_ns, int(driving), f.t_ms
+        f.seq,
+        f.flags,
+        int(driving),
+        r.t_recv_ns,
+        r.t_woke_ns,
+        r.t_decoded_ns,
+        r.t_posted_ns,
+        r.sender_gap_ns,
+        f.t_ms,
     )
     floats = np.concatenate(
         [np.asarray(getattr(f, name), np.float64).ravel() for name, _ in _SECTIONS]
@@ -141,7 +151,9 @@ def pack_frame(received: ReceivedFrame, driving: bool) -> bytes:
 
 
 def unpack_frame(data: bytes) -> tuple[ReceivedFrame, bool]:
-    seq, flags, t_recv, t_decoded, driving, t_ms = _FRAME_HEAD.unpack_from(data, 0)
+    seq, flags, driving, t_recv, t_woke, t_decoded, t_posted, gap, t_ms = _FRAME_HEAD.unpack_from(
+        data, 0
+    )
     floats = np.frombuffer(data, np.float64, _FLOATS, _FRAME_HEAD.size)
     sections = {}
     i = 0
@@ -150,7 +162,8 @@ def unpack_frame(data: bytes) -> tuple[ReceivedFrame, bool]:
         sections[name] = floats[i : i + n].reshape(shape).copy()
         i += n
     frame = HandFrame(seq=seq, t_ms=t_ms, flags=flags, **sections)
-    return ReceivedFrame(frame, t_recv, t_decoded), bool(driving)
+    received = ReceivedFrame(frame, t_recv, t_decoded, t_woke, t_posted, gap)
+    return received, bool(driving)
 
 
 class FramePoster:
@@ -163,7 +176,8 @@ class FramePoster:
         self._lock = threading.Lock()  # one writer at a time (the event loop; tests' threads)
 
     def post(self, received: ReceivedFrame, driving: bool) -> None:
-        data = pack_frame(received, driving)
+        posted = dataclasses.replace(received, t_posted_ns=time.monotonic_ns())
+        data = pack_frame(posted, driving)
         with self._lock:
             self._slot.write(data)
         # A full pipe (the core is behind: it reads the newest anyway) or a gone core: no wake.
@@ -174,11 +188,11 @@ class FramePoster:
 class SharedFrames:
     """The core's side of the frame slot, shaped like `LatestSlot` for the control loop.
 
-    `on_input(t_recv_ns)` is called once per new frame that tracks a driving hand or controller
-    (the session's freshness), whichever thread reads it first.
+    `on_input(t_recv_ns, sender_gap_ns)` is called once per new frame that tracks a driving hand
+    or controller (the session's freshness), whichever thread reads it first.
     """
 
-    def __init__(self, slot: SeqSlot, wake_fd: int, on_input: Callable[[int], None]) -> None:
+    def __init__(self, slot: SeqSlot, wake_fd: int, on_input: Callable[[int, int], None]) -> None:
         self._slot = slot
         self._wake_fd = wake_fd
         self._on_input = on_input
@@ -195,7 +209,7 @@ class SharedFrames:
                 received, driving = unpack_frame(data)
                 self._value, self._version = received, version
                 if driving:
-                    self._on_input(received.t_recv_ns)
+                    self._on_input(received.t_recv_ns, received.sender_gap_ns)
             return self._value, self._version
 
     def wait_newer(self, version: int, timeout: float) -> tuple[ReceivedFrame | None, int]:
