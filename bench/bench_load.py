@@ -15,6 +15,11 @@ The loads, each alone and then all together, each client in its own process at `
   that stream, the operator's too (as the page does): the pose thread runs in every row.
 - `none` is the operator alone; `all` every load at once.
 
+Each missed deadline is put down to someone: the host, when the stall probe (a SCHED_FIFO thread
+above every xrteach thread) could not run over the same gap either, else the stage of ours that
+overran, as the core measured it (`control.recent_misses[].stage`: `wake` = the control thread
+woke late, or a part of the tick before: `retarget`, `ik`, `command`, `step`, `publish`).
+
 Measured over the window (`--duration` s, after the loads are up and `SETTLE_S` more), from the
 server's telemetry (GET /api/telemetry?since_tick=&since_frame=, so the window only): pipeline
 latency (frame read from the socket → robot commanded), control period and missed deadlines (a
@@ -679,6 +684,9 @@ def _row(setup: str, loads: set[str], duration_s: float, workdir: Path, estop: i
         return any(s0 < miss["t_ms"] and s1 > miss["t_ms"] - miss["gap_ms"] for s0, s1 in stalls)
 
     n_missed = control["deadline_misses"] - before["deadline_misses"]
+    # Whose each miss is: the host's when the stall probe could not run over its gap either,
+    # else the stage of ours that overran (server/telemetry.py MISS_STAGES).
+    whose = [{**m, "whose": "host" if in_stall(m) else m.get("stage", "?")} for m in misses]
     row: dict[str, Any] = {
         "loads": sorted(loads),
         "server_args": extra,
@@ -693,6 +701,8 @@ def _row(setup: str, loads: set[str], duration_s: float, workdir: Path, estop: i
         "deadline_misses": n_missed,
         "deadline_misses_machine_stalled": sum(in_stall(m) for m in misses),
         "missed_gaps_ms": [m["gap_ms"] for m in misses],
+        "misses": whose,  # the newest 32 at most
+        "missed_by": {k: sum(m["whose"] == k for m in whose) for k in {m["whose"] for m in whose}},
         "machine_stalls_ms": [round(s1 - s0, 1) for s0, s1 in stalls],
         "ticks": control["ticks"] - before["ticks"],
         "frames_commanded": control["frames_commanded"] - before["frames_commanded"],
@@ -756,7 +766,9 @@ def _line(setup: str, name: str, row: dict[str, Any]) -> str:
     return (
         f"load: {setup:15s} {name:9s} pipeline p50 {p['p50']:.2f} p99 {p['p99']:.2f} ms | "
         f"period p50 {c['p50']:.2f} p99 {c['p99']:.2f} ms | {row['deadline_misses']} missed "
-        f"({row.get('deadline_misses_machine_stalled', 0)} in machine stalls) | "
+        f"({row.get('deadline_misses_machine_stalled', 0)} in machine stalls"
+        + "".join(f", {n} {k}" for k, n in sorted(row.get("missed_by", {}).items()))
+        + ") | "
         + "stage p99 "
         + "/".join(f"{v['p99']:.2f}" for v in row.get("stages_ms", {}).values())
         + " | "

@@ -415,7 +415,11 @@ def _load_notes(row: dict[str, Any]) -> str:
 def _misses(row: dict[str, Any]) -> str:
     stalled = row.get("deadline_misses_machine_stalled", 0)
     n = row["deadline_misses"]
-    return f"{n - stalled} (+{stalled} in host stalls)" if stalled else str(n)
+    text = f"{n - stalled} (+{stalled} in host stalls)" if stalled else str(n)
+    ours = {k: v for k, v in row.get("missed_by", {}).items() if k != "host"}
+    if ours:  # whose the rest are: the stage of ours that overran (bench/bench_load.py)
+        text += ": " + ", ".join(f"{v} {k}" for k, v in sorted(ours.items()))
+    return text
 
 
 def _load_rows(r: dict[str, Any]) -> list[str]:
@@ -433,7 +437,10 @@ def _load_rows(r: dict[str, Any]) -> list[str]:
         "brackets, are this machine starving the operator. A missed deadline in brackets "
         "happened while the whole machine stalled: a real-time probe above every xrteach thread "
         "(SCHED_FIFO 50, sleeping 1 ms at a time) woke > 8 ms late over the same gap, i.e. the "
-        "host took the CPUs (steal time); those are shown, not counted against the goal. "
+        "host took the CPUs (steal time); those are shown, not counted against the goal. The "
+        "others are named by the stage of ours that overran (the core's `recent_misses`): "
+        "`wake` the control thread woke late, `retarget`, `ik`, `command`, `step` or `publish` "
+        "a part of the tick before it took the time. "
         "`make bench` runs 60 s rows; a short "
         "run: `python -m bench.bench_load --duration 15 --setups panda --loads none,all --write`.",
         "",

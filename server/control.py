@@ -175,6 +175,8 @@ class ControlLoop:
         self._closures = {arm.gripper: 0.0 for arm in spec.arms if arm.gripper}
         self._anchored_epoch = -1
         self._last_version = 0
+        # The commanding tick's retarget, IK and command end times (the deadline attribution).
+        self._stamps: tuple[int, int, int] | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.targets: dict[str, tuple[np.ndarray, np.ndarray]] = {}
@@ -396,10 +398,26 @@ class ControlLoop:
             return False  # paused or e-stopped while this tick computed: nothing is sent
         self.last_command = command  # read by the recorder (latest value, never blocks)
         t_cmd = time.monotonic_ns()
+        self._stamps = (t_retargeted, t_ik, t_cmd)
+        r = received
         self.telemetry.frame_commanded(
-            received.t_recv_ns, received.t_decoded_ns, t_retargeted, t_ik, t_cmd
+            (r.t_recv_ns, r.t_woke_ns, r.t_decoded_ns, r.t_posted_ns, now_ns)
+            + (t_retargeted, t_ik, t_cmd)
         )
         return True
+
+    def _parts(self, start: int, stepped: int, done: int) -> dict[str, float]:
+        """How long each part of the tick that started at `start` took [ms] (MISS_STAGES)."""
+        if self._stamps is None:
+            return {"step": (stepped - start) / 1e6, "publish": (done - stepped) / 1e6}
+        t_retargeted, t_ik, t_cmd = self._stamps
+        return {
+            "retarget": (t_retargeted - start) / 1e6,
+            "ik": (t_ik - t_retargeted) / 1e6,
+            "command": (t_cmd - t_ik) / 1e6,
+            "step": (stepped - t_cmd) / 1e6,
+            "publish": (done - stepped) / 1e6,
+        }
 
     def _robot_ok(self) -> bool:
         """Read the robot's health; a new fault pauses teleop and stops homing. False: hold."""
@@ -464,14 +482,20 @@ class ControlLoop:
         # New frames are handled at most 4× the control rate (a flood must not eat the CPU); the
         # watchdog ticks in between do not count, or a frame landing just after one would wait.
         min_gap_ns = period_ns // MAX_FRAME_RATE_FACTOR
-        last_tick = last_frame_tick = time.monotonic_ns()
+        last_tick = last_frame_tick = done = time.monotonic_ns()
         next_deadline = last_tick + period_ns
+        parts: dict[str, float] = {}  # the tick before: how long each of its parts took [ms]
         while not self._stop.is_set():
             try:
                 timeout = max(0.0, (next_deadline - time.monotonic_ns()) / 1e9)
                 received, version = self.frames.wait_newer(self._last_version, timeout)
                 now = time.monotonic_ns()
                 is_new = version != self._last_version
+                # When this tick should have started: its deadline, or its frame's post (after the
+                # tick before, and after the flood throttle): later than that, it woke late.
+                due = next_deadline
+                if is_new and received is not None and received.t_posted_ns:
+                    due = min(due, max(received.t_posted_ns, last_frame_tick + min_gap_ns))
                 if is_new and now - last_frame_tick < min_gap_ns:
                     time.sleep((min_gap_ns - (now - last_frame_tick)) / 1e9)
                     received, version = self.frames.get()
@@ -482,16 +506,25 @@ class ControlLoop:
                     break
                 self._last_version = version
                 missed = now > next_deadline + period_ns // 2  # tick came > 1.5 periods apart
+                overran = ("wake", 0.0)
+                if missed:
+                    parts["wake"] = max(0, now - max(due, done)) / 1e6
+                    overran = max(parts.items(), key=lambda kv: kv[1])
+                self._stamps = None
                 try:
                     self.step(received, is_new, now)
                 except Exception as exc:  # a bug must hold the robot, not kill the loop
                     log.exception("control tick failed; the robot holds")
                     self.last_error = f"control tick failed: {exc}"
                     self.session.pause("internal error in the control loop (see server log)")
+                stepped = time.monotonic_ns()
                 self._tick += 1
                 self.publish(now)
                 done = time.monotonic_ns()
-                self.telemetry.tick((now - last_tick) / 1e6, (done - now) / 1e6, missed, now)
+                self.telemetry.tick(
+                    (now - last_tick) / 1e6, (done - now) / 1e6, missed, now, overran
+                )
+                parts = self._parts(now, stepped, done)
                 last_tick = now
                 next_deadline = now + period_ns
             except Exception as exc:  # outside the step (frames, publishing): same rule

@@ -635,10 +635,18 @@ class Percentiles(Model):
 
 
 class StagesTelemetry(Model):
-    decode: Percentiles
-    retarget: Percentiles
-    ik: Percentiles
-    command: Percentiles
+    """A commanded frame's way, stage by stage (server/telemetry.py `STAGES`)."""
+
+    loop: Percentiles  # the socket read → the event loop hands it to the socket's handler
+    decode: Percentiles  # → decoded and validated
+    post: Percentiles  # → written to the core's slot
+    wake: Percentiles  # → the control thread starts on it
+    retarget: Percentiles  # → arm and finger targets
+    ik: Percentiles  # → joint targets
+    command: Percentiles  # → handed to the robot
+
+
+MissStage: TypeAlias = Literal["wake", "retarget", "ik", "command", "step", "publish"]
 
 
 class MissedDeadline(Model):
@@ -646,6 +654,10 @@ class MissedDeadline(Model):
 
     t_ms: float  # the late tick's time (the server's monotonic clock) [ms]
     gap_ms: float  # how long after the tick before it [ms]
+    # The part of that gap that took longest: `wake` (the control thread woke late: the OS or
+    # the host), or a part of the tick before (`retarget`, `ik`, `command`, `step`, `publish`).
+    stage: MissStage
+    stage_ms: float  # how long it took [ms]
 
 
 class ControlTelemetry(Model):

@@ -13,7 +13,20 @@ import time
 
 import numpy as np
 
-STAGES = ("decode", "retarget", "ik", "command")
+# A commanded frame's way, each stage ending at one timestamp (docs/architecture.md):
+# loop     the socket read → the event loop hands the message to the socket's handler
+# decode   → decoded and validated
+# post     → written to the core's slot (the lease, the freshness)
+# wake     → the control thread starts on it (the wake-up pipe, scheduling, a tick in progress)
+# retarget → finger and arm targets (inputs, session, mapping)
+# ik       → joint targets
+# command  → handed to the robot
+STAGES = ("loop", "decode", "post", "wake", "retarget", "ik", "command")
+# What a missed deadline is put down to: the part of the late tick's gap that took longest.
+# `wake`: the control thread woke late (its OS scheduling: the machine, or the host's steal);
+# the others are the tick before it overrunning: `retarget`, `ik`, `command` of a commanded frame,
+# `step` (the rest of a tick: health, session, homing), `publish` (the snapshot for observers).
+MISS_STAGES = ("wake", "retarget", "ik", "command", "step", "publish")
 
 
 class Ring:
@@ -89,6 +102,8 @@ _RINGS = (
     "estop",
     "miss_at",
     "miss_gap",
+    "miss_stage",
+    "miss_stage_ms",
 )
 RECENT_MISSES = 32  # how many missed deadlines GET /api/telemetry lists, newest last
 _COUNTERS = (
@@ -149,6 +164,8 @@ class Telemetry:
         self.estop_ms = rings["estop"]  # e-stop request → the robot's halt returned
         self.miss_at_ms = rings["miss_at"]  # each missed deadline: its tick's monotonic time [ms]
         self.miss_gap_ms = rings["miss_gap"]  # … and how long after the tick before it
+        self.miss_stage = rings["miss_stage"]  # … the stage that overran (MISS_STAGES index)
+        self.miss_stage_ms = rings["miss_stage_ms"]  # … and how long it took
         self.input_rate = RateMeter()
         self.frames_accepted = 0
         self.frames_rejected = 0
@@ -169,21 +186,32 @@ class Telemetry:
             self.frames_rejected += 1
             self.rejected_by_code[code] = self.rejected_by_code.get(code, 0) + 1
 
-    def frame_commanded(
-        self, t_recv: int, t_decoded: int, t_retargeted: int, t_ik: int, t_commanded: int
-    ) -> None:
-        """Record one frame's stage timestamps (time.monotonic_ns())."""
+    def frame_commanded(self, stamps: tuple[int, ...]) -> None:
+        """Record one frame's timestamps (time.monotonic_ns()): the socket read, then the end of
+        each of `STAGES`; a 0 stands for the stamp before it (a stage that was not timed)."""
+        assert len(stamps) == len(STAGES) + 1
         with self._lock:
             self.frames_commanded += 1
-            self.pipeline_ms.add((t_commanded - t_recv) / 1e6)
-            self.stage_ms["decode"].add((t_decoded - t_recv) / 1e6)
-            self.stage_ms["retarget"].add((t_retargeted - t_decoded) / 1e6)
-            self.stage_ms["ik"].add((t_ik - t_retargeted) / 1e6)
-            self.stage_ms["command"].add((t_commanded - t_ik) / 1e6)
-            self.ik_solve_ms.add((t_ik - t_retargeted) / 1e6)
+            self.pipeline_ms.add((stamps[-1] - stamps[0]) / 1e6)
+            before = stamps[0]
+            for stage, t in zip(STAGES, stamps[1:], strict=True):
+                t = t or before
+                took_ms = (t - before) / 1e6
+                self.stage_ms[stage].add(took_ms)
+                if stage == "ik":
+                    self.ik_solve_ms.add(took_ms)
+                before = t
 
-    def tick(self, period_ms: float, work_ms: float, missed: bool, t_ns: int = 0) -> None:
-        """One control tick at `t_ns` (time.monotonic_ns()), `period_ms` after the one before."""
+    def tick(
+        self,
+        period_ms: float,
+        work_ms: float,
+        missed: bool,
+        t_ns: int = 0,
+        overran: tuple[str, float] = ("wake", 0.0),
+    ) -> None:
+        """One control tick at `t_ns` (time.monotonic_ns()), `period_ms` after the one before;
+        when it `missed` its deadline, `overran` is the stage put down for it and its [ms]."""
         with self._lock:
             self.control_ticks += 1
             self.tick_period_ms.add(period_ms)
@@ -192,6 +220,8 @@ class Telemetry:
                 self.deadline_misses += 1
                 self.miss_at_ms.add(t_ns / 1e6)
                 self.miss_gap_ms.add(period_ms)
+                self.miss_stage.add(float(MISS_STAGES.index(overran[0])))
+                self.miss_stage_ms.add(overran[1])
 
     def wrist_jumped(self) -> None:
         with self._lock:
@@ -267,10 +297,17 @@ class Telemetry:
                     "work_ms": summary(self.tick_work_ms, ticks),
                     "estop_ms": summary(self.estop_ms),
                     "recent_misses": [
-                        {"t_ms": round(float(t), 3), "gap_ms": round(float(g), 3)}
-                        for t, g in zip(
+                        {
+                            "t_ms": round(float(t), 3),
+                            "gap_ms": round(float(g), 3),
+                            "stage": MISS_STAGES[int(k)],
+                            "stage_ms": round(float(d), 3),
+                        }
+                        for t, g, k, d in zip(
                             self.miss_at_ms.last(RECENT_MISSES),
                             self.miss_gap_ms.last(RECENT_MISSES),
+                            self.miss_stage.last(RECENT_MISSES),
+                            self.miss_stage_ms.last(RECENT_MISSES),
                             strict=True,
                         )
                     ],

@@ -312,6 +312,28 @@ def test_a_stalled_server_does_not_pause_a_steady_operator_and_a_real_silence_do
         operator.stop()
 
 
+def test_a_stopped_core_misses_its_deadline_and_names_its_own_wake_up(
+    server: RunningServer,
+) -> None:
+    """The core process stopped for 80 ms (as a host that takes the CPU away does): the late
+    tick is a missed deadline put down to `wake`, with about the stop's length."""
+    server.post("/api/teleop/pause")
+    pid = core_pid(server)
+    time.sleep(0.2)
+    t0 = time.monotonic()
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        time.sleep(0.08)
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    t1 = time.monotonic()
+    time.sleep(0.2)
+    misses = server.get("/api/telemetry").json()["control"]["recent_misses"]
+    ours = [m for m in misses if t0 * 1e3 < m["t_ms"] < t1 * 1e3 + 50 and m["gap_ms"] >= 75]
+    assert len(ours) == 1, misses
+    assert ours[0]["stage"] == "wake" and 60 <= ours[0]["stage_ms"] <= ours[0]["gap_ms"], ours
+
+
 def test_estop_latency_is_measured(server: RunningServer) -> None:
     operator = engaged_operator(server)
     try:

@@ -286,6 +286,8 @@ export interface Percentiles {
 export interface MissedDeadline {
   t_ms: number;
   gap_ms: number;
+  stage: "wake" | "retarget" | "ik" | "command" | "step" | "publish";
+  stage_ms: number;
 }
 /**
  * This interface was referenced by `Messages`'s JSON-Schema
@@ -645,11 +647,16 @@ export interface VideoClosed {
   reason: string;
 }
 /**
+ * A commanded frame's way, stage by stage (server/telemetry.py `STAGES`).
+ *
  * This interface was referenced by `Messages`'s JSON-Schema
  * via the `definition` "StagesTelemetry".
  */
 export interface StagesTelemetry {
+  loop: Percentiles;
   decode: Percentiles;
+  post: Percentiles;
+  wake: Percentiles;
   retarget: Percentiles;
   ik: Percentiles;
   command: Percentiles;
