@@ -29,7 +29,7 @@ from server.runtime import Runtime
 from server.session import SessionError
 from server.twin.routes import router as twin_router
 from server.worker import OBSERVER_NICE, lower_priority, make_realtime, real_time_allowed
-from server.ws import websocket_endpoint
+from server.ws import HEARING, websocket_endpoint
 
 log = logging.getLogger(__name__)
 
@@ -98,7 +98,7 @@ def create_app(
     twin = _make_twin(runtime)
 
     @asynccontextmanager
-    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+    async def lifespan(app: FastAPI) -> AsyncIterator[dict[str, object]]:
         # The loop's executor runs aiortc's video encoders (and `to_thread` calls): nicer
         # threads, so the event loop itself gets the CPU first (docs/architecture.md).
         asyncio.get_running_loop().set_default_executor(
@@ -133,7 +133,9 @@ def create_app(
                     after_ms,
                     before_ms,
                 )
-            yield
+            # uvicorn hands the lifespan's state to its protocols: the socket reader holds the
+            # hearing back while its reading is paused (server/ws.py ReadStampedProtocol).
+            yield {HEARING: runtime.hearing}
         finally:
             heartbeat.cancel()
             if dashboard is not None:

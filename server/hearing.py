@@ -23,16 +23,36 @@ HEARTBEAT_S = 0.004  # a silence is seen at most two beats late
 
 
 class Hearing:
-    """`[heard up to, newest beat]` in monotonic ns; 0 before the second beat."""
+    """`[heard up to, newest beat]` in monotonic ns; 0 before the second beat.
+
+    A socket whose reading is paused (uvicorn reads no more while its handler has messages
+    queued: server/ws.py `ReadStampedProtocol`) holds `heard` back at its last read, if it is
+    the operator's: after a stall the loop works through a batch one message per turn, and the
+    frames behind it wait in the kernel, unheard, however often the loop beats meanwhile.
+    """
 
     BYTES = 16
 
     def __init__(self, buffer: memoryview | None = None) -> None:
         self._t = np.ndarray((2,), np.int64, buffer if buffer is not None else bytearray(16))
+        self._holds: dict[int, int] = {}  # reader → its last read, while its reading is paused
+        self.operator_reader: int | None = None  # the lease holder's socket (server/ws.py)
+
+    def hold(self, reader: int, read_ns: int) -> None:
+        """`reader` reads no more for now: nothing after `read_ns` has been heard from it."""
+        self._holds[reader] = read_ns
+        if reader == self.operator_reader:
+            self._t[0] = min(int(self._t[0]), read_ns)
+
+    def release(self, reader: int) -> None:
+        self._holds.pop(reader, None)
 
     def beat(self, now_ns: int) -> None:
-        """The event loop is running at `now_ns`: what arrived before the last beat was read."""
-        self._t[0] = self._t[1]
+        """The event loop is running at `now_ns`: what arrived before the last beat was read
+        (short of what the operator's socket holds back)."""
+        held = self._holds.get(self.operator_reader) if self.operator_reader is not None else None
+        previous = int(self._t[1])
+        self._t[0] = previous if held is None else min(previous, held)
         self._t[1] = now_ns
 
     def heard_ns(self) -> int | None:

@@ -29,6 +29,10 @@ from server.slots import LatestSlot
 
 log = logging.getLogger(__name__)
 
+# An idle operator's lease goes this long after the stale window: the core's watchdog, judging
+# the same silence every tick, pauses first and says why ("input stale"), not "disconnected".
+LEASE_AFTER_NS = 50_000_000
+
 
 @dataclass(frozen=True)
 class RobotView:
@@ -120,7 +124,8 @@ class Runtime:
     # -- the operator ---------------------------------------------------------------------------
     # The lease: taken by the first valid hand frame of an authenticated socket when nobody holds
     # it; kept while that socket streams; released when it disconnects or sends no valid frame
-    # for the stale window (--stale-after-ms). `take_over` moves it explicitly.
+    # for the stale window (--stale-after-ms) and LEASE_AFTER_NS, counted while the server could
+    # hear (server/hearing.py). `take_over` moves it explicitly.
     def claim_operator(self, conn_id: int, now_ns: int | None = None) -> bool:
         """Take the lease when it is free, or renew it; True when `conn_id` holds it (now)."""
         now = time.monotonic_ns() if now_ns is None else now_ns
@@ -148,7 +153,7 @@ class Runtime:
     def _expire_locked(self, now_ns: int) -> None:
         heard = self.hearing.heard_ns()  # idle while listening, as the watchdog judges it
         idle_ns = (now_ns if heard is None else min(now_ns, heard)) - self._operator_seen_ns
-        if self._operator is not None and idle_ns > self.session.stale_after_ns:
+        if self._operator is not None and idle_ns > self.session.stale_after_ns + LEASE_AFTER_NS:
             log.info("operator lease of connection %d released: idle", self._operator)
             self._operator = None
             self.session.operator_changed(False)

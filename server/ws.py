@@ -17,6 +17,7 @@ from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIO
 from server.auth import origin_allowed, token_matches
 from server.cameras.webrtc import VideoError
 from server.control import ReceivedFrame
+from server.hearing import Hearing
 from server.messages import (
     Ack,
     ClientMessage,
@@ -68,8 +69,11 @@ MIN_FRAME_GAP_NS = 1_000_000
 # beat against the producer and halve the rate.
 POSE_POLL_S = 1 / 120
 
-# The key under which a received message carries its socket read's time.monotonic_ns().
+# The key under which a received message carries its socket read's time.monotonic_ns(); the
+# socket's key in its scope; the lifespan state's key of the server's `Hearing`.
 READ_NS = "xrteach.read_ns"
+READER = "xrteach.reader"
+HEARING = "xrteach.hearing"
 
 _conn_ids = itertools.count(1)
 TRACKED_INPUT = FLAG_LEFT_HAND | FLAG_RIGHT_HAND | FLAG_LEFT_CONTROLLER | FLAG_RIGHT_CONTROLLER
@@ -102,16 +106,46 @@ class ReadStampedProtocol(WebSocketsSansIOProtocol):
     """uvicorn's WebSocket protocol, with each message stamped at the socket read that brought
     it (`READ_NS`): the earliest the server knew of a frame. The handler runs later (the event
     loop hands the message on), and under load much later; the watchdog and the pipeline
-    latency start at the read (docs/architecture.md, "Timestamps")."""
+    latency start at the read (docs/architecture.md, "Timestamps and staleness").
+
+    While uvicorn has paused reading (its handler has messages queued), the socket holds the
+    server's `Hearing` back at its last read: what came after waits in the kernel, unheard.
+    """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.read_ns = 0
         self.queue = _StampingQueue(self)
 
+    def _hearing(self) -> Hearing | None:
+        hearing = self.app_state.get(HEARING)
+        return hearing if isinstance(hearing, Hearing) else None
+
+    def handle_connect(self, event: Any) -> None:
+        super().handle_connect(event)
+        scope = getattr(self, "scope", None)
+        if scope is not None:
+            scope[READER] = id(self)  # the handler names its socket to the hearing by it
+
     def data_received(self, data: bytes) -> None:
         self.read_ns = time.monotonic_ns()  # the messages parsed from `data` came in this read
         super().data_received(data)
+        hearing = self._hearing()
+        if self.read_paused and hearing is not None:
+            hearing.hold(id(self), self.read_ns)
+
+    async def receive(self) -> Any:
+        message = await super().receive()
+        hearing = self._hearing()
+        if not self.read_paused and hearing is not None:
+            hearing.release(id(self))  # reading again: the kernel's bytes will be read
+        return message
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        hearing = self._hearing()
+        if hearing is not None:
+            hearing.release(id(self))
+        super().connection_lost(exc)
 
 
 def role(runtime: Runtime, conn_id: int) -> Role:
@@ -134,6 +168,7 @@ class Connection:
         # its frames since the last one handed to the core (a silence in a late-read batch).
         self.sent_ms: float | None = None
         self.sender_gap_ms = 0.0
+        self.reader = ws.scope.get(READER)  # its ReadStampedProtocol (None under a test client)
         self.bad_since_ns: int | None = None  # start of the current run of rejected input
         self.bad_last_ns = 0
         self.bad_count = 0
@@ -233,6 +268,7 @@ class Connection:
                 "not_operator", "another client is the operator; frames from this one are ignored"
             )
             return
+        runtime.hearing.operator_reader = self.reader  # whose paused reads hold `heard` back
         gap_ns, self.sender_gap_ms = int(self.sender_gap_ms * 1e6), 0.0
         runtime.submit_frame(
             ReceivedFrame(

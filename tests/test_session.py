@@ -172,3 +172,20 @@ def test_a_command_in_flight_at_an_estop_lands_before_the_halt_and_none_after() 
     assert log == ["command", "halt"]  # the halt comes last, so it wins
     assert not s.send_if((TeleopState.ENGAGED,), lambda: log.append("late command"))
     assert log == ["command", "halt"]
+
+
+def test_the_operators_paused_socket_holds_the_hearing_back_at_its_last_read() -> None:
+    """After a stall the loop works through a batch one message a turn, its socket's reading
+    paused meanwhile: the frames behind it are in the kernel, unheard, however often it beats."""
+    hearing = Hearing()
+    hearing.operator_reader = 7
+    hearing.beat(1_000 * MS)
+    hearing.hold(8, 1_001 * MS)  # a viewer's socket: no say in the operator's silence
+    hearing.hold(7, 1_002 * MS)  # the operator's batch, read at 1 002 ms
+    for t in range(1_004, 1_300, 4):
+        hearing.beat(t * MS)
+    assert hearing.heard_ns() == 1_002 * MS
+    hearing.release(7)  # the batch is through: the socket reads again
+    hearing.beat(1_304 * MS)
+    hearing.beat(1_308 * MS)
+    assert hearing.heard_ns() == 1_304 * MS
