@@ -36,7 +36,7 @@ from server.worker import (
     pool_thread_started,
     real_time_allowed,
 )
-from server.ws import websocket_endpoint
+from server.ws import HEARING, websocket_endpoint
 
 log = logging.getLogger(__name__)
 
@@ -110,7 +110,7 @@ def create_app(
     twin = _make_twin(runtime)
 
     @asynccontextmanager
-    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+    async def lifespan(app: FastAPI) -> AsyncIterator[dict[str, object]]:
         # The loop's executor runs aiortc's video encoders (and `to_thread` calls): nicer
         # threads, so the event loop itself gets the CPU first (docs/architecture.md).
         asyncio.get_running_loop().set_default_executor(
@@ -130,6 +130,7 @@ def create_app(
         runtime.event_loop_scheduling = make_realtime(priority)
         log.info("event loop: %s", runtime.event_loop_scheduling)
         runtime.start()
+        heartbeat = asyncio.create_task(runtime.hearing.run())
         if twin is not None:
             twin.start()
         dashboard = None
@@ -145,8 +146,11 @@ def create_app(
                     after_ms,
                     before_ms,
                 )
-            yield
+            # uvicorn hands the lifespan's state to its protocols: the socket reader holds the
+            # hearing back while its reading is paused (server/ws.py ReadStampedProtocol).
+            yield {HEARING: runtime.hearing}
         finally:
+            heartbeat.cancel()
             if dashboard is not None:
                 runtime.dashboard = None
                 dashboard.stop()

@@ -109,11 +109,21 @@ class HandFrame:
 
 @dataclass(frozen=True)
 class ReceivedFrame:
-    """A validated frame with the server's monotonic timestamps [ns]."""
+    """A validated frame with the server's monotonic timestamps [ns] (docs/architecture.md).
+
+    `t_recv_ns` is the socket read that brought it (the earliest the server knew of it: the
+    watchdog's and the pipeline's start); then the event loop handed it to the socket's handler
+    (`t_woke_ns`), it was decoded and validated (`t_decoded_ns`) and handed to the core
+    (`t_posted_ns`); 0 means "same as the stage before". `sender_gap_ns`: the longest gap
+    between the operator's own frame timestamps since the frame handed over before this one.
+    """
 
     frame: HandFrame
     t_recv_ns: int
     t_decoded_ns: int
+    t_woke_ns: int = 0
+    t_posted_ns: int = 0
+    sender_gap_ns: int = 0
 
 
 def seq_is_older(seq: int, newest: int) -> bool:
@@ -162,6 +172,15 @@ def _check_controller_values(name: str, values: npt.NDArray[np.float32]) -> None
             "out_of_range",
             f"{name}: {label} is {float(v[bad[0]]):g}, outside {lo:g}..{hi:g}",
         )
+
+
+def peek_t_ms(data: bytes) -> float | None:
+    """The sender's `t_ms` of what looks like a frame (its magic), unvalidated otherwise; None
+    when it is not one or the time is not finite. For following the sender's clock only."""
+    if len(data) < HEADER.size or data[:4] != MAGIC:
+        return None
+    t_ms = float(HEADER.unpack_from(data, 0)[2])
+    return t_ms if np.isfinite(t_ms) else None
 
 
 def decode_frame(data: bytes, newest_seq: int | None = None) -> HandFrame:

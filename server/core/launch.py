@@ -35,6 +35,7 @@ class Layout:
 
     frames: int
     snapshot: int
+    hearing: int
     telemetry: int
     size: int
 
@@ -42,9 +43,9 @@ class Layout:
     def make(cls) -> Layout:
         frames = 0
         snapshot = frames + SeqSlot.bytes_needed(FRAME_SLOT_BYTES)
-        telemetry = snapshot + SeqSlot.bytes_needed(SNAPSHOT_BYTES)
-        telemetry = (telemetry + 63) // 64 * 64
-        return cls(frames, snapshot, telemetry, telemetry + Telemetry.shared_bytes())
+        hearing = (snapshot + SeqSlot.bytes_needed(SNAPSHOT_BYTES) + 63) // 64 * 64
+        telemetry = hearing + 64
+        return cls(frames, snapshot, hearing, telemetry, telemetry + Telemetry.shared_bytes())
 
 
 @dataclasses.dataclass(frozen=True)

@@ -40,6 +40,7 @@ from server.control import ControlSnapshot, ReceivedFrame
 from server.core import wire
 from server.core.launch import SNAPSHOT_BYTES, CoreLaunch, spawn_core
 from server.core.shm import FRAME_SLOT_BYTES, FramePoster, SeqSlot
+from server.hearing import Hearing
 from server.inputs import has_driving_input
 from server.session import SessionError, TeleopState
 from server.telemetry import Telemetry
@@ -241,6 +242,8 @@ class ProcessCore:
             finally:
                 model_path.unlink(missing_ok=True)
         self.telemetry = Telemetry(buffer=block.buf[layout.telemetry : layout.size])
+        # The event loop's heartbeat: how far the server has read its sockets (the watchdog's)
+        self.hearing = Hearing(block.buf[layout.hearing : layout.hearing + Hearing.BYTES])
         self.session = RemoteSession(self, settings.stale_after_ms)
         self._frames = FramePoster(
             SeqSlot(block.buf, layout.frames, FRAME_SLOT_BYTES), self._wake.fileno()
