@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import os
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Awaitable, Callable
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -19,14 +19,16 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from server import worker
 from server.api import router
-from server.auth import new_token, require_token_middleware
+from server.auth import MUTATING_METHODS, new_token, require_token_middleware
 from server.config import Settings
 from server.dashboard.gate import dashboard_socket
 from server.dashboard.gate import router as dashboard_router
 from server.hardening import RequestLimits, SecurityHeaders
+from server.messages import FIELD_ERRORS, refusal
 from server.recording.routes import router as recording_router
 from server.runtime import Runtime
 from server.session import SessionError
+from server.text import printable
 from server.twin.routes import router as twin_router
 from server.worker import OBSERVER_NICE, lower_priority, make_realtime, real_time_allowed
 from server.ws import websocket_endpoint
@@ -156,6 +158,17 @@ def create_app(
     app.state.twin = twin
     app.state.token = settings.token
     app.middleware("http")(require_token_middleware(settings.token))
+
+    @app.middleware("http")
+    async def fresh_status_after_a_change(
+        request: Request, call_next: Callable[[Request], Awaitable[Response]]
+    ) -> Response:
+        """A call that changed something: the status its caller reads next is built anew."""
+        response = await call_next(request)
+        if request.method in MUTATING_METHODS and request.url.path.startswith("/api/"):
+            runtime.status_changed()
+        return response
+
     app.add_middleware(RequestLimits, body_timeout_s=settings.request_timeout)
     app.add_middleware(SecurityHeaders)  # outermost: on every response, errors included
 
@@ -174,7 +187,13 @@ def create_app(
         return _error(exc.status, exc.code, exc.message)
 
     @app.exception_handler(RequestValidationError)
-    async def validation_error(_: Request, exc: RequestValidationError) -> JSONResponse:
+    async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
+        kind = request.url.path.removeprefix("/api/").replace("/", "_")
+        for err in exc.errors():  # a field of server/messages.py: the socket's code and words
+            loc = tuple(err.get("loc", ()))
+            if len(loc) >= 2 and loc[0] == "body" and loc[1] in FIELD_ERRORS:
+                refused = refusal(kind, {**err, "loc": loc[1:]})
+                return _error(422, refused.code, refused.message)
         parts = []
         for err in exc.errors():
             where = ".".join(str(p) for p in err.get("loc", ()) if p != "body") or "body"
@@ -183,7 +202,7 @@ def create_app(
 
     @app.exception_handler(Exception)
     async def unexpected_error(request: Request, exc: Exception) -> JSONResponse:
-        log.exception("%s %s failed", request.method, request.url.path)
+        log.exception("%s %s failed", request.method, printable(request.url.path))
         return _error(
             500,
             "server_error",

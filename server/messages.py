@@ -18,6 +18,7 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Mapping
 from typing import Annotated, Any, Literal, TypeAlias
 
 from pydantic import (
@@ -30,8 +31,10 @@ from pydantic import (
     model_validator,
 )
 from pydantic.json_schema import GenerateJsonSchema
+from pydantic_core import PydanticCustomError
 
 from server.session import MAX_SCALE, MIN_SCALE
+from server.text import TextError, client_text
 
 __all__ = [
     "CLIENT_MESSAGE",
@@ -46,6 +49,7 @@ __all__ = [
     "ErrorMessage",
     "EstopBody",
     "Hello",
+    "LayerBody",
     "MessageError",
     "Percentiles",
     "Pong",
@@ -67,11 +71,17 @@ __all__ = [
     "VideoClosed",
     "VideoNone",
     "WebrtcOffer",
+    "check_field",
     "decode_client",
     "json_schema",
+    "refusal",
 ]
 
 MAX_ABS_NUMBER = 1e9  # JSON integers beyond this are refused before any float() of them
+# Text from clients (server/text.py's `client_text`: UTF-8 without surrogates or control
+# characters), its size in UTF-8 bytes.
+MAX_TASK_BYTES = 500
+MAX_REASON_BYTES = 200
 
 TeleopStateName: TypeAlias = Literal["idle", "engaged", "paused", "estopped"]
 # operator: this socket holds the lease; viewer: another one does; none: the lease is free.
@@ -104,8 +114,26 @@ def _exactly_true(value: object) -> object:
     return value
 
 
+def _text(field: str, max_bytes: int) -> Any:
+    def check(value: object) -> str:
+        try:
+            return client_text(value, field, max_bytes=max_bytes)
+        except TextError as exc:
+            raise PydanticCustomError("client_text", exc.message) from None
+
+    return BeforeValidator(check)
+
+
 # `"confirm": true`: the operator checked the robot is clear (1 or "yes" do not count).
 Confirm = Annotated[Literal[True], BeforeValidator(_exactly_true)]
+# JSON true or false only (1, "no", "off" are refused), on every door.
+StrictBool = Annotated[bool, Field(strict=True)]
+TaskText = Annotated[
+    str, _text("task", MAX_TASK_BYTES), Field(json_schema_extra={"maxBytes": MAX_TASK_BYTES})
+]
+ReasonText = Annotated[
+    str, _text("reason", MAX_REASON_BYTES), Field(json_schema_extra={"maxBytes": MAX_REASON_BYTES})
+]
 FiniteNumber = Annotated[float, BeforeValidator(_finite)]
 # ping's t_ms: echoed when it is a plain finite number, else null (never an error).
 EchoNumber = Annotated[float | None, BeforeValidator(_finite_or_none)]
@@ -172,12 +200,12 @@ class RobotRecover(Message):
 
 class RecordStart(Message):
     type: Literal["record_start"] = "record_start"
-    task: str = Field(strict=True)
+    task: TaskText
 
 
 class RecordStop(Message):
     type: Literal["record_stop"] = "record_stop"
-    keep: bool = Field(True, strict=True)
+    keep: StrictBool = True
 
 
 class Ping(Message):
@@ -250,22 +278,40 @@ class MessageError(Exception):
         self.message = message
 
 
-# A message of a known type that fails its model: the error each (type, field) gets.
-INVALID: dict[tuple[str, str], tuple[str, str]] = {
-    ("scale", "scale"): (
-        "bad_value",
-        f'"scale" must be a finite number from {MIN_SCALE} to {MAX_SCALE}',
+# A value that fails its field, on any door (a socket message, a REST body, a dashboard event):
+# the code and words it gets. None: the field's own check says why (text, server/text.py).
+FIELD_ERRORS: dict[str, tuple[str, str | None]] = {
+    "scale": ("bad_value", f'"scale" must be a finite number from {MIN_SCALE} to {MAX_SCALE}'),
+    "keep": ("bad_value", '"keep" must be true or false (a JSON boolean)'),
+    "visible": ("bad_value", '"visible" must be true or false (a JSON boolean)'),
+    "confirm": (
+        "confirm_required",
+        '{kind} needs "confirm": true (the operator checked the robot is clear)',
     ),
-    ("record_start", "task"): ("bad_task", '"task" must be a non-empty string'),
-    ("record_stop", "keep"): ("bad_value", '"keep" must be true or false'),
-    **{
-        (kind, "confirm"): (
-            "confirm_required",
-            f'{kind} needs "confirm": true (the operator checked the robot is clear)',
-        )
-        for kind in ("robot_home", "robot_recover")
-    },
+    "task": ("bad_task", None),
+    "reason": ("bad_text", None),
 }
+
+
+def refusal(kind: str, error: Mapping[str, Any]) -> MessageError:
+    """The error for a value of `kind` (a message type or a REST action) that failed its model."""
+    field = str(error["loc"][0]) if error["loc"] else ""
+    code, words = FIELD_ERRORS.get(field, ("bad_value", None))
+    if words is not None:
+        return MessageError(code, words.format(kind=kind))
+    if error["type"] == "client_text":
+        return MessageError(code, error["msg"])
+    if field in FIELD_ERRORS:  # a text field that is missing
+        return MessageError(code, f'"{field}" must be a non-empty string')
+    return MessageError(code, f"{kind}.{field}: {error['msg']}; see docs/protocol.md")
+
+
+def check_field(model: type[BaseModel], field: str, value: object, kind: str) -> Any:
+    """`value` as `model`'s `field` takes it (the dashboard's events), else `MessageError`."""
+    try:
+        return getattr(model.model_validate({field: value}), field)
+    except ValidationError as exc:
+        raise refusal(kind, exc.errors(include_url=False)[0]) from None
 
 
 def decode_client(message: dict[str, Any]) -> ClientMessage:
@@ -277,9 +323,8 @@ def decode_client(message: dict[str, Any]) -> ClientMessage:
         return CLIENT_MESSAGE.validate_python(message)
     except ValidationError as exc:
         first = exc.errors(include_url=False)[0]
-        field = str(first["loc"][1]) if len(first["loc"]) > 1 else ""
-        default = ("bad_value", f"{kind}.{field}: {first['msg']}; see docs/protocol.md")
-        raise MessageError(*INVALID.get((kind, field), default)) from None
+        # The union's tag comes first in `loc`: ("record_start", "task").
+        raise refusal(kind, {**first, "loc": first["loc"][1:]}) from None
 
 
 CLIENT_TYPES: tuple[str, ...] = tuple(
@@ -436,6 +481,9 @@ class ServerInfo(Model):
     # How the event loop that reads the operator's frames is scheduled ("SCHED_FIFO 10", or
     # "normal" with why real-time was not allowed; --rt-priority).
     event_loop: str = "normal"
+    # Statuses built since the start: one per period (STATUS_PERIOD_S), shared by every socket,
+    # REST call and the dashboard however many watch.
+    status_builds: int = 0
 
 
 class DashboardInfo(Model):
@@ -592,18 +640,19 @@ def dump_json(message: BaseModel) -> str:
 
 
 # ---- REST bodies and replies (docs/rest.md) -----------------------------------------------------
+# The REST bodies take the socket's field types: the same strictness on every door.
 class ScaleBody(Model):
-    scale: float = Field(
-        ..., ge=MIN_SCALE, le=MAX_SCALE, strict=True, description="motion scale (1.0 = 1:1)"
+    scale: FiniteNumber = Field(
+        ..., ge=MIN_SCALE, le=MAX_SCALE, description="motion scale (1.0 = 1:1)"
     )
 
 
 class EstopBody(Model):
-    reason: str = Field("e-stop from the REST API", max_length=200)
+    reason: ReasonText = "e-stop from the REST API"
 
 
 class ConfirmBody(Model):
-    confirm: bool = Field(
+    confirm: StrictBool = Field(
         False, description="true: the operator checked that the robot's surroundings are clear"
     )
 
@@ -615,13 +664,19 @@ class StateReply(Model):
 
 
 class StartBody(Model):
-    task: str = Field(
+    task: TaskText = Field(
         ..., description="what the demonstration shows, e.g. 'put the cube in the bowl'"
     )
 
 
 class StopBody(Model):
-    keep: bool = Field(True, description="false discards the episode (nothing is written)")
+    keep: StrictBool = Field(True, description="false discards the episode (nothing is written)")
+
+
+class LayerBody(Model):
+    """A dashboard Show checkbox's value."""
+
+    visible: StrictBool
 
 
 class Percentiles(Model):

@@ -29,6 +29,11 @@ from server.slots import LatestSlot
 
 log = logging.getLogger(__name__)
 
+# The status is built at most once per period and shared: every socket's 10 Hz status, every
+# GET /api/status and the dashboard read the same snapshot, so a hundred watchers cost one
+# build. A request that changes something (`status_changed`) makes the next read build anew.
+STATUS_PERIOD_S = 0.1
+
 
 @dataclass(frozen=True)
 class RobotView:
@@ -78,6 +83,10 @@ class Runtime:
         self._running = False
         self.dashboard: Any = None  # server.dashboard.Dashboard while it runs (app lifespan)
         self.event_loop_scheduling = "normal"  # set by the app's lifespan (`make_realtime`)
+        self._status_lock = threading.Lock()
+        self._status: tuple[int, Status, dict[str, Any]] | None = None  # built at, model, fields
+        self._status_json: dict[Role, str] = {}  # the socket's message per role, of _status
+        self.status_builds = 0
 
     # -- lifecycle ------------------------------------------------------------------------------
     def start(self) -> None:
@@ -191,14 +200,38 @@ class Runtime:
         return self.status_model().model_dump(mode="json", exclude_unset=True)
 
     def status_message_json(self, role: Role) -> str:
-        """The socket's status message (the same fields and the socket's role), as sent."""
-        fields = self._status_fields()
-        fields["type"], fields["role"] = "status", role
-        return dump_json(StatusMessage.model_validate(fields))  # validated once, then dumped
+        """The socket's status message (the same fields and the socket's role), as sent: one
+        text per role and period, shared by every socket."""
+        with self._status_lock:
+            _, fields = self._current_locked()
+            text = self._status_json.get(role)
+            if text is None:
+                message = StatusMessage.model_validate({**fields, "type": "status", "role": role})
+                text = self._status_json[role] = dump_json(message)
+            return text
 
     def status_model(self) -> Status:
-        """One typed status (server/messages.py) for REST, the socket and the dashboard alike."""
-        return Status.model_validate(self._status_fields())
+        """One typed status (server/messages.py) for REST, the socket and the dashboard alike,
+        at most STATUS_PERIOD_S old (newer after `status_changed`)."""
+        with self._status_lock:
+            return self._current_locked()[0]
+
+    def status_changed(self) -> None:
+        """Something a client asked for changed the state: the next status is built anew."""
+        with self._status_lock:
+            self._status = None
+
+    def _current_locked(self) -> tuple[Status, dict[str, Any]]:
+        now = time.monotonic_ns()
+        cached = self._status
+        if cached is not None and now - cached[0] < STATUS_PERIOD_S * 1e9:
+            return cached[1], cached[2]
+        fields = self._status_fields()
+        self.status_builds += 1
+        fields["server"]["status_builds"] = self.status_builds
+        model = Status.model_validate(fields)
+        self._status, self._status_json = (now, model, fields), {}
+        return model, fields
 
     def _status_fields(self) -> dict[str, Any]:
         snap = self.control.snapshot()

@@ -48,6 +48,7 @@ from server.protocol import (
 )
 from server.runtime import Runtime
 from server.session import SessionError
+from server.text import encoded_size, printable
 
 log = logging.getLogger(__name__)
 
@@ -187,9 +188,10 @@ class Connection:
     # -- text ----------------------------------------------------------------------------------------
     async def on_text(self, text: str) -> None:
         now = time.monotonic_ns()
-        if len(text) > MAX_TEXT_BYTES:
+        # In bytes: a character is up to 4 of them in UTF-8, so only long texts need counting.
+        if len(text) > MAX_TEXT_BYTES // 4 and encoded_size(text) > MAX_TEXT_BYTES:
             await self.rejected(
-                "too_large", f"text messages are at most {MAX_TEXT_BYTES} bytes", now
+                "too_large", f"text messages are at most {MAX_TEXT_BYTES} bytes in UTF-8", now
             )
             return
         try:
@@ -272,6 +274,7 @@ class Connection:
         except SessionError as exc:
             await self.error(exc.code, exc.message, rate_limited=False)
             return
+        self.runtime.status_changed()
         await self.send_json(
             Ack.model_validate(
                 {
@@ -296,6 +299,7 @@ class Connection:
             await self.error(exc.code, exc.message, rate_limited=False)
 
     async def ack(self, kind: str) -> None:
+        self.runtime.status_changed()  # before the ack: a status read after it shows the change
         await self.send_json(Ack(request=kind, state=self.runtime.session.state.value))
 
     async def status_loop(self) -> None:
@@ -334,7 +338,9 @@ class Connection:
 async def websocket_endpoint(ws: WebSocket) -> None:
     runtime: Runtime = ws.app.state.runtime
     if not origin_allowed(ws.headers.get("origin"), ws.headers.get("host")):
-        log.warning("refused a WebSocket from another origin: %s", ws.headers.get("origin"))
+        log.warning(
+            "refused a WebSocket from another origin: %s", printable(ws.headers.get("origin"))
+        )
         await ws.close(code=1008)  # before accept: the browser sees HTTP 403
         return
     await ws.accept()

@@ -129,7 +129,7 @@ def test_bad_scale_values_get_an_error_and_the_socket_stays(
         ws.send(json.dumps({"type": "ping", "t_ms": 5}))
         assert recv_json(ws, want="pong")["t_ms"] == 5  # still open and answering
     assert server.status()["teleop"]["scale"] == scale0
-    # REST refuses the same values with 422, in JSON.
+    # REST refuses the same values with 422, in JSON, with the socket's code.
     body = raw.replace('"type": "scale", ', "")
     r = httpx.post(
         server.base_url + "/api/teleop/scale",
@@ -137,7 +137,7 @@ def test_bad_scale_values_get_an_error_and_the_socket_stays(
         headers={**server.auth, "Content-Type": "application/json"},
         timeout=5,
     )
-    assert r.status_code == 422 and r.json()["error"]["code"] == "bad_request", r.text
+    assert r.status_code == 422 and r.json()["error"]["code"] == "bad_value", r.text
 
 
 def test_ping_echoes_only_finite_numbers(server: RunningServer) -> None:
@@ -176,7 +176,7 @@ def test_pings_do_not_keep_a_junk_socket_open(server: RunningServer) -> None:
 def test_rest_errors_are_json_with_code_and_message(server: RunningServer) -> None:
     r = server.post("/api/teleop/scale", {"scale": "fast"})
     assert r.status_code == 422
-    assert r.json()["error"]["code"] == "bad_request" and "scale" in r.json()["error"]["message"]
+    assert r.json()["error"]["code"] == "bad_value" and "scale" in r.json()["error"]["message"]
     r = server.post("/api/teleop/scale", {})
     assert r.status_code == 422
     r = httpx.post(

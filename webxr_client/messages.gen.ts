@@ -534,6 +534,7 @@ export interface ServerInfo {
   uptime_s: number;
   scheme: string;
   event_loop?: string;
+  status_builds?: number;
 }
 /**
  * 10 times a second: the fields of GET /api/status and this socket's role.
