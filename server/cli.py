@@ -113,45 +113,61 @@ def banner(settings: Settings, lan: list[str]) -> str:
     return "\n".join(lines)
 
 
-class _RedactTokens(logging.Filter):
-    """Secrets out of every record a handler writes; the record's format and args stay usable.
+class _SafeRecords(logging.Filter):
+    """Every record a handler writes is data: secrets redacted, control characters escaped.
 
-    Each string argument is redacted in place (uvicorn's access formatter unpacks its five
-    args, so they must stay); a secret that only shows once the message is put together (the
-    websockets debug dump logs a header's name and value as two args) replaces the message with
-    its redacted text.
+    Each string argument (and each argument that is not a number: an exception, a path) is
+    redacted and escaped through `server.text.printable` in place (uvicorn's access formatter
+    unpacks its five args, so they must stay); a secret or control character that only shows
+    once the message is put together (the websockets debug dump logs a header's name and value
+    as two args) replaces the message with its clean text. Attacker-controllable values (an
+    Origin, a path, a header, a task name, a reason) reach the terminal as `\\x9b`, never as
+    the byte that would drive it (docs/safety.md).
     """
 
     def filter(self, record: logging.LogRecord) -> bool:
         from server.auth import redact
+        from server.text import printable
+
+        def clean(value: object) -> object:
+            if value is None or isinstance(value, (bool, int, float)):
+                return value
+            if not isinstance(value, str):
+                text = str(value)
+                safe = printable(redact(text))
+                return value if safe == text else safe
+            return printable(redact(value))
 
         if isinstance(record.msg, str):
             record.msg = redact(record.msg)
         if isinstance(record.args, tuple) and record.args:
-            record.args = tuple(redact(a) if isinstance(a, str) else a for a in record.args)
-            try:
-                full = record.getMessage()
-            except (TypeError, ValueError):
-                return True  # the handler reports the bad format itself
-            clean = redact(full)
-            if clean != full:
-                record.msg, record.args = clean, ()
+            record.args = tuple(clean(a) for a in record.args)
+        elif isinstance(record.args, dict) and record.args:
+            record.args = {k: clean(v) for k, v in record.args.items()}
+        try:
+            full = record.getMessage()
+        except (TypeError, ValueError):
+            return True  # the handler reports the bad format itself
+        safe = printable(redact(full))
+        if safe != full:
+            record.msg, record.args = safe, ()
         return True
 
 
-_REDACT = _RedactTokens()
+_SAFE = _SafeRecords()
 
 
 def _redact_tokens_in_logs() -> None:
-    """Every handler that writes logs filters secrets, whichever logger a record came from.
+    """Every handler that writes logs filters secrets and escapes control characters, whichever
+    logger a record came from.
 
     A filter on a logger sees only that logger's own records, not those propagated from its
     children (websockets.server, the dashboard relay's client): so the filter goes on handlers.
     """
     for name in ("", "uvicorn", "uvicorn.error", "uvicorn.access", "websockets"):
         for handler in logging.getLogger(name).handlers:
-            if _REDACT not in handler.filters:
-                handler.addFilter(_REDACT)
+            if _SAFE not in handler.filters:
+                handler.addFilter(_SAFE)
 
 
 def serve(args: argparse.Namespace) -> int:

@@ -17,6 +17,8 @@ from typing import Any
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
+from server.text import printable
+
 log = logging.getLogger(__name__)
 
 HEADER_TIMEOUT_S = 10.0
@@ -120,7 +122,9 @@ class RequestLimits:
             except TimeoutError:
                 timed_out = True
                 log.info(
-                    "%s %s: the request body did not come in time", scope["method"], scope["path"]
+                    "%s %s: the request body did not come in time",
+                    scope["method"],
+                    printable(scope["path"]),
                 )
                 if not started:
                     started = True

@@ -33,6 +33,7 @@ from websockets.exceptions import ConnectionClosed, WebSocketException
 from websockets.typing import Subprotocol
 
 from server.auth import origin_allowed, token_matches
+from server.text import printable
 
 log = logging.getLogger(__name__)
 
@@ -115,7 +116,7 @@ async def dashboard_socket(ws: WebSocket) -> None:
     """`WS /dashboard`: Origin and token first, then relay to viser's loopback socket."""
     origin = ws.headers.get("origin")
     if not origin_allowed(origin, ws.headers.get("host")):
-        log.warning("refused a dashboard socket from another origin: %s", origin)
+        log.warning("refused a dashboard socket from another origin: %s", printable(origin))
         await ws.close(code=1008)  # before accept: the browser sees HTTP 403
         return
     expected: str = ws.app.state.token
@@ -139,7 +140,8 @@ async def dashboard_socket(ws: WebSocket) -> None:
             ping_interval=None,
         )
     except (OSError, TimeoutError, WebSocketException) as exc:
-        log.warning("dashboard socket: viser did not answer: %s", exc)
+        log.warning("dashboard socket: viser did not answer (%s)", type(exc).__name__)
+        log.debug("dashboard socket: viser did not answer: %s", exc)  # names its private port
         await ws.close(code=1011)
         return
     await ws.accept(subprotocol=upstream.subprotocol)
