@@ -26,9 +26,17 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from pydantic import BaseModel
 
 from server.dashboard.gate import PROXY_HEADER
-from server.messages import TaskStatus
+from server.messages import (
+    LayerBody,
+    MessageError,
+    ScaleBody,
+    StartBody,
+    TaskStatus,
+    check_field,
+)
 from server.session import MAX_SCALE, MIN_SCALE, SessionError
 from server.text import printable
 from server.worker import OBSERVER_NICE, Worker
@@ -48,6 +56,22 @@ CAMERA_HZ = 2.0
 CAMERA_THUMB_WIDTH = 240
 IDLE_HZ = 2.0
 CONFIRM_S = 5.0  # Home / Recover: the second press must come within this [s]
+
+
+def _quiet_private_port() -> None:
+    """viser's socket server (logger websockets.server) logs "server listening on
+    127.0.0.1:<port>" at INFO: its records go to debug, so the private port is never told."""
+    logger = logging.getLogger("websockets.server")
+    if not any(isinstance(f, _AtDebug) for f in logger.filters):
+        logger.addFilter(_AtDebug())
+
+
+class _AtDebug(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.levelno <= logging.INFO:
+            record.levelno, record.levelname = logging.DEBUG, "DEBUG"
+            return logging.getLogger(record.name).isEnabledFor(logging.DEBUG)
+        return True
 
 
 def _md(text: object) -> str:
@@ -86,6 +110,10 @@ class Dashboard:
         self.proxy_secret = secrets.token_urlsafe(24)  # the relay's pass to viser's port
         self.admitted: set[int] = set()  # viser client ids that came through the relay
         self.refused = 0
+        self.dropped = 0  # messages of clients that were not admitted, dropped undispatched
+        self.events_refused = 0  # GUI values refused by the rules of server/messages.py
+        # GUI input uuid → the body and field of server/messages.py its value must fit.
+        self._event_rules: dict[str, tuple[type[BaseModel], str, str]] = {}
         self.rate_hz = min(rate_hz, 30.0)
         self.server: viser.ViserServer | None = None
         self.scene: RobotScene | None = None
@@ -108,8 +136,9 @@ class Dashboard:
 
         from server.dashboard.scene import RobotScene
 
-        # viser prints its own URL box: that port is private (browsers use /dashboard/), so the
-        # box goes nowhere.
+        # viser prints its own URL box and its socket server logs where it listens: that port is
+        # private (browsers use /dashboard/), so the box goes nowhere and the log line to debug.
+        _quiet_private_port()
         with contextlib.redirect_stdout(io.StringIO()):
             self.server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
         self.port = self.server.get_port()
@@ -132,21 +161,43 @@ class Dashboard:
             self.server = None
 
     def _gate_viser_port(self, server: viser.ViserServer) -> None:
-        """Close every connection to viser's port that lacks the relay's secret header.
+        """viser's port is no door: a connection without the relay's secret header is closed,
+        and no message of it is ever dispatched.
 
-        viser runs its connect callbacks before it reads the first message from the socket, so a
-        refused client never gets a message in. This reaches into viser's socket server
-        (`_websock_server`, `_live_connections`, viser 1.x); if that is gone the dashboard does
-        not start rather than run without the gate.
+        viser runs its connect callbacks before it reads the first message from the socket, but
+        messages that arrive before the close are still read after it: so every message passes
+        the gate (`_handle_incoming_message`, server-wide and the refused connection's own) and
+        one from a client that was not admitted is dropped, before any handle changes, anything
+        is broadcast or the client counts as a view. An admitted client's GUI values must fit
+        the field of server/messages.py their input stands for (`_event_rules`). This reaches
+        into viser's socket server (`_websock_server`, `_live_connections`,
+        `_handle_incoming_message`, viser 1.x); if that is gone the dashboard does not start
+        rather than run without the gate.
         """
+        from viser import _messages as vm
+
         infra = getattr(server, "_websock_server", None)
         live = getattr(infra, "_live_connections", None)
-        if infra is None or not isinstance(live, dict):
+        dispatch = getattr(infra, "_handle_incoming_message", None)
+        if infra is None or not isinstance(live, dict) or dispatch is None:
             server.stop()
             raise RuntimeError(
                 "this viser version hides its socket server: the dashboard cannot be gated; "
                 "install viser 1.1 (pyproject.toml) or run with --no-dashboard"
             )
+
+        async def gated(client_id: int, message: Any) -> None:
+            if client_id not in self.admitted:
+                self.dropped += 1
+                return
+            if isinstance(message, vm.GuiUpdateMessage) and not self._event_fits(message):
+                return
+            await dispatch(client_id, message)
+
+        async def drop(_client_id: int, _message: Any) -> None:
+            self.dropped += 1
+
+        infra._handle_incoming_message = gated
 
         async def admit(conn: Any) -> None:
             connection = live.get(conn.client_id)
@@ -155,6 +206,7 @@ class Dashboard:
             if hmac.compare_digest(given.encode(), self.proxy_secret.encode()):
                 self.admitted.add(conn.client_id)
                 return
+            conn._handle_incoming_message = drop  # its per-connection handlers (the camera)
             self.refused += 1
             log.warning("dashboard: refused a connection to viser's port (not through /dashboard)")
             if connection is not None:
@@ -165,6 +217,29 @@ class Dashboard:
 
         infra.on_client_connect(admit)
         infra.on_client_disconnect(forget)
+
+    def _event_fits(self, message: Any) -> bool:
+        """An admitted client's value for one of our inputs, checked by the rule of every door
+        (server/messages.py) before viser casts it (viser would make "no" a True checkbox)."""
+        rule = self._event_rules.get(message.uuid)
+        if rule is None:
+            return True
+        model, field, kind = rule
+        updates = message.updates
+        try:
+            if set(updates) != {"value"}:
+                raise MessageError("bad_value", f"{kind}: only its value can be changed")
+            value = updates["value"]
+            if not (field == "task" and value == ""):  # an emptied box: Record says why
+                check_field(model, field, value, kind)
+        except MessageError as exc:
+            self.events_refused += 1
+            log.info("dashboard: refused a %s value: %s", kind, exc.message)
+            self.message = f"{kind}: {exc.message}"
+            if "message" in self._gui:
+                self._gui["message"].content = self.message
+            return False
+        return True
 
     @property
     def url(self) -> str:
@@ -184,7 +259,10 @@ class Dashboard:
         }
 
     def clients(self) -> int:
-        return len(self.server.get_clients()) if self.server is not None else 0
+        """Browsers watching through the relay (a client of viser's own port is never one)."""
+        if self.server is None:
+            return 0
+        return sum(1 for cid in self.server.get_clients() if cid in self.admitted)
 
     def set_layer_visible(self, layer: str, visible: bool) -> None:
         """Show or hide "robot", "hands", "targets" (the GUI checkboxes; tests compare shots)."""
@@ -210,6 +288,7 @@ class Dashboard:
         except Exception as exc:  # a dashboard button must never take the server down
             log.exception("dashboard action %s failed", what)
             self.message = f"{what} failed: {exc}"
+        self.runtime.status_changed()
         if "message" in self._gui:
             self._gui["message"].content = self.message
         return self.message
@@ -264,7 +343,7 @@ class Dashboard:
         if rec is None:
             self.message = "recording not available on this server"
             return self.message
-        return self._act(f"record '{task}'", lambda: rec.start(task))
+        return self._act(f"record '{printable(task)}'", lambda: rec.start(task))
 
     def stop_recording(self, keep: bool) -> str:
         rec = self.recorder
@@ -374,6 +453,15 @@ class Dashboard:
             box.on_update(self._layer_toggle(name, box))
         g["scale"] = scale
         g["task"] = task
+        g["layers"] = layers
+        self._event_rules = {
+            task._impl.uuid: (StartBody, "task", "task"),
+            scale._impl.uuid: (ScaleBody, "scale", "scale"),
+            **{
+                box._impl.uuid: (LayerBody, "visible", f"show {name}")
+                for name, box in layers.items()
+            },
+        }
         g["buttons"] = {name: handle for handle, name in bound}
 
     def _runner(self, name: str) -> Callable[[Any], None]:
