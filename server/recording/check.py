@@ -27,7 +27,7 @@ from server.recording.files import (
     regular_file,
     template_path,
 )
-from server.recording.layout import INFO_PATH, STAGING_DIR, STATS_PATH
+from server.recording.layout import INFO_PATH, ORPHANS_DIR, STAGING_DIR, STATS_PATH
 from server.recording.video import frame_times
 
 PTS_TOLERANCE_S = 1e-4
@@ -202,11 +202,50 @@ def _check_dataset(root: Path, *, progress: bool) -> list[str]:
             bar.step()
     if bar:
         bar.close()
+    problems += _uncounted_files(root, info, episodes, vkeys)
+    orphans = root / ORPHANS_DIR
+    if orphans.is_dir() and not orphans.is_symlink():
+        for entry in sorted(orphans.iterdir()):
+            problems.append(
+                f"{ORPHANS_DIR}/{entry.name}: an episode set aside when its commit failed "
+                f"(why: {ORPHANS_DIR}/{entry.name}/error.txt); it is not part of the dataset: "
+                "keep it elsewhere or delete it"
+            )
     staging = root / STAGING_DIR
     if staging.is_symlink():
         problems.append(f"{STAGING_DIR} is a symlink (xrteach never makes one): remove it")
     elif staging.is_dir() and any(staging.iterdir()):
         problems.append(f"{STAGING_DIR}/ holds an episode being recorded or cut by a crash")
+    return problems
+
+
+def _uncounted_files(
+    root: Path, info: dict[str, Any], episodes: list[dict[str, Any]], vkeys: list[str]
+) -> list[str]:
+    """Data and video files no episode of meta/episodes (nor info.json's count) refers to: what
+    a commit that failed and was not undone left behind (a writer other than xrteach's, or an
+    older xrteach). A reader skips them; the next episode of that index would overwrite them."""
+    counted: set[Path] = set()
+    for row in episodes:
+        try:
+            counted.add(data_file(root, info, row))
+            counted.update(video_file(root, info, row, key) for key in vkeys)
+        except (DatasetError, KeyError):
+            continue  # reported with its episode
+    found = sorted((root / "data").rglob("*.parquet")) if (root / "data").is_dir() else []
+    if (root / "videos").is_dir():
+        found += sorted((root / "videos").rglob("*.mp4"))
+    problems = []
+    for path in found:
+        if path in counted:
+            continue
+        rel = path.relative_to(root)
+        problems.append(
+            f"{rel} is not counted by {INFO_PATH} ({len(episodes)} episodes): left by a commit "
+            f"that failed; move it out of the dataset: "
+            f"mkdir -p {root / ORPHANS_DIR} && "
+            f"mv {path} {root / ORPHANS_DIR / rel.as_posix().replace('/', '_')}"
+        )
     return problems
 
 

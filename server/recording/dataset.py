@@ -6,15 +6,20 @@ staging folder behind, so the next open finishes or redoes the commit):
   2. meta/tasks.parquet (when the task is new), meta/episodes parquet (the source of truth),
   3. meta/stats.json, then meta/info.json last,
   4. the staging folder removed.
+A commit that fails (a full disk, an unwritable file) is undone: the files it moved are moved
+back, a task it added and a row it wrote are taken back, and the recorder sets the staged episode
+aside in `.orphans/` (`set_aside`), reported in its error and by `xrteach episodes check`.
 """
 
 from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import re
 import shutil
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -46,6 +51,7 @@ from server.recording.layout import (
     DATA_PATH,
     EPISODES_PATH,
     INFO_PATH,
+    ORPHANS_DIR,
     STAGING_DIR,
     STATS_PATH,
     TASKS_PATH,
@@ -248,7 +254,6 @@ class Dataset:
             shutil.rmtree(folder, ignore_errors=True)
             return None
         n = len(table) if limit is None else min(limit, len(table))
-        vkeys = video_keys(self.features)
         if n == 0:
             shutil.rmtree(folder, ignore_errors=True)
             return None
@@ -264,8 +269,26 @@ class Dataset:
             if task in self._tasks:
                 task_index = self._tasks[task]
             from_index = self.total_frames
+        placed: list[tuple[Path, Path]] = []  # (staged, final): moved back if the commit fails
+        try:
+            return self._place(folder, table, index, task, task_index, from_index, placed)
+        except BaseException:
+            self._undo(placed)
+            raise
+
+    def _place(
+        self,
+        folder: Path,
+        table: pa.Table,
+        index: int,
+        task: str,
+        task_index: int,
+        from_index: int,
+        placed: list[tuple[Path, Path]],
+    ) -> CommittedEpisode:
+        n = len(table)
+        vkeys = video_keys(self.features)
         # 1. data and videos
-        final_data = data_path(self.root, index)
         staged_data = folder / "data.parquet"
         pq.write_table(table, staged_data, row_group_size=max(n, 1))
         for key in vkeys:
@@ -273,9 +296,12 @@ class Dataset:
             copied = copy_first_frames(video_staging_path(folder, key), out, n)
             if copied != n:
                 raise RuntimeError(f"{key}: staged video has {copied} frames, data has {n}")
-        move_into_place(staged_data, final_data)
-        for key in vkeys:
-            move_into_place(folder / f"{key}.final.mp4", video_path(self.root, key, index))
+        moves = [(staged_data, data_path(self.root, index))] + [
+            (folder / f"{key}.final.mp4", video_path(self.root, key, index)) for key in vkeys
+        ]
+        for staged, final in moves:
+            move_into_place(staged, final)
+            placed.append((staged, final))
         # 2. metadata
         ep_stats = self._episode_stats(table, folder, n)
         c, f = chunk_file(index)
@@ -293,15 +319,20 @@ class Dataset:
         row["meta/episodes/file_index"] = 0
         row.update(stats_columns(ep_stats))
         with self._lock:
-            if task not in self._tasks:
-                self._tasks[task] = task_index
-                self._write_tasks()
-            self._episodes.append(row)
+            new_task = task not in self._tasks
             try:
+                if new_task:
+                    self._tasks[task] = task_index
+                    self._write_tasks()
+                self._episodes.append(row)
                 self._write_episodes()
                 self._write_summary()
-            except Exception:
-                self._episodes.pop()
+            except BaseException:  # the tables and files as they were before this episode
+                if self._episodes and self._episodes[-1] is row:
+                    self._episodes.pop()
+                if new_task:
+                    self._tasks.pop(task, None)
+                self._rewrite_tables(new_task)
                 raise
         shutil.rmtree(folder, ignore_errors=True)
         with contextlib.suppress(OSError):
@@ -314,6 +345,43 @@ class Dataset:
             cameras=[k.removeprefix("observation.images.") for k in vkeys],
             success=success,
         )
+
+    def _undo(self, placed: list[tuple[Path, Path]]) -> None:
+        """Move what a failed commit put into data/ and videos/ back to its staging folder."""
+        for staged, final in reversed(placed):
+            try:
+                os.replace(final, staged)
+            except OSError as exc:
+                log.error("could not move %s back: %s", final, exc.strerror or exc)
+
+    def _rewrite_tables(self, tasks_too: bool) -> None:
+        """After a failed commit: the episodes (and tasks) tables and info.json as the committed
+        episodes have them (best effort: what cannot be written is logged; the check finds it)."""
+        writes = [self._write_episodes, self._write_summary] if self._episodes else []
+        if tasks_too and self._tasks:
+            writes.insert(0, self._write_tasks)
+        elif tasks_too:
+            writes.insert(0, lambda: (self.root / TASKS_PATH).unlink(missing_ok=True))
+        if not self._episodes:
+            writes.append(lambda: (self.root / EPISODES_PATH).unlink(missing_ok=True))
+        for write in writes:
+            try:
+                write()
+            except Exception as exc:
+                log.error("undoing a failed commit in %s: %s", self.root, exc)
+
+    def set_aside(self, folder: Path, why: str) -> Path:
+        """Move a staged episode whose commit failed to `.orphans/` with `error.txt`: kept, out of
+        the dataset, never committed or removed by a later start (docs/recording.md)."""
+        orphans = self.root / ORPHANS_DIR
+        orphans.mkdir(parents=True, exist_ok=True)
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        target = orphans / f"{folder.name}-{stamp}"
+        os.replace(folder, target)
+        (target / "error.txt").write_text(why + "\n")
+        with contextlib.suppress(OSError):
+            folder.parent.rmdir()  # .staging, when empty
+        return target
 
     def _episode_stats(self, table: pa.Table, folder: Path, n: int) -> dict[str, st.Stats]:
         out: dict[str, st.Stats] = {}
@@ -438,12 +506,13 @@ class Dataset:
                 committed = self._commit_staged(folder, limit=n)
             except Exception as exc:  # never let one damaged episode stop the server
                 log.exception("recovering episode %d failed", index)
-                lines.append(
-                    self._removed(
-                        folder,
-                        f"episode {index} was cut by a crash and could not be recovered ({exc})",
-                    )
-                )
+                why = f"episode {index} was cut by a crash and could not be recovered ({exc})"
+                try:
+                    aside = self.set_aside(folder, why)
+                except OSError:
+                    lines.append(self._removed(folder, why))
+                    continue
+                lines.append(f"{why}: set aside in {aside.relative_to(self.root)}")
                 continue
             assert committed is not None
             lines.append(

@@ -18,6 +18,7 @@ EPISODES_PATH = "meta/episodes/chunk-000/file-000.parquet"
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
 STAGING_DIR = ".staging"  # episodes being recorded (or left behind by a crash)
+ORPHANS_DIR = ".orphans"  # episodes whose commit failed, set aside (not part of the dataset)
 
 
 def chunk_file(episode_index: int) -> tuple[int, int]:

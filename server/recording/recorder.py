@@ -25,6 +25,7 @@ from robots.spec import RobotSpec
 from server.cameras.base import Camera
 from server.control import ReceivedFrame, SnapshotSource
 from server.inputs import SOURCES, controller_section
+from server.messages import MAX_TASK_BYTES
 from server.recording.dataset import CommittedEpisode, Dataset, DatasetMismatch
 from server.recording.episode import EpisodeWriter
 from server.recording.features import (
@@ -37,12 +38,11 @@ from server.recording.features import (
 )
 from server.session import SessionControls, SessionError
 from server.slots import LatestSlot
-from server.text import control_character, printable
+from server.text import TextError, client_text, printable
 from server.worker import OBSERVER_NICE, Worker
 
 log = logging.getLogger(__name__)
 
-MAX_TASK_CHARS = 500
 SUCCESS_TAIL_NS = 500_000_000  # recorded after the task's success check first passes
 # An episode's first sample waits (at most this long) for a fresh frame of every camera: a sim
 # camera renders only when read (server/cameras/sim.py), so its first frame comes a render
@@ -141,20 +141,10 @@ class Recorder:
         return self._writer is not None
 
     def start(self, task: str) -> dict[str, Any]:
-        task = task.strip() if isinstance(task, str) else ""
-        if not task:
-            raise RecordingError("bad_task", "the task must be a non-empty string", 422)
-        if len(task) > MAX_TASK_CHARS:
-            raise RecordingError(
-                "bad_task", f"the task is at most {MAX_TASK_CHARS} characters", 422
-            )
-        bad = control_character(task)
-        if bad is not None:
-            raise RecordingError(
-                "bad_task",
-                f"the task may not contain control characters ({bad}): one line of plain text",
-                422,
-            )
+        try:  # the rule of every door (REST and the socket check it first, with these words)
+            task = client_text(task, "task", max_bytes=MAX_TASK_BYTES).strip()
+        except TextError as exc:
+            raise RecordingError("bad_task", exc.message, 422) from None
         with self._lock:
             if self._writer is not None:
                 raise RecordingError(
@@ -188,7 +178,7 @@ class Recorder:
                 "recorder", functools.partial(self._run, writer), join_timeout_s=10.0
             )
             self._worker.start()
-            log.info("recording episode %d: %r", writer.episode_index, task)
+            log.info("recording episode %d: %s", writer.episode_index, printable(task))
             return self.summary()
 
     def stop(self, keep: bool = True) -> dict[str, Any]:
@@ -217,10 +207,8 @@ class Recorder:
             try:
                 committed = self.dataset.commit(writer)
             except Exception as exc:
-                self.error = f"could not save episode {writer.episode_index}: {exc}"
                 log.exception("committing episode %d failed", writer.episode_index)
-                writer.discard()
-                raise RecordingError("commit_failed", self.error, 500) from exc
+                raise RecordingError("commit_failed", self._set_aside(writer, exc), 500) from exc
             commit_s = time.perf_counter() - t0
             if committed is None:
                 return {"kept": False, "episode": None, "frames": 0, "dropped": self.dropped}
@@ -242,6 +230,27 @@ class Recorder:
                 "dropped": self.dropped,
                 "commit_s": round(commit_s, 4),
             }
+
+    def _set_aside(self, writer: EpisodeWriter, exc: Exception) -> str:
+        """A commit failed (and was undone): keep what was recorded out of the dataset, in
+        `.orphans/`; the error says where (docs/recording.md, "When a commit fails")."""
+        assert self.dataset is not None
+        what = f"could not save episode {writer.episode_index}: {exc}"
+        try:
+            aside = self.dataset.set_aside(writer.folder, what)
+        except OSError as err:  # nowhere to put it: it goes, and the error says so
+            log.error("could not set episode %d aside: %s", writer.episode_index, err)
+            writer.discard()
+            self.error = f"{what}; it could not be set aside ({err.strerror or err}): it is lost"
+            return self.error
+        where = aside.relative_to(self.root)
+        self.error = (
+            f"{what}; what was recorded is kept in {where} inside the dataset folder (not part "
+            f"of the dataset: `xrteach episodes check {self.root}` lists it; see "
+            "docs/recording.md)"
+        )
+        log.error("episode %d set aside in %s", writer.episode_index, aside)
+        return self.error
 
     def summary(self) -> dict[str, Any]:
         """Cheap: safe to call from the event loop at any rate."""
