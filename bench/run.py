@@ -33,6 +33,7 @@ SUITES = [
     "bench.bench_franka",
     "bench.bench_libero",
     "bench.bench_load",
+    "bench.bench_status",
 ]
 RESULTS = REPO / "bench" / "results.json"
 DOC = REPO / "docs" / "benchmarks.md"
@@ -483,6 +484,20 @@ def _load_rows(r: dict[str, Any]) -> list[str]:
     return rows
 
 
+def _status_rows(r: dict[str, Any]) -> list[str]:
+    rows = [
+        "| idle sockets | GET /api/status p50 / p99 / max | over 100 ms | status builds |",
+        "|---|---|---|---|",
+    ]
+    for row in r.values():
+        s = row["status_ms"]
+        rows.append(
+            f"| {row['sockets']} | {s['p50']} / {s['p99']} / {s['max']} ms | "
+            f"{row['over_100_ms']} of {row['requests']} | {row['builds_per_s']} /s |"
+        )
+    return rows
+
+
 SECTIONS = {
     "setups": ("Robot setups and dexterous retargeting", _setups_rows),
     "recording": ("Recording (LeRobot v3)", _recording_rows),
@@ -492,6 +507,7 @@ SECTIONS = {
     "franka": ("Franka FR3 through franky, against franky-sim", _franka_rows),
     "libero": ("LIBERO worker (the paper's three tasks, 20 Hz)", _libero_rows),
     "load": ("Full load: control deadlines while the server is watched (issue 16)", _load_rows),
+    "status": ("Many watchers cost one status: /api/status with idle sockets", _status_rows),
 }
 
 
