@@ -24,7 +24,7 @@ from server.config import Settings
 from server.dashboard.gate import dashboard_socket
 from server.dashboard.gate import router as dashboard_router
 from server.hardening import RequestLimits, SecurityHeaders
-from server.messages import FIELD_ERRORS, refusal
+from server.messages import FIELD_ERRORS, EstopBody, refusal
 from server.recording.routes import router as recording_router
 from server.runtime import Runtime
 from server.session import SessionError
@@ -189,16 +189,21 @@ def create_app(
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
         kind = request.url.path.removeprefix("/api/").replace("/", "_")
+        # An e-stop is never refused for its body: it stops first, then says what was wrong.
+        stopped = ""
+        if request.url.path == "/api/estop":
+            runtime.session.estop(EstopBody().reason)
+            stopped = "the robot is e-stopped (with the default reason); "
         for err in exc.errors():  # a field of server/messages.py: the socket's code and words
             loc = tuple(err.get("loc", ()))
             if len(loc) >= 2 and loc[0] == "body" and loc[1] in FIELD_ERRORS:
                 refused = refusal(kind, {**err, "loc": loc[1:]})
-                return _error(422, refused.code, refused.message)
+                return _error(422, refused.code, stopped + refused.message)
         parts = []
         for err in exc.errors():
             where = ".".join(str(p) for p in err.get("loc", ()) if p != "body") or "body"
             parts.append(f"{where}: {err.get('msg', 'invalid')}")
-        return _error(422, "bad_request", "; ".join(parts) or "invalid request body")
+        return _error(422, "bad_request", stopped + ("; ".join(parts) or "invalid request body"))
 
     @app.exception_handler(Exception)
     async def unexpected_error(request: Request, exc: Exception) -> JSONResponse:

@@ -90,10 +90,17 @@ def test_a_bad_task_gets_the_same_422_on_rest_and_the_socket_and_nothing_starts(
     assert not server.status()["recording"]["active"]
 
 
-def test_a_bad_estop_reason_is_refused_and_a_good_one_is_kept(server: RunningServer) -> None:
+def test_a_bad_estop_reason_is_refused_but_the_robot_stops(server: RunningServer) -> None:
+    server.post("/api/estop/clear")
     r = server.post("/api/estop", {"reason": "stop\x9b[2J"})
     assert r.status_code == 422 and r.json()["error"]["code"] == "bad_text", r.text
-    assert server.status()["teleop"]["state"] != "estopped"
+    assert r.json()["error"]["message"].startswith("the robot is e-stopped")
+    status = server.status()["teleop"]
+    assert status["state"] == "estopped" and "\x9b" not in status["reason"]
+    server.post("/api/estop/clear")
+    r = _post(server, "/api/estop", {"reason": 5})
+    assert r.status_code == 422 and server.status()["teleop"]["state"] == "estopped"
+    server.post("/api/estop/clear")
     r = server.post("/api/estop", {"reason": "bumped the table"})
     assert r.status_code == 200 and r.json()["reason"].endswith("bumped the table")
     server.post("/api/estop/clear")
