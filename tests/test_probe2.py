@@ -296,7 +296,7 @@ class _InProcess:
             f"http://127.0.0.1:{self.port}{path}",
             content=json.dumps(body),
             headers={"Authorization": f"Bearer {self.token}", "Content-Type": "application/json"},
-            timeout=10,
+            timeout=60,  # a commit on a loaded machine
         )
 
 
@@ -449,7 +449,9 @@ def test_dashboard_events_follow_the_same_rules(
     refused = dash.events_refused
     with _viser_socket(dash_app, relay=True) as ws:
         _viser_send(ws, _camera(), _update(handle, value))
-        _drain(ws, 0.8)
+        deadline = time.monotonic() + 10
+        while dash.events_refused == refused and time.monotonic() < deadline:
+            _drain(ws, 0.2)
         said = dash.message
         if which == "task":
             _viser_send(ws, _update(g["buttons"]["record"], True))
