@@ -256,6 +256,11 @@ def serve(args: argparse.Namespace) -> int:
         port=settings.port,
         log_level=settings.log_level,
         ws_max_size=2 * 1024 * 1024,
+        # No permessage-deflate: it compressed every socket's 10 Hz status (the same text for
+        # all) once per socket. With 100 idle sockets, /api/status p50 / p99 were 131 / 2398 ms
+        # with it and 43 / 322 ms without (bench_status on the shared 2-core host, load average
+        # 22 and 14: noisy). viser's own server turns it off too ("too slow").
+        ws_per_message_deflate=False,
         ws_ping_interval=5.0,
         ws_ping_timeout=10.0,
         lifespan="on",
