@@ -13,7 +13,7 @@ import numpy as np
 from retarget.transforms import mat_to_quat
 from robots.menagerie import load_spec
 from robots.scene_parts import add_cube, add_scene_camera, add_table
-from robots.scene_tasks import SceneTask, cube_flipped, pinched_up
+from robots.scene_tasks import ObjectStart, SceneTask, cube_flipped, pinched_up
 from robots.spec import ArmSpec, HandSpec, RobotSpec
 
 MENAGERIE_NAME = "wonik_allegro"
@@ -243,6 +243,13 @@ def kinematic_model() -> mujoco.MjModel:
     return _floating_spec(scene=False).compile()
 
 
+# Where a seeded reset puts the cube and the peg (both tasks; docs/robots.md): the cube 8 × 8 cm
+# round (0.6, -0.18), turned up to 15° either way (a push still tips it over an edge, not a
+# corner); the peg 6 × 6 cm round (0.7, 0.25), its pinch still inside the workspace.
+STARTS = (
+    ObjectStart("cube", dx=(-0.04, 0.04), dy=(-0.04, 0.04), yaw=(-15.0, 15.0)),
+    ObjectStart("peg", dx=(-0.03, 0.03), dy=(-0.03, 0.03)),
+)
 # The setup's tasks (status, recording; `--task`, the first is the default).
 PEG_LIFT = 0.05  # [m] the peg held this far above where it stood counts as lifted
 TASKS = (
@@ -251,6 +258,7 @@ TASKS = (
         language="flip the cube onto another face",
         check=cube_flipped(),
         objects=("cube", "peg"),
+        starts=STARTS,
     ),
     SceneTask(
         name="allegro/peg_lift",
@@ -262,6 +270,7 @@ TASKS = (
             lift=PEG_LIFT,
         ),
         objects=("peg", "cube"),
+        starts=STARTS,
     ),
 )
 

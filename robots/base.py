@@ -69,8 +69,9 @@ class SimAccess(Protocol):
         """A copy of the whole `qpos` of `model` (renderers run their own kinematics on it)."""
         ...
 
-    def reset(self) -> None:
-        """Teleport robot and objects home at once (a simulation only: on hardware, `home`)."""
+    def reset(self, seed: int | None = None) -> None:
+        """Teleport the robot home and the task's objects to the start `seed` draws (None: the
+        next seed) at once (a simulation only: on hardware, `home`)."""
 
 
 class RobotInfo(Protocol):

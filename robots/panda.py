@@ -7,7 +7,7 @@ import numpy as np
 
 from robots.menagerie import load_spec
 from robots.scene_parts import add_bowl, add_cube, add_scene_camera, add_table
-from robots.scene_tasks import SceneTask, cube_in_bowl
+from robots.scene_tasks import ObjectStart, SceneTask, cube_in_bowl
 from robots.spec import ArmSpec, RobotSpec
 
 MENAGERIE_NAME = "franka_emika_panda"
@@ -62,6 +62,12 @@ TASKS = (
         language="put the cube in the bowl",
         check=cube_in_bowl(),
         objects=("cube", "bowl"),
+        # The cube 12 × 12 cm round (0.55, -0.1), any yaw (a cube repeats every 90°); the bowl
+        # 10 × 10 cm round (0.55, 0.2): at least 19 cm apart, centre to centre.
+        starts=(
+            ObjectStart("cube", dx=(-0.06, 0.06), dy=(-0.06, 0.06), yaw=(-45.0, 45.0)),
+            ObjectStart("bowl", dx=(-0.05, 0.05), dy=(-0.05, 0.05)),
+        ),
     ),
 )
 

@@ -28,7 +28,7 @@ class Setup:
     # None where no MuJoCo scene of ours stands behind the setup (libero: its simulation is
     # the worker, a driver): the first driver is then the default backend. Called with no
     # argument it builds the scene with its default task; a setup with `tasks` also takes
-    # `task=` one of them.
+    # `task=` one of them and `seed=` its first start (robots/scene_tasks.py).
     make_sim: Callable[..., MujocoSim] | None
     drivers: Mapping[str, DriverFactory] = field(default_factory=dict)
     # Extra lines `xrteach robots` prints under the setup (libero: its suites and tasks).
@@ -67,11 +67,12 @@ class Setup:
                 return t
         raise UnknownTask(self.spec.setup, text, tuple(t.name for t in self.tasks))
 
-    def sim_for(self, task: str = "") -> MujocoSim:
-        """Our simulation of the setup with the task `--task task` names (raises UnknownTask)."""
+    def sim_for(self, task: str = "", seed: int = 0) -> MujocoSim:
+        """Our simulation of the setup with the task `--task task` names (raises UnknownTask),
+        its objects placed from `seed`."""
         assert self.make_sim is not None
         chosen = self.task(task)
-        return self.make_sim() if chosen is None else self.make_sim(task=chosen)
+        return self.make_sim() if chosen is None else self.make_sim(task=chosen, seed=seed)
 
     def task_lines(self) -> list[str]:
         """Lines for `xrteach robots`: the setup's tasks, the default first."""
@@ -136,12 +137,12 @@ def _franka_hand() -> dict[str, GripperDriver]:
     return {"right": driver}
 
 
-def _panda_sim(task: SceneTask | None = None) -> MujocoSim:
+def _panda_sim(task: SceneTask | None = None, seed: int = 0) -> MujocoSim:
     from robots import panda
     from robots.sim import MujocoSim
 
     scene = panda.build_scene()
-    return MujocoSim(panda.SPEC, scene, _franka_hand(), task=task or panda.TASKS[0])
+    return MujocoSim(panda.SPEC, scene, _franka_hand(), task=task or panda.TASKS[0], seed=seed)
 
 
 def _fr3_sim() -> MujocoSim:
@@ -165,11 +166,13 @@ def _kinova_allegro_sim() -> MujocoSim:
     return MujocoSim(arm_hand.KINOVA_SPEC, arm_hand.kinova_scene(), {})
 
 
-def _allegro_sim(task: SceneTask | None = None) -> MujocoSim:
+def _allegro_sim(task: SceneTask | None = None, seed: int = 0) -> MujocoSim:
     from robots import allegro
     from robots.sim import MujocoSim
 
-    return MujocoSim(allegro.SPEC, allegro.build_scene(), {}, task=task or allegro.TASKS[0])
+    return MujocoSim(
+        allegro.SPEC, allegro.build_scene(), {}, task=task or allegro.TASKS[0], seed=seed
+    )
 
 
 def _xarm_gripper(prefix: str) -> GripperDriver:
@@ -191,12 +194,12 @@ def _xarm7_sim() -> MujocoSim:
     return MujocoSim(xarm7.SPEC, xarm7.build_scene(), {"right": _xarm_gripper("")})
 
 
-def _xarm_bimanual_sim(task: SceneTask | None = None) -> MujocoSim:
+def _xarm_bimanual_sim(task: SceneTask | None = None, seed: int = 0) -> MujocoSim:
     from robots import xarm_bimanual as xb
     from robots.sim import MujocoSim
 
     grippers = {side: _xarm_gripper(f"{side}/") for side in ("left", "right")}
-    return MujocoSim(xb.SPEC, xb.build_scene(), grippers, task=task or xb.TASKS[0])
+    return MujocoSim(xb.SPEC, xb.build_scene(), grippers, task=task or xb.TASKS[0], seed=seed)
 
 
 def _xarm7_driver(request: DriverRequest) -> Robot:

@@ -17,11 +17,42 @@ Check = Callable[[mujoco.MjModel, mujoco.MjData], bool]
 
 
 @dataclass(frozen=True)
+class ObjectStart:
+    """Where a free body may start: offsets from its place in the scene, drawn uniformly.
+
+    `dx`, `dy` [m] in the world frame, `yaw` [deg] about world z; the height stays the scene's
+    (the checks measure lifts and resting heights from it)."""
+
+    body: str
+    dx: tuple[float, float] = (0.0, 0.0)
+    dy: tuple[float, float] = (0.0, 0.0)
+    yaw: tuple[float, float] = (0.0, 0.0)
+
+
+@dataclass(frozen=True)
 class SceneTask:
     name: str  # "panda/cube_in_bowl"
     language: str  # the instruction, the dataset's task
     check: Check
     objects: tuple[str, ...] = ()  # bodies whose poses `RobotState.task.objects` reports
+    # How a seeded reset places the objects (docs/robots.md lists them per task); ranges of
+    # different bodies are disjoint by construction, so no draw makes two objects overlap.
+    starts: tuple[ObjectStart, ...] = ()
+
+
+def place_objects(model: mujoco.MjModel, data: mujoco.MjData, task: SceneTask, seed: int) -> None:
+    """Put `task`'s objects where `seed` draws them (on `data`, after `mj_resetData`): same seed,
+    same start. The draws are made in the order of `task.starts`, three per body."""
+    rng = np.random.default_rng(seed)
+    for start in task.starts:
+        dx, dy = rng.uniform(*start.dx), rng.uniform(*start.dy)
+        yaw = np.radians(rng.uniform(*start.yaw))
+        adr = int(model.jnt_qposadr[model.body_jntadr[model.body(start.body).id]])
+        data.qpos[adr : adr + 3] = model.qpos0[adr : adr + 3] + [dx, dy, 0.0]
+        turn = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+        q = np.empty(4)
+        mujoco.mju_mulQuat(q, turn, model.qpos0[adr + 3 : adr + 7])
+        data.qpos[adr + 3 : adr + 7] = q
 
 
 def cube_in_bowl(

@@ -13,7 +13,7 @@ import numpy as np
 
 from robots.base import RobotHealth, SimAccess
 from robots.realtime import start_thread
-from robots.scene_tasks import SceneTask, touching_names
+from robots.scene_tasks import SceneTask, place_objects, touching_names
 from robots.spec import EndEffectorPose, RobotCommand, RobotSpec, RobotState, TaskState
 
 log = logging.getLogger(__name__)
@@ -49,6 +49,7 @@ class MujocoSim:
         *,
         realtime: bool = True,
         task: SceneTask | None = None,
+        seed: int = 0,
     ) -> None:
         self.spec = spec
         self.model = model
@@ -56,6 +57,9 @@ class MujocoSim:
         # The scene's task and its success check (robots/scene_tasks.py), per episode.
         self.task = task
         self._episode = 0
+        # The seed the task's objects were placed from this episode; a reset without one takes
+        # the next (so a fresh server at `--seed S` starts S, S+1, … like LIBERO's init states).
+        self.seed = seed
         self._success_time = -1.0  # sim time of the first pass this episode, −1 before
         self._realtime = realtime
         self._grippers = grippers
@@ -187,8 +191,10 @@ class MujocoSim:
             self._thread.join(timeout=2.0)
             self._thread = None
 
-    def reset(self) -> None:
+    def reset(self, seed: int | None = None) -> None:
+        """Robot home, the task's objects where `seed` places them (None: the next seed)."""
         with self._lock:
+            self.seed = self.seed + 1 if seed is None else seed
             self._home()
 
     def halt(self) -> None:
@@ -213,8 +219,11 @@ class MujocoSim:
         """Nothing to clear: the sim recovers from instability itself."""
 
     def _home(self) -> None:
-        """Home configuration, objects back in place, grippers open (caller holds the lock)."""
+        """Home configuration, objects where `self.seed` places them, grippers open (caller
+        holds the lock)."""
         mujoco.mj_resetData(self.model, self.data)  # also zeroes MuJoCo's warning counters
+        if self.task is not None:
+            place_objects(self.model, self.data, self.task, self.seed)
         self._episode += 1
         self._success_time = -1.0
         self._bad_warnings = 0
@@ -332,6 +341,7 @@ class MujocoSim:
             name=task.name,
             language=task.language,
             episode=self._episode,
+            seed=self.seed,
             step=round(d.time / dt),
             success=self._success_time >= 0,
             success_step=round(self._success_time / dt) if self._success_time >= 0 else -1,

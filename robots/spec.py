@@ -186,6 +186,9 @@ class TaskState:
     success: bool  # the task's success check passed in this episode (it stays True)
     success_step: int = -1  # the step it first passed, -1 before
     init_state: int = -1  # the benchmark init state the episode started from (LIBERO), else -1
+    # The seed the episode's start was drawn from (robots/scene_tasks.py `place_objects`;
+    # LIBERO: the init state is the seed modulo their count).
+    seed: int = 0
     # The action the backend applied at `step` (LIBERO: the 7-D OSC delta and gripper), if any.
     applied_action: Array | None = None
     # Poses of the scene's objects and fixtures [m, world frame]: for scripted operators.

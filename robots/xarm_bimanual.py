@@ -20,7 +20,7 @@ from robots.scene_parts import (
     add_scene_camera,
     add_table,
 )
-from robots.scene_tasks import SceneTask, handed_over
+from robots.scene_tasks import ObjectStart, SceneTask, handed_over
 from robots.spec import RobotSpec
 
 ARM_Y = 0.3  # [m] each base sits ±0.3 m from the centre line
@@ -112,6 +112,13 @@ TASKS = (
         language="hand the cube from the left arm to the right arm",
         check=handed_over("cube", giver="left/", taker="right/"),
         objects=("cube", "cube2", "bowl"),
+        # The cube 6 × 6 cm round (0.45, 0.2), turned up to 20° either way; the other cube and
+        # the bowl 4 × 4 cm round theirs.
+        starts=(
+            ObjectStart("cube", dx=(-0.03, 0.03), dy=(-0.03, 0.03), yaw=(-20.0, 20.0)),
+            ObjectStart("cube2", dx=(-0.02, 0.02), dy=(-0.02, 0.02), yaw=(-20.0, 20.0)),
+            ObjectStart("bowl", dx=(-0.02, 0.02), dy=(-0.02, 0.02)),
+        ),
     ),
 )
 

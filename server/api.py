@@ -10,6 +10,7 @@ from server.messages import (
     ConfirmBody,
     EstopBody,
     ScaleBody,
+    SimResetBody,
     StateReply,
     Status,
     TelemetryReply,
@@ -92,10 +93,13 @@ def estop_clear(request: Request) -> StateReply:
     return _reply(runtime)
 
 
-@router.post("/sim/reset", summary="Put the simulated robot and objects back home (pauses)")
-def sim_reset(request: Request) -> StateReply:
+@router.post(
+    "/sim/reset",
+    summary="Robot home, the task's objects at a seed's start (the next without one; pauses)",
+)
+def sim_reset(request: Request, body: SimResetBody | None = None) -> StateReply:
     runtime = _runtime(request)
-    runtime.reset_sim()
+    runtime.reset_sim((body or SimResetBody()).seed)
     return _reply(runtime)
 
 

@@ -85,6 +85,14 @@ class Settings(BaseSettings):
         "--robot libero SUITE/INDEX or its language; empty: the setup's default",
     )
     libero_task: str = Field("", description="older spelling of --task for --robot libero")
+    seed: int = Field(
+        0,
+        ge=0,
+        le=2**31 - 1,
+        strict=False,
+        description="the first episode's start: where the task's objects are placed (LIBERO: "
+        "which init state); each sim reset without a seed takes the next",
+    )
     host: str | None = Field(
         None, description="interface to bind; default all interfaces (localhost only with --http)"
     )

@@ -33,6 +33,8 @@ from pydantic.json_schema import GenerateJsonSchema
 
 from server.session import MAX_SCALE, MIN_SCALE
 
+SEED_MAX = 2**31 - 1  # the largest seed a reset takes (a JSON-safe int32; also `--seed`'s)
+
 __all__ = [
     "CLIENT_MESSAGE",
     "SERVER_MESSAGE",
@@ -337,10 +339,13 @@ class TaskStatus(Model):
     name: str
     language: str
     episode: int
+    # The seed the episode's start was drawn from (POST /api/sim/reset, `--seed`).
+    seed: int = 0
     step: int
     success: bool
     success_step: int
-    objects: dict[str, Vec]
+    objects: dict[str, Vec]  # positions [m, world frame]
+    object_wxyz: dict[str, Vec] = {}  # their orientations (quaternion w, x, y, z)
     # Our scenes: per object, the bodies touching it now (empty for LIBERO).
     touching: dict[str, list[str]] = {}
 
@@ -520,6 +525,8 @@ class EpisodeInfo(Model):
     duration_s: float
     cameras: list[str]
     success: bool | None  # the task's success check passed (null: the setup has no task)
+    # The seed of the start it was recorded from (null: no task, or recorded before seeds).
+    seed: int | None = None
 
 
 class RecordingStopped(Model):
@@ -608,6 +615,17 @@ class ConfirmBody(Model):
     )
 
 
+class SimResetBody(Model):
+    seed: int | None = Field(
+        None,
+        ge=0,
+        le=SEED_MAX,
+        strict=True,
+        description="where the task's objects start (the same seed, the same start); "
+        "absent: the next seed",
+    )
+
+
 class StateReply(Model):
     state: TeleopStateName
     scale: float
@@ -617,6 +635,14 @@ class StateReply(Model):
 class StartBody(Model):
     task: str = Field(
         ..., description="what the demonstration shows, e.g. 'put the cube in the bowl'"
+    )
+    seed: int | None = Field(
+        None,
+        ge=0,
+        le=SEED_MAX,
+        strict=True,
+        description="reset the simulation to this seed's start first (pauses teleop); "
+        "absent: record from the scene as it is",
     )
 
 

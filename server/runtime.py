@@ -29,6 +29,9 @@ from server.slots import LatestSlot
 
 log = logging.getLogger(__name__)
 
+# A sim reset in the core process shows in the snapshot at the core's next control tick.
+RESET_SEEN_TIMEOUT_S = 0.5
+
 
 @dataclass(frozen=True)
 class RobotView:
@@ -158,9 +161,19 @@ class Runtime:
         """Clear a robot fault after the operator confirmed; teleop stays paused until engage."""
         return self.core.recover()
 
-    def reset_sim(self) -> None:
-        """Pause, put robot and objects home; the old command is forgotten (REST and dashboard)."""
-        self.core.reset_sim()
+    def reset_sim(self, seed: int | None = None) -> None:
+        """Pause, put the robot home and the objects where `seed` places them (None: the next
+        seed); the old command is forgotten (REST and dashboard). Returns once the control
+        snapshot shows the new episode, so a status read next sees the new start."""
+        before = self._task_episode()
+        self.core.reset_sim(seed)
+        deadline = time.monotonic() + RESET_SEEN_TIMEOUT_S
+        while self._task_episode() == before and time.monotonic() < deadline:
+            time.sleep(0.005)
+
+    def _task_episode(self) -> int | None:
+        task = self.control.snapshot().state.task
+        return None if task is None else task.episode
 
     def take_over(self, conn_id: int) -> None:
         """Hand the lease to `conn_id`; an engaged session pauses so nothing jumps."""
@@ -249,11 +262,16 @@ class Runtime:
                 "name": task.name,
                 "language": task.language,
                 "episode": task.episode,
+                "seed": task.seed,
                 "step": task.step,
                 "success": task.success,
                 "success_step": task.success_step,
                 "objects": {
                     name: [round(float(v), 5) for v in pose.position]
+                    for name, pose in task.objects.items()
+                },
+                "object_wxyz": {
+                    name: [round(float(v), 5) for v in pose.wxyz]
                     for name, pose in task.objects.items()
                 },
                 "touching": {name: list(bodies) for name, bodies in task.touching.items()},

@@ -76,6 +76,7 @@ export interface EpisodeInfo {
   duration_s: number;
   cameras: string[];
   success: boolean | null;
+  seed?: number | null;
 }
 /**
  * This interface was referenced by `Messages`'s JSON-Schema
@@ -312,6 +313,7 @@ export interface EpisodeDetail {
   duration_s: number;
   cameras: string[];
   success: boolean | null;
+  seed?: number | null;
   dataset_from_index: number;
   dataset_to_index: number;
   files: {
@@ -499,10 +501,14 @@ export interface TaskStatus {
   name: string;
   language: string;
   episode: number;
+  seed?: number;
   step: number;
   success: boolean;
   success_step: number;
   objects: {
+    [k: string]: number[] | undefined;
+  };
+  object_wxyz?: {
     [k: string]: number[] | undefined;
   };
   touching?: {
@@ -663,6 +669,10 @@ export interface StartBody {
    * what the demonstration shows, e.g. 'put the cube in the bowl'
    */
   task: string;
+  /**
+   * reset the simulation to this seed's start first (pauses teleop); absent: record from the scene as it is
+   */
+  seed?: number | null;
 }
 /**
  * This interface was referenced by `Messages`'s JSON-Schema

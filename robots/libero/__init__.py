@@ -71,4 +71,4 @@ def make_robot(options: Mapping[str, Any]) -> Any:
         task = chosen_task(options)
     except UnknownTask as exc:
         raise RobotUnavailable(str(exc)) from None
-    return LiberoRobot(SPEC, task)
+    return LiberoRobot(SPEC, task, seed=int(options.get("seed", 0) or 0))

@@ -98,8 +98,8 @@ class LiberoSim:
     def qpos_snapshot(self) -> np.ndarray:
         return self._robot.qpos()
 
-    def reset(self) -> None:
-        self._robot.reset_episode()
+    def reset(self, seed: int | None = None) -> None:
+        self._robot.reset_episode(seed=seed)
 
 
 class LiberoRobot:
@@ -121,8 +121,13 @@ class LiberoRobot:
         start_timeout_s: float = 120.0,
         stale_after_s: float = 2.0,
         gain: float = 1.0,
+        seed: int = 0,
     ) -> None:
         self.spec = spec
+        # The seed of the current episode: its init state is the seed modulo their count (the
+        # worker's first episode is init state 0; a first seed other than 0 resets at start).
+        self.seed = 0
+        self._first_seed = seed
         self.task = task
         self.python = python or default_python()
         self.start_timeout_s = start_timeout_s
@@ -299,6 +304,7 @@ class LiberoRobot:
                 success=bool(header.get("success", False)),
                 success_step=int(header.get("success_step", -1)),
                 init_state=int(header.get("init_index", -1)),
+                seed=self.seed,
                 objects=objects,
                 applied_action=np.asarray(arrays["action"], dtype=np.float64).copy(),
             )
@@ -373,6 +379,9 @@ class LiberoRobot:
             running = self._proc is not None and self._proc.poll() is None and self._fault is None
         if not running:
             self._restart()
+        if self._first_seed:
+            first, self._first_seed = self._first_seed, 0
+            self.reset_episode(seed=first)
 
     def _restart(self) -> None:
         self._shutdown()
@@ -484,10 +493,12 @@ class LiberoRobot:
     def halt(self) -> None:
         self._send_control({"type": "halt"})
 
-    def reset_episode(self, timeout_s: float = 5.0) -> None:
-        """The benchmark's next init state; returns once the worker stepped from it."""
+    def reset_episode(self, timeout_s: float = 5.0, *, seed: int | None = None) -> None:
+        """The init state `seed` picks (modulo their count; None: the next seed); returns once
+        the worker stepped from it."""
         episode = self.libero().episode
-        self._send_control({"type": "reset"})
+        self.seed = self.seed + 1 if seed is None else seed
+        self._send_control({"type": "reset", "init_index": self.seed})
         deadline = time.monotonic() + timeout_s
         with self._episode_seen:
             while self.libero().episode == episode and time.monotonic() < deadline:

@@ -227,8 +227,9 @@ class Worker:
         elif kind == "halt":
             p, R = self.measured()
             self.target = (p, R, self.target[2])
-        elif kind == "reset":
-            self.reset()
+        elif kind == "reset":  # an init index (a seed: taken modulo their count), or the next
+            index = header.get("init_index")
+            self.reset(None if index is None else int(index))
         elif kind == "replay":
             self.replay(int(header.get("init_index", 0)), arrays["actions"])
         elif kind == "stop":

@@ -54,6 +54,11 @@ def _start(core: LocalCore) -> str:
     return core.control.scheduling  # what the control thread got (`make_realtime`)
 
 
+def _reset_sim(core: LocalCore, seed: int | None = None) -> None:
+    # The seed was checked at the door (REST body: an int in 0 … SEED_MAX); still an int here.
+    core.reset_sim(None if seed is None else int(seed))
+
+
 def _engage(core: LocalCore) -> str:
     core.frames.get()  # the newest frame's freshness first: it may not have been read yet
     return core.session.engage().value
@@ -74,7 +79,7 @@ SLOW_OPS: dict[str, Op] = {
     "stop": lambda core: None,  # the serve loop ends; the core stops on the way out
     "home": lambda core: core.home(),
     "recover": lambda core: core.recover(),
-    "reset_sim": lambda core: core.reset_sim(),
+    "reset_sim": _reset_sim,
 }
 
 

@@ -33,7 +33,9 @@ def make_robot(settings: Settings) -> Robot:
     if backend is None:
         raise UnknownBackend(settings.robot, settings.backend, setup.backends)
     if backend == "sim" and setup.make_sim is not None:
-        return setup.sim_for(settings.task)  # raises UnknownTask (lists the setup's tasks)
+        return setup.sim_for(
+            settings.task, settings.seed
+        )  # raises UnknownTask (lists the setup's tasks)
     factory = setup.drivers[backend]
     return factory(DriverRequest(host=settings.robot_host, options=settings.model_dump()))
 
@@ -151,8 +153,9 @@ class LocalCore:
         log.info("robot fault cleared by the operator")
         return "recovered: engage to move"
 
-    def reset_sim(self) -> None:
-        """Pause, put robot and objects home; the old command is forgotten (REST and dashboard)."""
+    def reset_sim(self, seed: int | None = None) -> None:
+        """Pause, put the robot home and the objects where `seed` places them (None: the next
+        seed); the old command is forgotten (REST and dashboard)."""
         sim = self.robot.sim
         if sim is None:
             raise SessionError(
@@ -161,5 +164,5 @@ class LocalCore:
                 "use Home (POST /api/robot/home) for a planned motion to the home configuration",
             )
         self.session.pause("simulation reset")
-        sim.reset()
+        sim.reset(seed)
         self.control.forget_command()  # the robot holds home now, not the old command

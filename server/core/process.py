@@ -211,8 +211,8 @@ class RemoteSim:
         qpos = self._core.qpos()
         return qpos if qpos is not None else self.model.qpos0.copy()
 
-    def reset(self) -> None:
-        self._core.reset_sim()
+    def reset(self, seed: int | None = None) -> None:
+        self._core.reset_sim(seed)
 
 
 class ProcessCore:
@@ -400,8 +400,8 @@ class ProcessCore:
             self._frames.post(received, has_driving_input(received.frame, self.driving_hands))
 
     # -- the robot ---------------------------------------------------------------------------------
-    def _slow(self, op: str) -> Any:
-        reply = self.slow.call(op)
+    def _slow(self, op: str, **args: Any) -> Any:
+        reply = self.slow.call(op, **args)
         self.session._note(reply)
         return reply.get("value")
 
@@ -411,5 +411,5 @@ class ProcessCore:
     def recover(self) -> str:
         return str(self._slow("recover"))
 
-    def reset_sim(self) -> None:
-        self._slow("reset_sim")
+    def reset_sim(self, seed: int | None = None) -> None:
+        self._slow("reset_sim", seed=seed)
