@@ -17,7 +17,14 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from server.recording.features import arrow_schema, data_keys, video_keys
+from server.recording.features import (
+    ENVIRONMENT_KEY,
+    POSE_NAMES,
+    arrow_schema,
+    data_keys,
+    environment_names,
+    video_keys,
+)
 from server.recording.files import (
     DatasetError,
     read_episode_rows,
@@ -116,6 +123,7 @@ def list_episodes(root: Path) -> list[dict[str, Any]]:
             "duration_s": round(int(r["length"]) / fps, 3),
             "cameras": cams,
             "success": None if r.get("success") is None else bool(r["success"]),
+            "seed": _seed(r.get("seed")),
         }
         for r in load_episodes(root, info)
     ]
@@ -146,6 +154,8 @@ def _check_dataset(root: Path, *, progress: bool) -> list[str]:
     for required in ("timestamp", "frame_index", "episode_index", "index", "task_index"):
         if required not in features:
             problems.append(f"feature {required!r} is missing")
+    if ENVIRONMENT_KEY in features:
+        problems += _check_environment_feature(features[ENVIRONMENT_KEY])
     if problems:
         return problems
 
@@ -190,6 +200,9 @@ def _check_dataset(root: Path, *, progress: bool) -> list[str]:
     vkeys = video_keys(features)
     bar = Progress(len(episodes), "checking") if progress else None
     for row in episodes:
+        seed = row.get("seed")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+            problems.append(f"episode {row['episode_index']}: seed {seed!r} is not an integer")
         try:
             problems += _check_episode(root, info, row, schema, vkeys, tasks, fps)
         except DatasetError as exc:
@@ -249,6 +262,8 @@ def _check_episode(
         problems.append(f"episode {ep}: index is not contiguous over its range")
     if np.max(np.abs(timestamp - np.arange(n) / fps)) > 1e-5:
         problems.append(f"episode {ep}: timestamp is not frame_index / fps")
+    if ENVIRONMENT_KEY in info["features"]:
+        problems += _check_environment(ep, ep_rows)
     task_index = set(ep_rows["task_index"].to_numpy().tolist())
     task = row["tasks"][0] if row["tasks"] else None
     if len(task_index) != 1 or tasks.get(task_index.pop()) != task:
@@ -272,6 +287,47 @@ def _check_episode(
         if err > PTS_TOLERANCE_S:
             problems.append(f"episode {ep}: {key} pts off the 1/fps grid by {err:.2e} s")
     return problems
+
+
+def _seed(value: object) -> int | None:
+    return None if not isinstance(value, int) or isinstance(value, bool) or value < 0 else value
+
+
+def _check_environment_feature(feature: dict[str, Any]) -> list[str]:
+    """`observation.environment_state`: float32, per object its pose (px … qz), names to match."""
+    objects = feature.get("info", {}).get("objects")
+    if feature.get("dtype") != "float32":
+        return [f"{ENVIRONMENT_KEY} is {feature.get('dtype')}, expected float32"]
+    if not isinstance(objects, list) or not all(isinstance(o, str) for o in objects):
+        return [f"{ENVIRONMENT_KEY}: info.objects must list the task's objects"]
+    names = environment_names(tuple(objects))
+    if feature.get("names") != names or feature.get("shape") != [len(names)]:
+        return [
+            f"{ENVIRONMENT_KEY}: names/shape must be {len(POSE_NAMES)} per object of "
+            f"info.objects ({', '.join(objects)}): position then quaternion wxyz"
+        ]
+    return []
+
+
+def _check_environment(ep: int, rows: pa.Table) -> list[str]:
+    """Every frame holds finite poses with unit quaternions (an object is never left out)."""
+    col = rows[ENVIRONMENT_KEY].combine_chunks()
+    values = np.asarray(col.flatten().to_numpy(zero_copy_only=False), dtype=np.float64)
+    k = len(POSE_NAMES)
+    if len(rows) == 0:
+        return []
+    poses = values.reshape(len(rows), -1, k)
+    if not np.isfinite(poses).all():
+        return [f"episode {ep}: {ENVIRONMENT_KEY} holds non-finite values"]
+    norms = np.linalg.norm(poses[:, :, 3:], axis=2)
+    bad = np.argwhere(np.abs(norms - 1.0) > 1e-3)
+    if len(bad):
+        frame, obj = (int(v) for v in bad[0])
+        return [
+            f"episode {ep}: {ENVIRONMENT_KEY} frame {frame}, object {obj}: quaternion norm "
+            f"{norms[frame, obj]:.4f} (a pose must be there on every frame)"
+        ]
+    return []
 
 
 def _column_fits(column: Any, want: pa.DataType) -> bool:

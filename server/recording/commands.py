@@ -61,6 +61,13 @@ def add_commands(sub: Any) -> None:
         default=None,
         help="LIBERO episodes: the task (SUITE/INDEX) when the episode's task is not its language",
     )
+    p_replay.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="our scenes: replay from this seed's start (default: the episode's own seed); "
+        "another seed is the open-loop baseline",
+    )
     p_replay.add_argument("--json", action="store_true", help="print the report as JSON")
     p_replay.set_defaults(func=replay)
 
@@ -169,7 +176,9 @@ def replay(args: argparse.Namespace) -> int:
                 ),
             )
             return 0 if d["success"] == d["recorded_success"] else 1
-        report = replay_episode(args.dataset, args.episode, setup=args.robot, progress=True)
+        report = replay_episode(
+            args.dataset, args.episode, setup=args.robot, seed=args.seed, progress=True
+        )
     except (ReplayError, UnknownSetup, DatasetError) as exc:
         print(f"xrteach: {printable(exc)}", file=sys.stderr)
         return 2
@@ -181,6 +190,12 @@ def replay(args: argparse.Namespace) -> int:
             f"episode {d['episode']} on {d['setup']}: {d['frames']} frames; end effector error "
             f"max {d['ee_error_max_mm']:.2f} mm, mean {d['ee_error_mean_mm']:.2f} mm; joint error "
             f"max {d['joint_error_max_rad']:.4f} rad, rms {d['joint_error_rms_rad']:.4f} rad"
+            + (
+                ""
+                if d["success"] is None
+                else f"; from seed {d['seed']}: success {d['success']} "
+                f"(recorded: {d['recorded_success']})"
+            )
         ),
     )
     return 0

@@ -68,6 +68,8 @@ log = logging.getLogger(__name__)
 # Per frame: the task's success check passed (LeRobot's name); per episode: `success` in
 # meta/episodes, true when it passed during the episode.
 SUCCESS_KEY = "next.success"
+# meta/episodes `seed` of an episode whose start is unknown (recorded before seeds existed).
+NO_SEED = -1
 
 
 class DatasetMismatch(ValueError):
@@ -83,6 +85,8 @@ class CommittedEpisode:
     cameras: list[str]
     # The task's success check passed during the episode (setups with a task, else None).
     success: bool | None = None
+    # The seed of the start it was recorded from (setups with a task; None when unknown).
+    seed: int | None = None
 
     @property
     def duration_s(self) -> float:
@@ -96,6 +100,7 @@ class CommittedEpisode:
             "duration_s": round(self.duration_s, 4),
             "cameras": self.cameras,
             "success": self.success,
+            "seed": self.seed,
         }
 
 
@@ -204,6 +209,7 @@ class Dataset:
                 fps=self.fps,
                 cameras=cams,
                 success=None if r.get("success") is None else bool(r["success"]),
+                seed=_seed(r.get("seed")),
             )
             for r in rows
         ]
@@ -215,7 +221,7 @@ class Dataset:
         return None
 
     # -- recording ----------------------------------------------------------------------------------
-    def begin(self, task: str) -> EpisodeWriter:
+    def begin(self, task: str, *, seed: int | None = None) -> EpisodeWriter:
         if self.mismatch:
             raise DatasetMismatch(self.mismatch)
         with self._lock:
@@ -233,6 +239,7 @@ class Dataset:
                 from_index=self.total_frames,
                 fps=self.fps,
                 video=self.video,
+                seed=seed,
             )
 
     def commit(self, writer: EpisodeWriter) -> CommittedEpisode | None:
@@ -281,9 +288,12 @@ class Dataset:
         c, f = chunk_file(index)
         row = episode_row(index, task, n, from_index)
         success: bool | None = None
-        if SUCCESS_KEY in self.features:  # the episode's success, stored with it
+        seed: int | None = None
+        if SUCCESS_KEY in self.features:  # the episode's success and seed, stored with it
             success = bool(column_numpy(table, SUCCESS_KEY, (1,)).any())
             row["success"] = success
+            seed = _seed(manifest.get("seed"))
+            row["seed"] = NO_SEED if seed is None else seed
         for key in vkeys:
             row[f"videos/{key}/chunk_index"] = c
             row[f"videos/{key}/file_index"] = f
@@ -313,6 +323,7 @@ class Dataset:
             fps=self.fps,
             cameras=[k.removeprefix("observation.images.") for k in vkeys],
             success=success,
+            seed=seed,
         )
 
     def _episode_stats(self, table: pa.Table, folder: Path, n: int) -> dict[str, st.Stats]:
@@ -456,6 +467,13 @@ class Dataset:
 
 
 _STAGED = re.compile(r"^episode-\d{6}$")
+
+
+def _seed(value: object) -> int | None:
+    """An episode's seed as stored (an int ≥ 0; NO_SEED, None or anything else: unknown)."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        return None
+    return int(value)
 
 
 def _manifest_index(manifest: dict[str, Any] | None) -> int | None:

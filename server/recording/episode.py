@@ -52,6 +52,7 @@ class EpisodeWriter:
         from_index: int,
         fps: int,
         video: VideoOptions,
+        seed: int | None = None,
     ) -> None:
         self.folder = folder
         self.features = features
@@ -71,6 +72,7 @@ class EpisodeWriter:
                 "task_index": task_index,
                 "from_index": from_index,
                 "fps": fps,
+                "seed": seed,  # the start the scene was reset to (None: unknown)
             },
         )
         self._schema = arrow_schema(features)

@@ -9,7 +9,7 @@ import numpy as np
 import pyarrow as pa
 
 from retarget.controller import VALUE_NAMES
-from robots.spec import RobotSpec
+from robots.spec import RobotSpec, TaskState
 from server.inputs import SOURCES
 from server.protocol import NUM_HAND_JOINTS
 
@@ -19,6 +19,7 @@ TELEOP_STATES = ["idle", "engaged", "paused", "estopped"]
 CONTROLLER_NAMES = POSE_NAMES + list(VALUE_NAMES)
 INDEX_FEATURES = ("frame_index", "episode_index", "index", "task_index")
 VIDEO_PREFIX = "observation.images."
+ENVIRONMENT_KEY = "observation.environment_state"
 
 
 @dataclass(frozen=True)
@@ -100,10 +101,37 @@ def camera_image(rgb: np.ndarray, layout: str = "joints") -> np.ndarray:
     return rgb
 
 
+def environment_names(objects: tuple[str, ...]) -> list[str]:
+    """`observation.environment_state`'s names: per object (in the task's order), its position
+    [m, world frame] then its orientation quaternion wxyz (`cube.px` … `cube.qz`)."""
+    return [f"{obj}.{n}" for obj in objects for n in POSE_NAMES]
+
+
+def environment_state(task: TaskState | None, objects: tuple[str, ...]) -> np.ndarray:
+    """The task objects' poses as `environment_names(objects)` orders them; an object the
+    state lacks (no task yet) is zeros."""
+    out = np.zeros(len(objects) * len(POSE_NAMES), dtype=np.float32)
+    if task is None:
+        return out
+    for i, obj in enumerate(objects):
+        pose = task.objects.get(obj)
+        if pose is not None:
+            k = i * len(POSE_NAMES)
+            out[k : k + 3] = pose.position
+            out[k + 3 : k + 7] = pose.wxyz
+    return out
+
+
 def build_features(
-    spec: RobotSpec, cameras: dict[str, tuple[int, int]], fps: int, video: VideoOptions
+    spec: RobotSpec,
+    cameras: dict[str, tuple[int, int]],
+    fps: int,
+    video: VideoOptions,
+    *,
+    objects: tuple[str, ...] = (),
 ) -> dict[str, dict[str, Any]]:
-    """Every feature of a sample, in column order. `cameras` maps name → (height, width)."""
+    """Every feature of a sample, in column order. `cameras` maps name → (height, width);
+    `objects`: the task's objects, whose poses make `observation.environment_state`."""
     hand = {
         "dtype": "float32",
         "shape": [NUM_HAND_JOINTS, len(POSE_NAMES)],
@@ -150,6 +178,11 @@ def build_features(
         # Not `action.*`: LeRobot makes every `action*` key a policy output (ACTION feature).
         "observation.command_time": _scalar("float64", "unix_time_s"),  # 0: never commanded
     }
+    if objects:  # LeRobot's name for the scene's state (what state-based policies read)
+        features[ENVIRONMENT_KEY] = {
+            **_vector(environment_names(objects)),
+            "info": {"frame": "world", "pose": POSE_NAMES, "objects": list(objects)},
+        }
     if spec.task_success:  # LeRobot's name: the task's success check passed (LIBERO)
         features["next.success"] = _scalar("bool", "success")
     if spec.dataset_layout == "libero":  # where in the robot episode: for `xrteach replay`

@@ -29,11 +29,13 @@ from server.recording.dataset import CommittedEpisode, Dataset, DatasetMismatch
 from server.recording.episode import EpisodeWriter
 from server.recording.features import (
     CONTROLLER_NAMES,
+    ENVIRONMENT_KEY,
     TELEOP_STATES,
     VideoOptions,
     build_features,
     camera_image,
     camera_key,
+    environment_state,
 )
 from server.session import SessionControls, SessionError
 from server.slots import LatestSlot
@@ -87,6 +89,7 @@ class Recorder:
         self.fps = fps
         self.video = video or VideoOptions()
         self.dataset: Dataset | None = None
+        self.objects: tuple[str, ...] = ()  # the task's, in `observation.environment_state`
         self._lock = threading.Lock()  # start/stop transitions
         self._writer: EpisodeWriter | None = None
         self._worker: Worker | None = None  # thread `recorder`, one per episode
@@ -106,7 +109,8 @@ class Recorder:
     def open(self) -> None:
         """Open the dataset folder (if it exists) and recover any episode cut by a crash."""
         shapes = {name: (cam.height, cam.width) for name, cam in self.cameras.items()}
-        features = build_features(self.spec, shapes, self.fps, self.video)
+        self.objects = self._task_objects()
+        features = build_features(self.spec, shapes, self.fps, self.video, objects=self.objects)
         self.dataset = Dataset(
             self.root, features=features, fps=self.fps, robot_type=self.spec.setup, video=self.video
         )
@@ -127,6 +131,14 @@ class Recorder:
         if self.dataset.mismatch:
             log.error("%s", printable(self.dataset.mismatch))
 
+    def _task_objects(self) -> tuple[str, ...]:
+        """The task's objects as the robot reports them (their order: the environment state's),
+        read once the robot runs; none for a setup without a task."""
+        if not self.spec.task_success:
+            return ()
+        task = self.control.snapshot().state.task
+        return () if task is None else tuple(task.objects)
+
     def close(self) -> None:
         """Server shutdown: an episode being recorded is kept."""
         if self.active:
@@ -140,7 +152,18 @@ class Recorder:
     def active(self) -> bool:
         return self._writer is not None
 
-    def start(self, task: str) -> dict[str, Any]:
+    def check_idle(self) -> None:
+        """Raises `already_recording` while an episode is being recorded."""
+        writer = self._writer
+        if writer is not None:
+            raise RecordingError(
+                "already_recording",
+                f"episode {writer.episode_index} is being recorded; stop it first",
+            )
+
+    def start(self, task: str, *, seed: int | None = None) -> dict[str, Any]:
+        """Record an episode of `task`; `seed`: the start the scene was just reset to (else the
+        episode's seed is the one the status reports now)."""
         task = task.strip() if isinstance(task, str) else ""
         if not task:
             raise RecordingError("bad_task", "the task must be a non-empty string", 422)
@@ -164,9 +187,12 @@ class Recorder:
             assert self.dataset is not None, "Recorder.open() was not called"
             if self.dataset.mismatch:
                 raise RecordingError("dataset_mismatch", self.dataset.mismatch)
+            if seed is None and self.spec.task_success:
+                now = self.control.snapshot().state.task
+                seed = None if now is None else now.seed
             try:
                 self.root.mkdir(parents=True, exist_ok=True)
-                writer = self.dataset.begin(task)
+                writer = self.dataset.begin(task, seed=seed)
             except DatasetMismatch as exc:
                 raise RecordingError("dataset_mismatch", str(exc)) from exc
             except OSError as exc:
@@ -360,6 +386,8 @@ class Recorder:
         }
         if spec.task_success:
             values["next.success"] = state.task is not None and state.task.success
+        if self.objects:
+            values[ENVIRONMENT_KEY] = environment_state(state.task, self.objects)
         if spec.dataset_layout == "libero":
             values["observation.libero.init_state"] = state.task.init_state if state.task else -1
             values["observation.libero.step"] = state.task.step if state.task else -1

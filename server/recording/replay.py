@@ -16,7 +16,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from robots.registry import get_setup
+from robots.registry import UnknownTask, get_setup
+from robots.scene_tasks import SceneTask
 from robots.spec import RobotCommand, RobotSpec
 from server.recording.check import Progress, data_file, load_episodes, load_info
 from server.recording.dataset import column_numpy
@@ -77,6 +78,9 @@ class ReplayReport:
     ee_error_mean_m: float
     ee_path_replayed: np.ndarray  # (frames, arms, 3)
     ee_path_recorded: np.ndarray
+    seed: int | None = None  # the start replayed from (the episode's own unless asked)
+    success: bool | None = None  # the task's success check passed in the replay (None: no task)
+    recorded_success: bool | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -87,6 +91,9 @@ class ReplayReport:
             "joint_error_rms_rad": round(self.joint_error_rms_rad, 6),
             "ee_error_max_mm": round(self.ee_error_max_m * 1e3, 3),
             "ee_error_mean_mm": round(self.ee_error_mean_m * 1e3, 3),
+            "seed": self.seed,
+            "success": self.success,
+            "recorded_success": self.recorded_success,
         }
 
 
@@ -106,9 +113,30 @@ def _command(spec: RobotSpec, action: np.ndarray) -> RobotCommand:
     return RobotCommand(arm_q=arm_q, grippers=grippers)
 
 
+def _scene_task(setup: str, text: str) -> SceneTask | None:
+    """The scene task an episode's task text names; free text (the operator's own words):
+    the setup's default task. None: the setup has no tasks."""
+    tasks = get_setup(setup).tasks
+    if not tasks:
+        return None
+    try:
+        return get_setup(setup).task(text)
+    except UnknownTask:
+        return tasks[0]
+
+
 def replay_episode(
-    root: Path, episode: int, *, setup: str | None = None, progress: bool = False
+    root: Path,
+    episode: int,
+    *,
+    setup: str | None = None,
+    seed: int | None = None,
+    progress: bool = False,
 ) -> ReplayReport:
+    """Replay open loop on the episode's task from `seed`'s start (None: the episode's own
+    seed, so the scene starts as it was recorded); the report says whether the task's success
+    check passed. Another seed's start gives the open-loop baseline: the same actions, objects
+    elsewhere."""
     info, row = _open_episode(
         root,
         episode,
@@ -142,7 +170,11 @@ def replay_episode(
     make_sim = get_setup(setup_name).make_sim
     if make_sim is None:
         raise ReplayError(f"setup {setup_name!r} has no MuJoCo scene of ours to replay in")
-    sim: Any = make_sim()
+    chosen = _scene_task(setup_name, str(row["tasks"][0]) if row.get("tasks") else "")
+    recorded_seed = row.get("seed")
+    if seed is None and isinstance(recorded_seed, int) and recorded_seed >= 0:
+        seed = recorded_seed
+    sim: Any = make_sim() if chosen is None else make_sim(task=chosen, seed=seed or 0)
     model, data = sim.model, sim.data
     n_joints = len(spec.joint_names)
     for name, q in zip(spec.joint_names, states[0, :n_joints], strict=True):
@@ -180,6 +212,8 @@ def replay_episode(
             bar.step()
     if bar:
         bar.close()
+    final = sim.state().task
+    recorded = row.get("success")
     joint_err = np.abs(q_rep - states[:, :n_joints])
     ee_err = np.linalg.norm(ee_rep - ee_rec[:, :, :3], axis=-1)
     return ReplayReport(
@@ -192,6 +226,9 @@ def replay_episode(
         ee_error_mean_m=float(ee_err.mean()),
         ee_path_replayed=ee_rep,
         ee_path_recorded=ee_rec[:, :, :3],
+        seed=seed if chosen is not None else None,
+        success=None if final is None else bool(final.success),
+        recorded_success=None if recorded is None else bool(recorded),
     )
 
 

@@ -35,7 +35,11 @@ def _recorder(request: Request) -> Recorder:
     response_model=RecordingStatus,
 )
 def recording_start(request: Request, body: StartBody) -> RecordingStatus:
-    return RecordingStatus.model_validate(_recorder(request).start(body.task))
+    recorder = _recorder(request)
+    if body.seed is not None:  # the episode starts from that seed's start
+        recorder.check_idle()
+        request.app.state.runtime.reset_sim(body.seed)
+    return RecordingStatus.model_validate(recorder.start(body.task, seed=body.seed))
 
 
 @router.post(
