@@ -293,6 +293,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     from server.recording.commands import add_commands
 
     add_commands(sub)  # episodes list|check, replay
+    from server.demos.cli import add_command as add_demos
+
+    add_demos(sub)  # demos
     args = parser.parse_args(argv)
     result: int = args.func(args)
     return result

@@ -1,0 +1,197 @@
+"""The scripted demonstrators, one per task: each plans its path from the start it finds (the
+object poses in the status) and drives the robot there with the operator's hands.
+
+A demonstrator runs once the episode's recording has started (the scene reset to the episode's
+seed, the session paused); it engages, does the task and returns; the server's success check
+says whether it worked. It raises DemoFailed when a step cannot be done.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from server.demos.moves import (
+    DemoFailed,
+    Server,
+    control_state,
+    ee,
+    ee_rotation,
+    engage,
+    mover,
+    ramp,
+    task_objects,
+    tips,
+    turn,
+    wait_for,
+    wrist_turn,
+    yaw_of,
+)
+from server.demos.operator import HandStreamer
+
+
+@dataclass(frozen=True)
+class Demonstrator:
+    run: Callable[[Server, HandStreamer], None]
+    left_hand: bool = False  # the operator tracks its left hand too (two arms)
+    # How long the server's success may take to show once `run` returned [s].
+    settle_s: float = 5.0
+
+
+def _rz(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _face_yaw(wxyz: np.ndarray) -> float:
+    """A cube's heading folded onto (−45°, 45°]: the turn that lines a gripper up with a face."""
+    return float((yaw_of(wxyz) + np.pi / 4) % (np.pi / 2) - np.pi / 4)
+
+
+def panda_cube_in_bowl(server: Server, streamer: HandStreamer) -> None:
+    """Over the cube, the gripper turned to the cube's faces; down, close, up; over the bowl,
+    down, open."""
+    objects = task_objects(server)
+    (cube, cube_wxyz), (bowl, _) = objects["cube"], objects["bowl"]
+    engage(server)
+    go = mover(server, streamer)
+    go(np.array([cube[0], cube[1], cube[2] + 0.12]))
+    turn(streamer, "right", wrist_turn(_rz(_face_yaw(cube_wxyz))), 0.5)
+    go(np.array([cube[0], cube[1], cube[2] + 0.01]), speed=0.08)
+    ramp(streamer, 0.5, pinch=1.0)  # close on the cube
+    time.sleep(0.5)
+    go(np.array([cube[0], cube[1], cube[2] + 0.15]), speed=0.08)
+    go(np.array([bowl[0], bowl[1], cube[2] + 0.15]))
+    go(np.array([bowl[0], bowl[1], bowl[2] + 0.09]), speed=0.08)
+    ramp(streamer, 0.3, pinch=0.0)  # let go
+
+
+def allegro_cube_flipped(server: Server, streamer: HandStreamer) -> None:
+    """The open hand, palm down, puts its middle fingertip 1 cm behind the cube's near face
+    (along the cube's own heading), 2 cm above its middle (the cube is 6 cm: 1 cm below its top
+    edge), and pushes 8 cm on along that heading: the cube tips over its far bottom edge."""
+    cube, cube_wxyz = task_objects(server)["cube"]
+    time.sleep(1.1)  # the first second of tracking measures the operator's hand
+    engage(server)
+    heading = _face_yaw(cube_wxyz)
+    along = np.array([np.cos(heading), np.sin(heading), 0.0])
+    tip_from_palm = tips(server)["middle"] - ee(server)
+    palm = cube - (0.03 + 0.012 + 0.01) * along + [0.0, 0.0, 0.02] - tip_from_palm
+    go = mover(server, streamer)
+    go(palm + [0.0, 0.0, 0.1])
+    go(palm, speed=0.1)
+    go(palm + 0.08 * along)  # push
+    go(palm + 0.03 * along + [0.0, 0.0, 0.12], speed=0.2)  # and away
+
+
+# The pinch of the synthetic hand as the dexterous retargeter gives it on the floating Allegro,
+# the operator's wrist rolled 90° (thumb side down, palm facing right): measured over /ws,
+# relative to the palm site. Pinch 0.5 pre-shapes (thumb tip at (0.109, -0.015, -0.044), index
+# tip at (0.198, -0.036, -0.060), 9.3 cm apart); closing, the index comes to the thumb (0.8:
+# 2.4 cm apart around (0.112, -0.034, -0.046)), then the pair moves on, together, to where the
+# operator's scaled pinch point is (≥ 0.85: 0.7 cm apart around (0.08, -0.11, -0.053)), 8 cm
+# towards the palm side: the pinch drags the peg 9–10 cm along the table before it lifts it.
+# The peg goes 2.6 cm in front of the thumb tip, 2 cm to the palm side of it, its middle 4.5 cm
+# below the palm site (the thumb pad level with it, the index pad 1.5 cm below).
+PEG_FROM_PALM = np.array([0.135, -0.035, -0.045])
+ROLLED = np.array([0.707, 0.0, -0.707, 0.0])  # the palm's wxyz once the wrist is rolled
+
+
+def allegro_peg_lift(server: Server, streamer: HandStreamer) -> None:
+    """The operator rolls the wrist, pre-shapes a thumb–index pinch around the peg, pinches (the
+    peg slides along the smooth table with the closing pinch instead of tipping over) and
+    lifts. A pinch that lifted nothing or lifted it wrongly (a third finger on it: no success)
+    is put down, opened and tried once more from where the peg is then, as an operator would."""
+    time.sleep(1.1)  # the first second of tracking measures the operator's hand
+    engage(server)
+    for i in range(1, 46):  # roll the wrist over 0.5 s
+        a = (np.pi / 2) * i / 45
+        streamer.set_right(wxyz=(np.cos(a / 2), 0.0, 0.0, np.sin(a / 2)))
+        time.sleep(1 / 90)
+    ramp(streamer, 0.4, pinch=0.5)
+    rolled = lambda: np.allclose(  # noqa: E731
+        server.status()["robot"]["end_effectors"]["right"]["wxyz"], ROLLED, atol=0.02
+    )
+    if not wait_for(rolled):
+        raise DemoFailed(f"the wrist did not roll: {control_state(server)}")
+    go = mover(server, streamer, tolerance=0.006)
+    for attempt in range(2):
+        peg = task_objects(server)["peg"][0]
+        palm = peg - PEG_FROM_PALM
+        go(palm + [0.0, 0.0, 0.08])
+        go(palm, speed=0.08)
+        ramp(streamer, 0.6, pinch=1.0)
+        time.sleep(0.5)
+        go(palm + [0.0, 0.0, 0.1], speed=0.1)
+        if attempt == 1 or wait_for(_succeeded(server), timeout=1.5):
+            return
+        # Down again, open, up: the peg stands (or lies) where it was let go.
+        go(palm + [0.0, 0.0, 0.005], speed=0.08)
+        ramp(streamer, 0.4, pinch=0.5)
+        time.sleep(0.3)
+        go(ee(server) + [0.0, 0.0, 0.1], speed=0.1)
+        time.sleep(0.3)
+
+
+# Where the hand-over happens [m, base frame]: the left TCP, its gripper turned to point at the
+# right arm (-y). The cube's middle sits 1.6 cm behind a TCP that grasped it from above (the
+# pads 1.2–4.9 cm behind it), so here 1.6 cm towards +y of it.
+HANDOVER = np.array([0.45, 0.03, 0.35])
+CUBE_BEHIND_TCP = 0.016
+# The right gripper level, pointing at the left arm (+y), closing along x.
+LEVEL = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+# −90° about x: the left gripper's approach axis from down (−z) to −y.
+POINT_RIGHT = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+
+
+def xarm_handover(server: Server, streamer: HandStreamer) -> None:
+    """The left gripper, turned to the cube's faces, goes down onto it from above, pinches,
+    lifts it and turns back (the cube now square to the world); it takes the cube to the
+    hand-over point and turns to point at the right arm; the right gripper, level, comes onto
+    the cube from the other side, closing across the left's closing axis, and closes; the left
+    opens and backs off (docs/robots.md, xarm7-bimanual/handover)."""
+    cube, cube_wxyz = task_objects(server)["cube"]
+    engage(server)
+    left = mover(server, streamer, "left", tolerance=0.01)
+    right = mover(server, streamer, "right", tolerance=0.01)
+    left_turn = wrist_turn(POINT_RIGHT)  # a turn of the left end effector by POINT_RIGHT
+    right_turn = wrist_turn(LEVEL @ ee_rotation(server, "right").T)  # the right's to LEVEL
+    square = wrist_turn(_rz(_face_yaw(cube_wxyz)))
+    # Left: over the cube, turned square to it; down, pinch, lift; back to square with the world.
+    left(cube + [0.0, 0.0, 0.12])
+    turn(streamer, "left", square, 0.5)
+    left(cube + [0.0, 0.0, -CUBE_BEHIND_TCP], speed=0.08, tolerance=0.006)
+    ramp(streamer, 0.4, side="left", pinch=1.0)
+    time.sleep(0.4)
+    left(cube + [0.0, 0.0, 0.1], speed=0.08)
+    turn(streamer, "left", square, 0.5, back=True)
+    # To the hand-over point, turned to point its fingers at the right arm.
+    left(HANDOVER)
+    turn(streamer, "left", left_turn, 1.0)
+    held = HANDOVER + [0.0, CUBE_BEHIND_TCP, 0.0]  # where the cube is now
+    # Right: turned level beside its side, then onto the cube from -y, and closes.
+    right(held + [0.0, -0.14, 0.0])
+    turn(streamer, "right", right_turn, 1.0)
+    right(held + [0.0, -0.08, 0.0], tolerance=0.01)
+    right(held + [0.0, 0.01, 0.0], speed=0.08, tolerance=0.006)
+    ramp(streamer, 0.4, side="right", pinch=1.0)
+    time.sleep(0.4)
+    # Left lets go and backs off (+y), then up.
+    ramp(streamer, 0.3, side="left", pinch=0.0)
+    time.sleep(0.2)
+    left(HANDOVER + [0.0, 0.1, 0.05], speed=0.1, tolerance=0.02)
+
+
+def _succeeded(server: Server) -> Callable[[], bool]:
+    return lambda: bool(server.status()["robot"]["task"]["success"])
+
+
+DEMONSTRATORS: dict[str, Demonstrator] = {
+    "panda/cube_in_bowl": Demonstrator(panda_cube_in_bowl),
+    "allegro/cube_flipped": Demonstrator(allegro_cube_flipped),
+    "allegro/peg_lift": Demonstrator(allegro_peg_lift),
+    "xarm7-bimanual/handover": Demonstrator(xarm_handover, left_hand=True),
+}
