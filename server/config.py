@@ -88,8 +88,7 @@ class Settings(BaseSettings):
     seed: int = Field(
         0,
         ge=0,
-        le=2**31 - 1,
-        strict=False,
+        le=2**31 - 1,  # server/messages.py SEED_MAX
         description="the first episode's start: where the task's objects are placed (LIBERO: "
         "which init state); each sim reset without a seed takes the next",
     )

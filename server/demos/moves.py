@@ -155,12 +155,19 @@ def turn(
         time.sleep(duration_s / n)
 
 
+# Why the session paused when the scripted operator's own hand stream faltered (its thread
+# starved on a loaded machine): stale input, and then its lease released as idle.
+INPUT_LOST = ("input stale", "operator disconnected", "tracking lost")
+
+
 def reengage_if_stale(server: Server) -> bool:
-    """Engage again when the session paused because the hand stream went stale (the scripted
-    operator's thread starved on a loaded machine), as an operator whose tracking dropped out
-    would: the clutch re-anchors where the hand and the robot are, so nothing jumps."""
+    """Engage again when the session paused because the hand stream faltered, as an operator
+    whose tracking dropped out would: the next frame takes the lease back, and the clutch
+    re-anchors where the hand and the robot are, so nothing jumps."""
     teleop = server.status()["teleop"]
-    if teleop["state"] != "paused" or not str(teleop.get("reason", "")).startswith("input stale"):
+    if teleop["state"] != "paused" or not str(teleop.get("reason", "")).startswith(INPUT_LOST):
+        return False
+    if not wait_for(lambda: bool(server.status()["teleop"]["operator_connected"]), timeout=5):
         return False
     engage(server)
     return True

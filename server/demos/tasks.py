@@ -60,11 +60,15 @@ def panda_cube_in_bowl(server: Server, streamer: HandStreamer) -> None:
     go = mover(server, streamer)
     go(np.array([cube[0], cube[1], cube[2] + 0.12]))
     turn(streamer, "right", wrist_turn(_rz(_face_yaw(cube_wxyz))), 0.5)
-    go(np.array([cube[0], cube[1], cube[2] + 0.01]), speed=0.08)
+    # The TCP (between the fingertips) 0.5 cm below the cube's middle, the fingertips 1 cm above
+    # the table: the pads hold the cube across its middle. 1 cm above its middle, the grip held
+    # only its upper half and the cube slipped out on the way to the bowl in 4 of 12 seeds
+    # (load 25–30, the hand stream in bursts).
+    go(np.array([cube[0], cube[1], cube[2] - 0.005]), speed=0.08)
     ramp(streamer, 0.5, pinch=1.0)  # close on the cube
-    time.sleep(0.5)
+    time.sleep(0.8)
     go(np.array([cube[0], cube[1], cube[2] + 0.15]), speed=0.08)
-    go(np.array([bowl[0], bowl[1], cube[2] + 0.15]))
+    go(np.array([bowl[0], bowl[1], cube[2] + 0.15]), speed=0.1)
     go(np.array([bowl[0], bowl[1], bowl[2] + 0.09]), speed=0.08)
     ramp(streamer, 0.3, pinch=0.0)  # let go
 
