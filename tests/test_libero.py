@@ -307,6 +307,15 @@ def test_scripted_operator_closes_the_drawer(drawer_episode: dict[str, Any]) -> 
     assert len(set(init)) == 1 and init[0] >= 0 and (np.diff(steps) >= 0).all()
     applied = np.array(table["observation.libero.applied_action"].to_pylist())
     assert applied.shape == (len(table), 7) and np.abs(applied[:, :3]).max() > 0.2
+    # The scene's objects on every frame (the status's, in its order), and the episode's seed.
+    objects = list(task["objects"])
+    feature = info["features"]["observation.environment_state"]
+    assert feature["info"]["objects"] == objects and feature["shape"] == [7 * len(objects)]
+    env = np.array(table["observation.environment_state"].to_pylist()).reshape(len(table), -1, 7)
+    np.testing.assert_allclose(np.linalg.norm(env[:, :, 3:], axis=2), 1.0, atol=1e-4)
+    start = np.array(robot["task"]["objects"][DRAWER])
+    assert np.linalg.norm(env[0, objects.index(DRAWER), :3] - start) < 0.05, (env[0], start)
+    assert episodes["seed"].to_pylist() == [task["seed"]] and init[0] == task["seed"] % 50
 
 
 def test_recorded_images_have_the_public_datasets_orientation(

@@ -19,7 +19,6 @@ from server.demos.moves import (
     Server,
     control_state,
     ee,
-    ee_rotation,
     engage,
     mover,
     ramp,
@@ -51,6 +50,9 @@ def _face_yaw(wxyz: np.ndarray) -> float:
     return float((yaw_of(wxyz) + np.pi / 4) % (np.pi / 2) - np.pi / 4)
 
 
+GRASP_TOLERANCE = 0.004  # [m] how close to its grasp point a gripper closes
+
+
 def panda_cube_in_bowl(server: Server, streamer: HandStreamer) -> None:
     """Over the cube, the gripper turned to the cube's faces; down, close, up; over the bowl,
     down, open."""
@@ -58,13 +60,19 @@ def panda_cube_in_bowl(server: Server, streamer: HandStreamer) -> None:
     (cube, cube_wxyz), (bowl, _) = objects["cube"], objects["bowl"]
     engage(server)
     go = mover(server, streamer)
-    go(np.array([cube[0], cube[1], cube[2] + 0.12]))
+    hover = np.array([cube[0], cube[1], cube[2] + 0.12])
+    go(hover)
     turn(streamer, "right", wrist_turn(_rz(_face_yaw(cube_wxyz))), 0.5)
+    # Turning the wrist moves the end effector too (by up to 1.2 cm at a 30° turn: the hand's
+    # tracked point is not on the wrist's axis): centre again, closely, before going down. At
+    # the mover's 1.5 cm tolerance the gripper closed 1.2 cm off the cube's middle, held it by
+    # an edge and dropped it on the way.
+    go(hover, tolerance=GRASP_TOLERANCE)
     # The TCP (between the fingertips) 0.5 cm below the cube's middle, the fingertips 1 cm above
     # the table: the pads hold the cube across its middle. 1 cm above its middle, the grip held
     # only its upper half and the cube slipped out on the way to the bowl in 4 of 12 seeds
     # (load 25–30, the hand stream in bursts).
-    go(np.array([cube[0], cube[1], cube[2] - 0.005]), speed=0.08)
+    go(np.array([cube[0], cube[1], cube[2] - 0.005]), speed=0.08, tolerance=GRASP_TOLERANCE)
     ramp(streamer, 0.5, pinch=1.0)  # close on the cube
     time.sleep(0.8)
     go(np.array([cube[0], cube[1], cube[2] + 0.15]), speed=0.08)
@@ -140,55 +148,6 @@ def allegro_peg_lift(server: Server, streamer: HandStreamer) -> None:
         time.sleep(0.3)
 
 
-# Where the hand-over happens [m, base frame]: the left TCP, its gripper turned to point at the
-# right arm (-y). The cube's middle sits 1.6 cm behind a TCP that grasped it from above (the
-# pads 1.2–4.9 cm behind it), so here 1.6 cm towards +y of it.
-HANDOVER = np.array([0.45, 0.03, 0.35])
-CUBE_BEHIND_TCP = 0.016
-# The right gripper level, pointing at the left arm (+y), closing along x.
-LEVEL = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
-# −90° about x: the left gripper's approach axis from down (−z) to −y.
-POINT_RIGHT = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
-
-
-def xarm_handover(server: Server, streamer: HandStreamer) -> None:
-    """The left gripper, turned to the cube's faces, goes down onto it from above, pinches,
-    lifts it and turns back (the cube now square to the world); it takes the cube to the
-    hand-over point and turns to point at the right arm; the right gripper, level, comes onto
-    the cube from the other side, closing across the left's closing axis, and closes; the left
-    opens and backs off (docs/robots.md, xarm7-bimanual/handover)."""
-    cube, cube_wxyz = task_objects(server)["cube"]
-    engage(server)
-    left = mover(server, streamer, "left", tolerance=0.01)
-    right = mover(server, streamer, "right", tolerance=0.01)
-    left_turn = wrist_turn(POINT_RIGHT)  # a turn of the left end effector by POINT_RIGHT
-    right_turn = wrist_turn(LEVEL @ ee_rotation(server, "right").T)  # the right's to LEVEL
-    square = wrist_turn(_rz(_face_yaw(cube_wxyz)))
-    # Left: over the cube, turned square to it; down, pinch, lift; back to square with the world.
-    left(cube + [0.0, 0.0, 0.12])
-    turn(streamer, "left", square, 0.5)
-    left(cube + [0.0, 0.0, -CUBE_BEHIND_TCP], speed=0.08, tolerance=0.006)
-    ramp(streamer, 0.4, side="left", pinch=1.0)
-    time.sleep(0.4)
-    left(cube + [0.0, 0.0, 0.1], speed=0.08)
-    turn(streamer, "left", square, 0.5, back=True)
-    # To the hand-over point, turned to point its fingers at the right arm.
-    left(HANDOVER)
-    turn(streamer, "left", left_turn, 1.0)
-    held = HANDOVER + [0.0, CUBE_BEHIND_TCP, 0.0]  # where the cube is now
-    # Right: turned level beside its side, then onto the cube from -y, and closes.
-    right(held + [0.0, -0.14, 0.0])
-    turn(streamer, "right", right_turn, 1.0)
-    right(held + [0.0, -0.08, 0.0], tolerance=0.01)
-    right(held + [0.0, 0.01, 0.0], speed=0.08, tolerance=0.006)
-    ramp(streamer, 0.4, side="right", pinch=1.0)
-    time.sleep(0.4)
-    # Left lets go and backs off (+y), then up.
-    ramp(streamer, 0.3, side="left", pinch=0.0)
-    time.sleep(0.2)
-    left(HANDOVER + [0.0, 0.1, 0.05], speed=0.1, tolerance=0.02)
-
-
 def _succeeded(server: Server) -> Callable[[], bool]:
     return lambda: bool(server.status()["robot"]["task"]["success"])
 
@@ -197,5 +156,4 @@ DEMONSTRATORS: dict[str, Demonstrator] = {
     "panda/cube_in_bowl": Demonstrator(panda_cube_in_bowl),
     "allegro/cube_flipped": Demonstrator(allegro_cube_flipped),
     "allegro/peg_lift": Demonstrator(allegro_peg_lift),
-    "xarm7-bimanual/handover": Demonstrator(xarm_handover, left_hand=True),
 }
