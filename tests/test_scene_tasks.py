@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import time
+from pathlib import Path
+
 import mujoco
 import numpy as np
 import pytest
@@ -9,6 +12,19 @@ import pytest
 from robots import allegro
 from robots.registry import UnknownTask, get_setup
 from robots.spec import RobotCommand
+from tests.conftest import RunningServer, start_server
+from tests.setup_helpers import (
+    SCRIPTED,
+    check_success_episode,
+    control_state,
+    engage,
+    mover,
+    ramp,
+    start_operator,
+    start_recording,
+    wait_for,
+    wait_success_and_commit,
+)
 
 
 def test_panda_cube_in_the_bowl_succeeds_only_when_it_rests_inside() -> None:
@@ -38,8 +54,79 @@ def test_panda_cube_in_the_bowl_succeeds_only_when_it_rests_inside() -> None:
     assert task is not None and not task.success and task.episode == 2
 
 
-# The scripted operators of these tasks (over /ws, from seeded starts) are the package's
-# demonstrators: tests/test_demos.py runs them.
+# The scripted operators of panda/cube_in_bowl and allegro/cube_flipped (over /ws, from seeded
+# starts) are the package's demonstrators: tests/test_demos.py runs them. The peg's is here
+# (its seeded demonstrator is not finished, docs/policy.md).
+
+
+# The pinch of the synthetic hand as the dexterous retargeter gives it on the floating Allegro,
+# the operator's wrist rolled 90° (thumb side down, palm facing right): measured over /ws,
+# relative to the palm site. Pinch 0.5 pre-shapes (thumb tip at (0.109, -0.015, -0.044), index
+# tip at (0.198, -0.036, -0.060), 9.3 cm apart); closing, the index comes to the thumb (0.8:
+# 2.4 cm apart around (0.112, -0.034, -0.046)), then the pair moves on, together, to where the
+# operator's scaled pinch point is (≥ 0.85: 0.7 cm apart around (0.08, -0.11, -0.053)), 8 cm
+# towards the palm side: the pinch drags the peg 9–10 cm along the table before it lifts it.
+# The peg goes 2.6 cm in front of the thumb tip, 2 cm to the palm side of it, its middle 4.5 cm
+# below the palm site (the thumb pad level with it, the index pad 1.5 cm below).
+PEG_FROM_PALM = np.array([0.135, -0.035, -0.045])
+
+
+def test_scripted_operator_pinches_the_peg_and_lifts_it(tmp_path: Path) -> None:
+    """allegro/peg_lift over /ws: the operator rolls the wrist, pre-shapes a thumb–index pinch
+    around the peg (path from `robot.task.objects`), pinches (the dexterous retargeter drives
+    thumb and index; the peg slides along the smooth table with the closing pinch instead of
+    tipping over) and lifts; the server reports success and the episode is kept.
+
+    The scripted grasp succeeds in ~9 of 10 runs (33 of 37 measured; a failure lifts the peg
+    with a third contact, so no success): the test gives it two attempts, each on a fresh
+    server, so it fails when the grasp is broken, not one run in ten (docs/robots.md)."""
+    try:
+        _peg_attempt(tmp_path / "first")
+    except AssertionError as first:
+        print(f"peg_lift: first attempt failed, one more: {first}")
+        _peg_attempt(tmp_path / "second")
+
+
+def _peg_attempt(tmp_path: Path) -> None:
+    tmp_path.mkdir()
+    server = start_server(tmp_path, "--robot", "allegro", "--task", "allegro/peg_lift", *SCRIPTED)
+    streamer = start_operator(server)
+    try:
+        task = server.status()["robot"]["task"]
+        assert task["name"] == "allegro/peg_lift" and not task["success"], task
+        peg = np.array(task["objects"]["peg"])
+        start_recording(server, "pinch the peg and lift it")
+        time.sleep(1.1)  # the first second of tracking measures the operator's hand
+        engage(server)
+        for i in range(1, 46):  # roll the wrist over 0.5 s
+            a = (np.pi / 2) * i / 45
+            streamer.set_right(wxyz=(np.cos(a / 2), 0.0, 0.0, np.sin(a / 2)))
+            time.sleep(1 / 90)
+        ramp(streamer, 0.4, pinch=0.5)
+        assert wait_for(
+            lambda: np.allclose(_ee_wxyz(server), [0.707, 0.0, -0.707, 0.0], atol=0.02)
+        ), (_ee_wxyz(server), control_state(server))
+        go = mover(server, streamer, tolerance=0.006)
+        palm = peg - PEG_FROM_PALM
+        go(palm + [0.0, 0.0, 0.08])
+        go(palm, speed=0.08)
+        assert not server.status()["robot"]["task"]["success"]
+        ramp(streamer, 0.6, pinch=1.0)
+        time.sleep(0.5)
+        go(palm + [0.0, 0.0, 0.1], speed=0.1)
+        # Up with the hand (9 cm of its 10 in the runs measured; a peg tipped over lies 1.8 cm
+        # lower on the table).
+        lifted = np.array(server.status()["robot"]["task"]["objects"]["peg"])
+        assert lifted[2] > peg[2] + 0.06, (lifted, peg)
+        wait_success_and_commit(server)
+    finally:
+        streamer.stop()
+        server.stop()
+    check_success_episode(tmp_path / "dataset")
+
+
+def _ee_wxyz(server: RunningServer, arm: str = "right") -> np.ndarray:
+    return np.array(server.status()["robot"]["end_effectors"][arm]["wxyz"])
 
 
 def test_allegro_cube_flipped_by_a_push_counts_a_nudge_does_not() -> None:

@@ -15,9 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from server.demos.moves import (
-    DemoFailed,
     Server,
-    control_state,
     ee,
     engage,
     mover,
@@ -25,7 +23,6 @@ from server.demos.moves import (
     task_objects,
     tips,
     turn,
-    wait_for,
     wrist_turn,
     yaw_of,
 )
@@ -99,61 +96,7 @@ def allegro_cube_flipped(server: Server, streamer: HandStreamer) -> None:
     go(palm + 0.03 * along + [0.0, 0.0, 0.12], speed=0.2)  # and away
 
 
-# The pinch of the synthetic hand as the dexterous retargeter gives it on the floating Allegro,
-# the operator's wrist rolled 90° (thumb side down, palm facing right): measured over /ws,
-# relative to the palm site. Pinch 0.5 pre-shapes (thumb tip at (0.109, -0.015, -0.044), index
-# tip at (0.198, -0.036, -0.060), 9.3 cm apart); closing, the index comes to the thumb (0.8:
-# 2.4 cm apart around (0.112, -0.034, -0.046)), then the pair moves on, together, to where the
-# operator's scaled pinch point is (≥ 0.85: 0.7 cm apart around (0.08, -0.11, -0.053)), 8 cm
-# towards the palm side: the pinch drags the peg 9–10 cm along the table before it lifts it.
-# The peg goes 2.6 cm in front of the thumb tip, 2 cm to the palm side of it, its middle 4.5 cm
-# below the palm site (the thumb pad level with it, the index pad 1.5 cm below).
-PEG_FROM_PALM = np.array([0.135, -0.035, -0.045])
-ROLLED = np.array([0.707, 0.0, -0.707, 0.0])  # the palm's wxyz once the wrist is rolled
-
-
-def allegro_peg_lift(server: Server, streamer: HandStreamer) -> None:
-    """The operator rolls the wrist, pre-shapes a thumb–index pinch around the peg, pinches (the
-    peg slides along the smooth table with the closing pinch instead of tipping over) and
-    lifts. A pinch that lifted nothing or lifted it wrongly (a third finger on it: no success)
-    is put down, opened and tried once more from where the peg is then, as an operator would."""
-    time.sleep(1.1)  # the first second of tracking measures the operator's hand
-    engage(server)
-    for i in range(1, 46):  # roll the wrist over 0.5 s
-        a = (np.pi / 2) * i / 45
-        streamer.set_right(wxyz=(np.cos(a / 2), 0.0, 0.0, np.sin(a / 2)))
-        time.sleep(1 / 90)
-    ramp(streamer, 0.4, pinch=0.5)
-    rolled = lambda: np.allclose(  # noqa: E731
-        server.status()["robot"]["end_effectors"]["right"]["wxyz"], ROLLED, atol=0.02
-    )
-    if not wait_for(rolled):
-        raise DemoFailed(f"the wrist did not roll: {control_state(server)}")
-    go = mover(server, streamer, tolerance=0.006)
-    for attempt in range(2):
-        peg = task_objects(server)["peg"][0]
-        palm = peg - PEG_FROM_PALM
-        go(palm + [0.0, 0.0, 0.08])
-        go(palm, speed=0.08)
-        ramp(streamer, 0.6, pinch=1.0)
-        time.sleep(0.5)
-        go(palm + [0.0, 0.0, 0.1], speed=0.1)
-        if attempt == 1 or wait_for(_succeeded(server), timeout=1.5):
-            return
-        # Down again, open, up: the peg stands (or lies) where it was let go.
-        go(palm + [0.0, 0.0, 0.005], speed=0.08)
-        ramp(streamer, 0.4, pinch=0.5)
-        time.sleep(0.3)
-        go(ee(server) + [0.0, 0.0, 0.1], speed=0.1)
-        time.sleep(0.3)
-
-
-def _succeeded(server: Server) -> Callable[[], bool]:
-    return lambda: bool(server.status()["robot"]["task"]["success"])
-
-
 DEMONSTRATORS: dict[str, Demonstrator] = {
     "panda/cube_in_bowl": Demonstrator(panda_cube_in_bowl),
     "allegro/cube_flipped": Demonstrator(allegro_cube_flipped),
-    "allegro/peg_lift": Demonstrator(allegro_peg_lift),
 }
