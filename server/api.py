@@ -10,6 +10,7 @@ from server.messages import (
     ConfirmBody,
     EstopBody,
     ScaleBody,
+    SimResetBody,
     StateReply,
     Status,
     TelemetryReply,
@@ -105,11 +106,14 @@ def estop_clear(request: Request) -> StateReply:
     return _reply(runtime, "e-stop cleared: engage to move")
 
 
-@router.post("/sim/reset", summary="Put the simulated robot and objects back home (pauses)")
-def sim_reset(request: Request) -> StateReply:
+@router.post(
+    "/sim/reset",
+    summary="Robot home, the task's objects at a seed's start (the next without one; pauses)",
+)
+def sim_reset(request: Request, body: SimResetBody | None = None) -> StateReply:
     runtime = _runtime(request)
     engaged = runtime.session.state is TeleopState.ENGAGED
-    runtime.reset_sim()
+    runtime.reset_sim((body or SimResetBody()).seed)
     paused = ", paused: engage to move" if engaged else ""
     return _reply(runtime, f"simulation reset: robot and objects are home{paused}")
 

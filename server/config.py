@@ -37,6 +37,7 @@ DEFAULT_TEXT: dict[str, str] = {
     "dataset": "./data/<setup>",
     "camera_devices": "none",
     "stereo_device": "none",
+    "seed": "none (the scene as modelled)",
     "ice_servers": "none (same LAN)",
     "dashboard_port": "0 (any free one)",
 }
@@ -126,6 +127,14 @@ class Settings(BaseSettings):
         "--robot libero SUITE/INDEX or its language",
     )
     libero_task: str = Field("", description="older spelling of --task for --robot libero")
+    seed: int | None = Field(
+        None,
+        ge=0,
+        le=2**31 - 1,  # server/messages.py SEED_MAX
+        description="where the task's objects start: without it where the scene puts them; with "
+        "it the first episode's is drawn from it (LIBERO: which init state), and each sim reset "
+        "without a seed takes the next",
+    )
     host: str | None = Field(None, description="interface to bind")
     token: str | None = Field(None, description="access token for /ws and mutating REST calls")
     port: int = Field(8443, ge=1, le=65535, description="HTTPS (or HTTP) port")

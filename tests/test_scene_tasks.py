@@ -17,13 +17,11 @@ from tests.setup_helpers import (
     SCRIPTED,
     check_success_episode,
     control_state,
-    ee,
     engage,
     mover,
     ramp,
     start_operator,
     start_recording,
-    tips,
     wait_for,
     wait_success_and_commit,
 )
@@ -56,29 +54,9 @@ def test_panda_cube_in_the_bowl_succeeds_only_when_it_rests_inside() -> None:
     assert task is not None and not task.success and task.episode == 2
 
 
-def test_scripted_operator_puts_the_cube_in_the_bowl(tmp_path: Path) -> None:
-    """Pick and place over /ws, path planned from the object poses in the status."""
-    server = start_server(tmp_path, *SCRIPTED)
-    streamer = start_operator(server)
-    try:
-        objects = server.status()["robot"]["task"]["objects"]
-        cube, bowl = np.array(objects["cube"]), np.array(objects["bowl"])
-        start_recording(server, "put the cube in the bowl")
-        engage(server)
-        go = mover(server, streamer)
-        go(np.array([cube[0], cube[1], cube[2] + 0.12]))
-        go(np.array([cube[0], cube[1], cube[2] + 0.01]), speed=0.08)
-        ramp(streamer, 0.5, pinch=1.0)  # close on the cube
-        time.sleep(0.5)
-        go(np.array([cube[0], cube[1], cube[2] + 0.15]), speed=0.08)
-        go(np.array([bowl[0], bowl[1], cube[2] + 0.15]))
-        go(np.array([bowl[0], bowl[1], bowl[2] + 0.09]), speed=0.08)
-        ramp(streamer, 0.3, pinch=0.0)  # let go
-        wait_success_and_commit(server)
-    finally:
-        streamer.stop()
-        server.stop()
-    check_success_episode(tmp_path / "dataset")
+# The scripted operators of panda/cube_in_bowl and allegro/cube_flipped (over /ws, from seeded
+# starts) are the package's demonstrators: tests/test_demos.py runs them. The peg's is here
+# (its seeded demonstrator is not finished, docs/policy.md).
 
 
 # The pinch of the synthetic hand as the dexterous retargeter gives it on the floating Allegro,
@@ -141,38 +119,6 @@ def _peg_attempt(tmp_path: Path) -> None:
         lifted = np.array(server.status()["robot"]["task"]["objects"]["peg"])
         assert lifted[2] > peg[2] + 0.06, (lifted, peg)
         wait_success_and_commit(server)
-    finally:
-        streamer.stop()
-        server.stop()
-    check_success_episode(tmp_path / "dataset")
-
-
-def test_scripted_operator_flips_the_cube_by_pushing_it_over(tmp_path: Path) -> None:
-    """allegro/cube_flipped (the default task) over /ws: the open hand, palm down, puts its
-    middle fingertip 1 cm behind the cube's near face, 2 cm above its middle (the cube is 6 cm:
-    1 cm below its top edge), and pushes 8 cm forward at 0.15 m/s: the cube tips over its far
-    bottom edge onto the next face. Path from `robot.task.objects` and the fingertips in the
-    status."""
-    server = start_server(tmp_path, "--robot", "allegro", *SCRIPTED)
-    streamer = start_operator(server)
-    try:
-        task = server.status()["robot"]["task"]
-        assert task["name"] == "allegro/cube_flipped" and not task["success"], task
-        cube = np.array(task["objects"]["cube"])
-        start_recording(server, "flip the cube onto another face")
-        time.sleep(1.1)  # the first second of tracking measures the operator's hand
-        engage(server)
-        tip_from_palm = tips(server)["middle"] - ee(server)
-        palm = cube + [-(0.03 + 0.012 + 0.01), 0.0, 0.02] - tip_from_palm
-        go = mover(server, streamer)
-        go(palm + [0.0, 0.0, 0.1])
-        go(palm, speed=0.1)
-        assert not server.status()["robot"]["task"]["success"]
-        go(palm + [0.08, 0.0, 0.0])  # push
-        go(palm + [0.03, 0.0, 0.12], speed=0.2)  # and away
-        wait_success_and_commit(server)
-        up = server.status()["robot"]["task"]["objects"]["cube"]
-        assert up[0] > cube[0] + 0.03, up  # it rolled forward, over its far edge
     finally:
         streamer.stop()
         server.stop()
