@@ -111,7 +111,7 @@ def test_help_lists_every_command_and_a_missing_one_says_which_exist(tmp_path: P
     r = run_cli("--help", tmp=tmp_path)
     assert r.returncode == 0
     listed = re.findall(r"^    (\w+) {2,}\S.*$", r.stdout, re.MULTILINE)
-    assert listed == ["serve", "robots", "episodes", "replay"], r.stdout
+    assert listed == ["serve", "robots", "episodes", "replay", "demos"], r.stdout
     for args, names in [((), listed), (("episodes",), ["list", "check", "export"])]:
         r = run_cli(*args, tmp=tmp_path)
         assert r.returncode == 2
@@ -160,7 +160,7 @@ def test_serve_help_shows_each_default_once_and_the_variable_in_force(tmp_path: 
 
 def test_every_commands_help_shows_a_default_at_most_once_and_never_none(tmp_path: Path) -> None:
     for command in (["robots"], ["episodes", "list"], ["episodes", "check"],
-                    ["episodes", "export"], ["replay"]):  # fmt: skip
+                    ["episodes", "export"], ["replay"], ["demos"]):  # fmt: skip
         r = run_cli(*command, "--help", tmp=tmp_path)
         assert r.returncode == 0 and r.stdout.startswith("usage: xrteach " + " ".join(command))
         for flag, text in _help_entries(r.stdout).items():

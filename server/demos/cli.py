@@ -21,13 +21,15 @@ def add_command(sub: Any) -> None:
     )
     p.add_argument("--robot", required=True, help="setup (`xrteach robots` lists them)")
     p.add_argument("--task", default="", help="the setup's task (default: its first)")
-    p.add_argument("--episodes", type=int, default=10, help="how many episodes (seeds)")
-    p.add_argument("--seed", type=int, default=0, help="the first seed")
+    p.add_argument(
+        "--episodes", type=int, default=10, help="how many episodes, one per seed (default: 10)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="the first seed (default: 0)")
     p.add_argument("--out", type=Path, required=True, help="the dataset folder to record into")
     p.add_argument(
         "--cameras",
         default=None,
-        help="sim cameras to record ('all', 'none', names; default: serve's default)",
+        help="sim cameras to record: 'all', 'none' or names (default: as `xrteach serve`)",
     )
     p.set_defaults(func=demos_cmd)
 
