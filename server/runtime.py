@@ -99,6 +99,10 @@ class Runtime:
         self.event_loop_scheduling = "normal"  # set by the app's lifespan (`make_realtime`)
         self._status_lock = threading.Lock()
         self._status: tuple[int, Status, dict[str, Any]] | None = None  # built at, model, fields
+        # Bumped by `status_changed` without a lock (the lease changes under its own lock, which
+        # a status build takes too): a snapshot built at another generation is not reused.
+        self._status_gen = 0
+        self._status_built_gen = -1
         self._status_json: dict[Role, str] = {}  # the socket's message per role, of _status
         self.status_builds = 0
 
@@ -162,6 +166,7 @@ class Runtime:
             if self._operator is None:
                 self._operator = conn_id
                 self.session.operator_changed(True)
+                self.status_changed()
             if self._operator != conn_id:
                 return False
             self._operator_seen_ns = now
@@ -172,6 +177,7 @@ class Runtime:
             if self._operator == conn_id:
                 self._operator = None
                 self.session.operator_changed(False)
+                self.status_changed()
 
     def expire_idle_operator(self, now_ns: int | None = None) -> None:
         """Release the lease of a holder that sent no valid frame for the stale window."""
@@ -185,6 +191,7 @@ class Runtime:
             log.info("operator lease of connection %d released: idle", self._operator)
             self._operator = None
             self.session.operator_changed(False)
+            self.status_changed()
 
     # -- the robot: home, recover, sim reset (REST, HUD and dashboard alike) ----------------------
     def home(self) -> None:
@@ -216,6 +223,7 @@ class Runtime:
                 self.session.pause("control taken over by another client")
                 self._operator = conn_id
                 self.session.operator_changed(True)
+                self.status_changed()
             self._operator_seen_ns = time.monotonic_ns()
 
     def has_operator(self) -> bool:
@@ -255,20 +263,22 @@ class Runtime:
             return self._current_locked()[0]
 
     def status_changed(self) -> None:
-        """Something a client asked for changed the state: the next status is built anew."""
-        with self._status_lock:
-            self._status = None
+        """Something a client asked for (or the lease) changed: the next status is built anew."""
+        self._status_gen += 1
 
     def _current_locked(self) -> tuple[Status, dict[str, Any]]:
         now = time.monotonic_ns()
         cached = self._status
-        if cached is not None and now - cached[0] < STATUS_PERIOD_S * 1e9:
+        gen = self._status_gen
+        fresh = cached is not None and now - cached[0] < STATUS_PERIOD_S * 1e9
+        if cached is not None and fresh and self._status_built_gen == gen:
             return cached[1], cached[2]
         fields = self._status_fields()
         self.status_builds += 1
         fields["server"]["status_builds"] = self.status_builds
         model = Status.model_validate(fields)
         self._status, self._status_json = (now, model, fields), {}
+        self._status_built_gen = gen
         return model, fields
 
     def _status_fields(self) -> dict[str, Any]:
