@@ -93,6 +93,8 @@ def _given_flags(settings: Settings, given: set[str]) -> str:
             parts.append(flag if value else f"{flag}=false")
         elif name == "token":
             parts.append(f"{flag} ***")
+        elif name == "dashboard_port":  # viser's private port: nobody is told (docs/safety.md)
+            parts.append(f"{flag} (private)")
         else:
             parts.append(f"{flag} {value if str(value) else repr('')}")
     return " ".join(parts) or "none (all defaults)"

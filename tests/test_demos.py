@@ -130,8 +130,8 @@ def test_the_server_resets_to_a_seed_and_refuses_any_other_value(panda: RunningS
         assert r.status_code == 422, (bad, r.text)
     assert panda.status()["robot"]["task"]["seed"] == 4
     assert not panda.status()["recording"]["active"]
-    for name, p in _objects(panda).items():
-        np.testing.assert_allclose(p, before[name], atol=1e-4)
+    for name, p in _objects(panda).items():  # a reset would move them by centimetres; a
+        np.testing.assert_allclose(p, before[name], atol=1e-3)  # resting cube settles ~0.2 mm
 
 
 def test_the_panda_demonstrator_records_seeded_episodes_with_the_objects_state(

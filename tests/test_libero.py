@@ -528,7 +528,8 @@ def test_ctrl_c_to_the_group_stops_server_core_and_worker(server: RunningServer)
     os.killpg(server.process.pid, signal.SIGINT)
     code = server.process.wait(timeout=60)
     took = time.monotonic() - t0
-    log = server.log()
+    # What the stop printed: the module's earlier tests kill the worker on purpose (an ERROR).
+    log = server.log().split("SIGINT: stopping", 1)[-1]
     assert code == 0 and "Traceback" not in log and " ERROR " not in log, log[-3000:]
     assert took <= 3.0, f"stopped in {took:.2f} s\n{log[-3000:]}"
     for pid in (core_pid, worker_pid):

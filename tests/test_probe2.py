@@ -102,7 +102,7 @@ def test_a_bad_estop_reason_is_refused_but_the_robot_stops(server: RunningServer
     assert r.status_code == 422 and server.status()["teleop"]["state"] == "estopped"
     server.post("/api/estop/clear")
     r = server.post("/api/estop", {"reason": "bumped the table"})
-    assert r.status_code == 200 and r.json()["reason"].endswith("bumped the table")
+    assert r.status_code == 200 and "(bumped the table)" in r.json()["reason"]
     server.post("/api/estop/clear")
 
 

@@ -289,6 +289,7 @@ def test_a_slow_socket_gets_the_newest_poses_not_a_backlog() -> None:
         application_state = WebSocketState.CONNECTED
 
         def __init__(self) -> None:
+            self.scope: dict[str, object] = {}  # no ReadStampedProtocol behind it (server/ws.py)
             self.sent: list[tuple[int, int]] = []  # (version sent, newest when the send began)
 
         async def send_bytes(self, data: bytes) -> None:
