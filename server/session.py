@@ -62,8 +62,9 @@ class SessionControls(Protocol):
 MIN_SCALE = 0.05
 MAX_SCALE = 2.0
 # However long the server itself could not read (its event loop stalled or frozen: `hearing`),
-# input older than this pauses: the robot has held still that long, and a server that deaf is
-# not one to follow the operator with (docs/safety.md, "stale input").
+# input older than this (or than the stale window, when that is longer: `--stale-after-ms 3000`
+# for a slow desktop emulator) pauses: the robot has held still that long, and a server that deaf
+# is not one to follow the operator with (docs/safety.md, "stale input").
 DEAF_LIMIT_NS = 500_000_000
 
 
@@ -240,7 +241,7 @@ class Session:
                     f"{self._sender_gap_ns / 1e6:.0f} ms by their own timestamps (read late, "
                     "in one batch, by a busy server)",
                 )
-            elif now_ns - self._last_input_ns > DEAF_LIMIT_NS:
+            elif now_ns - self._last_input_ns > max(DEAF_LIMIT_NS, self.stale_after_ns):
                 self._set(
                     TeleopState.PAUSED,
                     "input stale: the server could not read the operator's socket for "

@@ -41,7 +41,8 @@ test("emulator mode: help uncovered before XR, E-STOP clickable above IWER in XR
     // Enter XR with a real click: Playwright clicks only an element that receives the pointer.
     await page.click("#enter-xr", { timeout: 20000 });
     await waitFor("the XR session", () => page.evaluate(() => window.xrteach.state.xr.active));
-    assert.equal(await page.locator("#xr-canvas").isVisible(), true);
+    // The page marks the body in-xr on its 100 ms overlay tick, so the view shows within it.
+    await waitFor("the XR view to show", () => page.locator("#xr-canvas").isVisible(), 2000);
     await waitFor("frames to flow", async () => (await getStatus(server.base)).input.frames_accepted > 5, 30000);
     await page.screenshot({ path: artifactPath("emulator-in-xr.png") });
     for (const id of ["#btn-estop", "#btn-engage", "#btn-record", "#btn-discard", "#btn-precision", "#enter-xr"]) {
@@ -72,7 +73,8 @@ test("emulator mode: help uncovered before XR, E-STOP clickable above IWER in XR
     const notice = page.locator("#stale-notice");
     await waitFor("the page's stale-input notice", () => notice.isVisible());
     const text = await notice.textContent();
-    assert.ok(text.startsWith(`Paused: input stale: no tracked hand or controller for ${STALE_MS} ms.`), text);
+    // The server's reason, measured silence and limit (server/session.py), then the page's own.
+    assert.match(text, new RegExp(`^Paused: input stale: no tracked hand or controller for \\d+ ms \\(the limit is ${STALE_MS} ms\\)\\.`), text);
     assert.match(text, /This page renders \d+\.\d frames\/s, gaps up to \d+ ms/);
     assert.match(text, /--stale-after-ms 1000/);
     assert.equal(await topAt("#stale-notice"), "P#stale-notice", "the notice is under something in XR");
