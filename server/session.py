@@ -66,6 +66,9 @@ MAX_SCALE = 2.0
 # for a slow desktop emulator) pauses: the robot has held still that long, and a server that deaf
 # is not one to follow the operator with (docs/safety.md, "stale input").
 DEAF_LIMIT_NS = 500_000_000
+# Past a longer window, by this much: a server that hears says "no tracked hand" first (its
+# heard time trails the clock by a heartbeat or two).
+DEAF_MARGIN_NS = 100_000_000
 
 
 class Session:
@@ -241,7 +244,9 @@ class Session:
                     f"{self._sender_gap_ns / 1e6:.0f} ms by their own timestamps (read late, "
                     "in one batch, by a busy server)",
                 )
-            elif now_ns - self._last_input_ns > max(DEAF_LIMIT_NS, self.stale_after_ns):
+            elif now_ns - self._last_input_ns > max(
+                DEAF_LIMIT_NS, self.stale_after_ns + DEAF_MARGIN_NS
+            ):
                 self._set(
                     TeleopState.PAUSED,
                     "input stale: the server could not read the operator's socket for "
